@@ -1,0 +1,61 @@
+"""The ``SlamEngine`` interface: what the tracking module may ask of any SLAM algorithm.
+
+Paper section III, steps 2-8: the tracking module asks the SLAM module for the
+marginal over the robot positions at which targets were seen (``pose_marginal``),
+and later sends pose information back as one factor (``add_pose_factor``).
+Engines differ between robots (that is the heterogeneity); the tracking module
+sees only this interface.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Sequence
+from typing import Any
+
+from estimation.types import PoseEstimate, PoseFactor
+
+
+class SlamError(RuntimeError):
+    """A SLAM engine cannot answer a request (e.g. a stamp before its first pose)."""
+
+
+class SlamEngine(ABC):
+    """One robot's SLAM algorithm.
+
+    Contract (checked by a contract test run against every engine):
+    - ``ingest`` consumes measurements in stamp order and returns whether the
+      engine used the measurement (an engine without lidar ignores scans);
+    - ``pose_marginal(stamps)`` returns the *joint* marginal over the world-frame
+      planar positions at ``stamps`` in information form, creating pose nodes at
+      stamps where none exist;
+    - ``add_pose_factor(factor)`` adds the tracking module's information exactly
+      once, as one factor over the named stamps;
+    - ``pose(stamp)`` returns the current estimate at a stamp already ingested.
+    """
+
+    name: str = "slam"
+
+    @abstractmethod
+    def ingest(self, measurement: Any) -> bool:
+        """Consume one measurement; return ``True`` if the engine used it."""
+
+    @abstractmethod
+    def pose_marginal(self, stamps: Sequence[float]) -> PoseFactor:
+        """Joint marginal over positions at ``stamps`` (information form, eq. 5's SLAM term)."""
+
+    @abstractmethod
+    def add_pose_factor(self, factor: PoseFactor) -> None:
+        """Add pose information from the tracking module (paper step 8)."""
+
+    @abstractmethod
+    def pose(self, stamp: float) -> PoseEstimate:
+        """Current estimate of the pose at ``stamp``."""
+
+    def trajectory(self) -> list[PoseEstimate]:
+        """The estimated trajectory at the engine's own pose nodes (for publishing)."""
+        return []
+
+    def health(self) -> dict[str, float | int | str]:
+        """Counters and flags describing the engine's state (degradation, sizes)."""
+        return {}

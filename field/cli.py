@@ -1,0 +1,44 @@
+"""The ``field`` command line: one entry point, one module per subcommand.
+
+Each subcommand lives in ``field/commands/<name>.py`` and exposes
+``register(subparsers)``; it is imported lazily so that ``field --help`` stays fast
+and a broken optional dependency only breaks its own subcommand.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+#: subcommand name -> (module, one-line help)
+COMMANDS: dict[str, tuple[str, str]] = {}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="field",
+        description=(
+            "Decentralized heterogeneous multi-robot SLAM and target tracking: "
+            "run on a robot, in emulation, and review the logs."
+        ),
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, (module_name, help_text) in COMMANDS.items():
+        module = importlib.import_module(module_name)
+        module.register(sub.add_parser(name, help=help_text, description=help_text))
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return 2
+    return int(args.func(args) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
