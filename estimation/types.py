@@ -101,7 +101,9 @@ class LidarScan:
 
     def __post_init__(self) -> None:
         if self.points.dtype != LIDAR_POINT_DTYPE:
-            raise ValueError(f"LidarScan points must use LIDAR_POINT_DTYPE, got {self.points.dtype}")
+            raise ValueError(
+                f"LidarScan points must use LIDAR_POINT_DTYPE, got {self.points.dtype}"
+            )
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -118,7 +120,9 @@ class TargetDetection:
     covariance: FloatArray
 
     @staticmethod
-    def create(stamp: float, target_id: str, relative_position: Any, covariance: Any) -> TargetDetection:
+    def create(
+        stamp: float, target_id: str, relative_position: Any, covariance: Any
+    ) -> TargetDetection:
         """Build a validated detection (shape, finite values, symmetric PD covariance)."""
         z = _frozen_array(relative_position, (2,), "relative_position")
         R = _frozen_array(covariance, (2, 2), "covariance")
