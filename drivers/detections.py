@@ -1,0 +1,239 @@
+"""Target detections over Zenoh: the wire codec and a python-can shaped driver.
+
+Wire format, version 1 (emitted by ``sim_hw.detector`` and by perception nodes on
+``fleet/<robot>/detections``, DESIGN.md section 6): a UTF-8 JSON object
+
+    {"version": 1, "robot": "husky1", "target_id": "t1", "stamp": 12.5,
+     "relative_position": [dx, dy], "covariance": [[r11, r12], [r21, r22]]}
+
+``relative_position`` is robot minus target in the world-aligned frame (paper eq. 9),
+in metres; ``covariance`` is R in m^2 and must be symmetric positive definite.
+``decode`` validates everything and raises ``DetectionDecodeError`` with a short
+``reason`` (a counter name) otherwise, so a malformed message is counted, never
+delivered.
+
+``DetectionBus`` is shaped like a python-can bus (style-anchors.md, habit 3):
+``recv(timeout) -> TargetDetection | None``, ``close()``, context manager, and
+``health()`` counters. It is configured by a URL such as
+``zenoh:fleet/husky1/detections?connect=tcp/127.0.0.1:7447`` (repeat ``connect=``
+or add ``listen=`` as needed). Its emulated twin is ``sim_hw.detector``; the twin
+does not model perception failures such as false positives or wrong associations.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import queue
+import threading
+from collections import Counter
+from collections.abc import Callable
+from types import TracebackType
+from typing import Any
+from urllib.parse import parse_qs
+
+import numpy as np
+
+from drivers.zenoh_config import zenoh_config
+from estimation.types import TargetDetection
+
+WIRE_VERSION = 1
+MAX_MESSAGE_BYTES = 4096
+_KEYS = {"version", "robot", "target_id", "stamp", "relative_position", "covariance"}
+
+
+class DetectionDecodeError(ValueError):
+    """A message that is not a valid version-1 detection; ``reason`` names the counter."""
+
+    def __init__(self, reason: str, detail: str) -> None:
+        self.reason = reason
+        super().__init__(f"{reason}: {detail}")
+
+
+def encode(robot_id: str, detection: TargetDetection) -> bytes:
+    """Version-1 bytes of ``detection`` as seen by robot ``robot_id``."""
+    z, R = detection.relative_position, detection.covariance
+    return json.dumps(
+        {
+            "version": WIRE_VERSION,
+            "robot": robot_id,
+            "target_id": detection.target_id,
+            "stamp": detection.stamp,
+            "relative_position": [float(z[0]), float(z[1])],
+            "covariance": [[float(R[0, 0]), float(R[0, 1])], [float(R[1, 0]), float(R[1, 1])]],
+        },
+        separators=(",", ":"),
+    ).encode()
+
+
+def _number(value: Any, what: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        kind = type(value).__name__
+        raise DetectionDecodeError("bad_type", f"{what} must be a number, got {kind}")
+    if not math.isfinite(value):
+        raise DetectionDecodeError("not_finite", f"{what} is {value}")
+    return float(value)
+
+
+def decode(payload: bytes) -> tuple[str, TargetDetection]:
+    """``(robot_id, detection)`` from version-1 bytes, or ``DetectionDecodeError``."""
+    if len(payload) > MAX_MESSAGE_BYTES:
+        raise DetectionDecodeError("too_large", f"{len(payload)} bytes > {MAX_MESSAGE_BYTES}")
+    try:
+        message = json.loads(payload.decode("utf-8"))  # NaN/Infinity parse, rejected below
+    except (UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise DetectionDecodeError("malformed", str(err)) from None
+    if not isinstance(message, dict):
+        raise DetectionDecodeError("malformed", "top level is not an object")
+    version = message.get("version")
+    if version != WIRE_VERSION:
+        detail = f"version {version!r}, expected {WIRE_VERSION}"
+        raise DetectionDecodeError("unknown_version", detail)
+    if set(message) != _KEYS:
+        missing, extra = sorted(_KEYS - set(message)), sorted(set(message) - _KEYS)
+        raise DetectionDecodeError("bad_fields", f"missing {missing}, unexpected {extra}")
+    robot, target = message["robot"], message["target_id"]
+    if not (isinstance(robot, str) and robot and isinstance(target, str) and target):
+        raise DetectionDecodeError("bad_type", "robot and target_id must be non-empty strings")
+    stamp = _number(message["stamp"], "stamp")
+    z, R = message["relative_position"], message["covariance"]
+    if not (isinstance(z, list) and len(z) == 2):
+        raise DetectionDecodeError("bad_shape", "relative_position must be a list of 2 numbers")
+    rows_ok = isinstance(R, list) and all(isinstance(r, list) and len(r) == 2 for r in R)
+    if not (rows_ok and len(R) == 2):
+        raise DetectionDecodeError("bad_shape", "covariance must be a 2x2 list of lists")
+    zv = [_number(v, "relative_position") for v in z]
+    Rv = np.array([[_number(v, "covariance") for v in row] for row in R])
+    if not np.allclose(Rv, Rv.T, rtol=0.0, atol=1e-12) or np.linalg.eigvalsh(Rv).min() <= 0.0:
+        raise DetectionDecodeError("not_positive_definite", f"covariance {Rv.tolist()}")
+    return robot, TargetDetection.create(stamp, target, zv, Rv)
+
+
+def parse_url(url: str) -> tuple[str, list[str], list[str]]:
+    """``zenoh:KEY?connect=EP&listen=EP`` -> (key, listen endpoints, connect endpoints)."""
+    scheme, sep, rest = url.partition(":")
+    if scheme != "zenoh" or not sep:
+        raise ValueError(f"detections URL must start with 'zenoh:', got {url!r}")
+    key, _, query = rest.partition("?")
+    if not key or key.startswith("/") or key.endswith("/") or "//" in key:
+        raise ValueError(f"bad Zenoh key {key!r} in {url!r}")
+    params = parse_qs(query, keep_blank_values=False)
+    unknown = set(params) - {"connect", "listen"}
+    if unknown:
+        raise ValueError(f"unknown URL parameters {sorted(unknown)} in {url!r}")
+    listen, connect = params.get("listen", []), params.get("connect", [])
+    if not (listen or connect):
+        raise ValueError(f"{url!r} names no endpoint; add '?connect=tcp/HOST:PORT'")
+    return key, listen, connect
+
+
+class DetectionBus:
+    """Subscriber driver for detections; decodes on the caller's thread in ``recv``.
+
+    The Zenoh callback only copies bytes into a bounded queue (no Zenoh calls and no
+    blocking there, ros-zenoh-integration.md section 6); when the queue is full the
+    oldest message is dropped and counted. ``clock`` stamps the last delivery for
+    watchdogs; detections keep the stamp they were sent with.
+    """
+
+    def __init__(
+        self,
+        url: str,
+        *,
+        clock: Callable[[], float] | None = None,
+        queue_size: int = 1024,
+        robot_id: str | None = None,
+    ) -> None:
+        import zenoh
+
+        self.url = url
+        self.key, listen, connect = parse_url(url)
+        self._clock = clock
+        self._robot_id = robot_id
+        self._queue: queue.Queue[bytes] = queue.Queue(maxsize=queue_size)
+        self._lock = threading.Lock()
+        self.counts: Counter[str] = Counter()
+        self.rejected: Counter[str] = Counter()
+        self.last_delivery: float | None = None
+        self._closed = False
+        self._session = zenoh.open(zenoh_config(listen, connect))
+        try:
+            self._sub = self._session.declare_subscriber(self.key, self._on_sample)
+        except Exception:
+            self._session.close()
+            raise
+
+    def _on_sample(self, sample: Any) -> None:
+        data = sample.payload.to_bytes()
+        with self._lock:
+            self.counts["received"] += 1
+            while True:
+                try:
+                    self._queue.put_nowait(data)
+                    return
+                except queue.Full:
+                    try:
+                        self._queue.get_nowait()
+                        self.counts["dropped_overflow"] += 1
+                    except queue.Empty:
+                        pass
+
+    def recv(self, timeout: float | None = None) -> TargetDetection | None:
+        """Next valid detection, or ``None`` when ``timeout`` (s) passes without a message.
+
+        A rejected message is counted and the wait starts over (the driver reads no
+        clock of its own), so a stream of bad messages can stretch one call to a few
+        timeouts but never delivers a bad detection.
+        """
+        if self._closed:
+            raise RuntimeError("DetectionBus is closed")
+        while True:
+            try:
+                data = self._queue.get(timeout=timeout)
+            except queue.Empty:
+                return None
+            try:
+                robot, detection = decode(data)
+                if self._robot_id is not None and robot != self._robot_id:
+                    raise DetectionDecodeError("wrong_robot", f"{robot} != {self._robot_id}")
+            except DetectionDecodeError as err:
+                with self._lock:
+                    self.rejected[err.reason] += 1
+                continue
+            with self._lock:
+                self.counts["delivered"] += 1
+            if self._clock is not None:
+                self.last_delivery = self._clock()
+            return detection
+
+    def health(self) -> dict[str, Any]:
+        """Counters for the health log: received, delivered, dropped, rejected by reason."""
+        with self._lock:
+            counts, rejected = dict(self.counts), dict(self.rejected)
+        return {
+            "url": self.url,
+            **{k: counts.get(k, 0) for k in ("received", "delivered", "dropped_overflow")},
+            "rejected": dict(rejected),
+            "queued": self._queue.qsize(),
+            "last_delivery": self.last_delivery,
+        }
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self._sub.undeclare()
+        finally:
+            self._session.close()
+
+    def __enter__(self) -> DetectionBus:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()

@@ -1,0 +1,132 @@
+"""Static scene geometry of the emulated world and a vectorised ray caster.
+
+The lidar emulator asks ``WorldView.raycast`` for ranges along hundreds of rays at
+a time (one VLP-16 packet is 384 rays, DESIGN.md section 5), so every primitive is
+intersected with all rays at once as (rays x primitives) numpy arrays. Primitives:
+
+- the ground plane ``z = 0``;
+- walls: vertical rectangles standing on a 2D segment, from ``z = 0`` to a height;
+- axis-aligned boxes (slab method);
+- vertical cylinders with flat caps.
+
+What it does not model: surface reflectivity, beam divergence, multiple returns and
+moving objects (targets and robots are not seen by the lidar).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+_EPS = 1e-12
+
+
+@dataclass(frozen=True)
+class Scene:
+    """Arrays of primitives, one row each.
+
+    ``walls``: (W, 5) rows ``x0, y0, x1, y1, height``; ``boxes``: (B, 6) rows
+    ``xmin, ymin, zmin, xmax, ymax, zmax``; ``cylinders``: (C, 5) rows
+    ``cx, cy, radius, zmin, zmax``.
+    """
+
+    walls: np.ndarray = field(default_factory=lambda: np.zeros((0, 5)))
+    boxes: np.ndarray = field(default_factory=lambda: np.zeros((0, 6)))
+    cylinders: np.ndarray = field(default_factory=lambda: np.zeros((0, 5)))
+    ground: bool = True
+
+    def __post_init__(self) -> None:
+        for name, width in (("walls", 5), ("boxes", 6), ("cylinders", 5)):
+            array = np.asarray(getattr(self, name), dtype=np.float64).reshape(-1, width)
+            array.setflags(write=False)
+            object.__setattr__(self, name, array)
+
+    def raycast(self, origins: np.ndarray, directions: np.ndarray, max_range: float) -> np.ndarray:
+        """Nearest hit distance along each unit direction, ``nan`` beyond ``max_range``."""
+        o = np.asarray(origins, dtype=np.float64).reshape(-1, 3)
+        d = np.asarray(directions, dtype=np.float64).reshape(-1, 3)
+        if o.shape != d.shape:
+            raise ValueError(f"origins {o.shape} and directions {d.shape} must match")
+        best = np.full(len(o), np.inf)
+        if self.ground:
+            np.minimum(best, _ground(o, d), out=best)
+        if len(self.walls):
+            np.minimum(best, _walls(o, d, self.walls).min(axis=1), out=best)
+        if len(self.boxes):
+            np.minimum(best, _boxes(o, d, self.boxes).min(axis=1), out=best)
+        if len(self.cylinders):
+            np.minimum(best, _cylinders(o, d, self.cylinders).min(axis=1), out=best)
+        best[best > max_range] = np.nan
+        return best
+
+
+def _positive(t: np.ndarray) -> np.ndarray:
+    """Keep hits in front of the origin; everything else becomes +inf."""
+    return np.where(np.isfinite(t) & (t > _EPS), t, np.inf)
+
+
+def _ground(o: np.ndarray, d: np.ndarray) -> np.ndarray:
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.where(d[:, 2] < -_EPS, -o[:, 2] / d[:, 2], np.inf)
+    return _positive(t)
+
+
+def _walls(o: np.ndarray, d: np.ndarray, walls: np.ndarray) -> np.ndarray:
+    """Ray (xy projection) against segments; the 3D ray parameter equals the 2D one."""
+    p0 = walls[None, :, 0:2]
+    e = walls[None, :, 2:4] - p0  # segment direction (1, W, 2)
+    ox, oy = o[:, None, 0], o[:, None, 1]
+    dx, dy = d[:, None, 0], d[:, None, 1]
+    denom = dx * e[..., 1] - dy * e[..., 0]
+    wx, wy = p0[..., 0] - ox, p0[..., 1] - oy
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (wx * e[..., 1] - wy * e[..., 0]) / denom
+        s = (wx * dy - wy * dx) / denom
+    z = o[:, None, 2] + t * d[:, None, 2]
+    height = walls[None, :, 4]
+    hit = (np.abs(denom) > _EPS) & (s >= 0.0) & (s <= 1.0) & (z >= 0.0) & (z <= height)
+    return _positive(np.where(hit, t, np.inf))
+
+
+def _boxes(o: np.ndarray, d: np.ndarray, boxes: np.ndarray) -> np.ndarray:
+    """Slab method; a ray starting inside a box hits its far side."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = 1.0 / d  # +-inf for axis-parallel rays, handled by the slab comparisons
+        t1 = (boxes[None, :, 0:3] - o[:, None, :]) * inv[:, None, :]
+        t2 = (boxes[None, :, 3:6] - o[:, None, :]) * inv[:, None, :]
+        # 0 * inf = nan where a parallel ray lies on a slab plane: that axis does not bound.
+        t_near = np.nanmax(np.minimum(t1, t2), axis=2)
+        t_far = np.nanmin(np.maximum(t1, t2), axis=2)
+    hit = t_far >= np.maximum(t_near, 0.0)
+    t = np.where(t_near > _EPS, t_near, t_far)
+    return _positive(np.where(hit, t, np.inf))
+
+
+def _cylinders(o: np.ndarray, d: np.ndarray, cyl: np.ndarray) -> np.ndarray:
+    cx, cy, r = cyl[None, :, 0], cyl[None, :, 1], cyl[None, :, 2]
+    zmin, zmax = cyl[None, :, 3], cyl[None, :, 4]
+    fx, fy = o[:, None, 0] - cx, o[:, None, 1] - cy
+    dx, dy, dz = d[:, None, 0], d[:, None, 1], d[:, None, 2]
+    a = dx * dx + dy * dy
+    b = 2.0 * (fx * dx + fy * dy)
+    c = fx * fx + fy * fy - r * r
+    disc = b * b - 4.0 * a * c
+    root = np.sqrt(np.maximum(disc, 0.0))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        near = (-b - root) / (2.0 * a)
+        far = (-b + root) / (2.0 * a)
+    side = np.full(near.shape, np.inf)
+    ok = (disc >= 0.0) & (a > _EPS)
+    for t in (far, near):  # near last so it wins where both are valid
+        z = o[:, None, 2] + t * dz
+        valid = ok & (t > _EPS) & (z >= zmin) & (z <= zmax)
+        side = np.where(valid & (t < side), t, side)
+    caps = np.full(near.shape, np.inf)
+    for plane in (zmin, zmax):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = (plane - o[:, None, 2]) / dz
+        px, py = fx + t * dx, fy + t * dy
+        valid = (np.abs(dz) > _EPS) & (t > _EPS) & (px * px + py * py <= r * r)
+        caps = np.where(valid & (t < caps), t, caps)
+    return _positive(np.minimum(side, caps))
