@@ -1,0 +1,293 @@
+"""Launch configs: one YAML file per robot (or per emulated fleet), validated by pydantic.
+
+A config says who the robot is, where its devices are (driver URLs), which SLAM
+engine it runs, how it tracks, whom it fuses with and by which rule, on which
+clock it stamps, what it logs and which bridges it starts. Unknown keys are
+errors; ``load_robot_config`` / ``load_fleet_config`` turn every problem into a
+``ConfigError`` naming the file, the key, the problem and the fix. The effective
+config (defaults filled in) is written into every run directory (``dump``).
+"""
+
+from __future__ import annotations
+
+import difflib
+from enum import StrEnum
+from pathlib import Path
+from typing import Annotated, Any, TypeVar
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from field.topology import edges_on_cycles
+
+Identifier = Annotated[str, Field(pattern=r"^[A-Za-z][A-Za-z0-9_]*$")]
+Positive = Annotated[float, Field(gt=0.0)]
+
+
+class ConfigError(ValueError):
+    """A launch config is unusable: where (file, key), what is wrong, and how to fix it."""
+
+    def __init__(self, file: str | Path, key: str, problem: str, fix: str) -> None:
+        self.file, self.key, self.problem, self.fix = str(file), key, problem, fix
+        super().__init__(f"{file}: key '{key}': {problem}. Fix: {fix}")
+
+
+class _Section(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, use_enum_values=False)
+
+
+class ClockSource(StrEnum):
+    SYSTEM = "system"  # on the robot
+    SIM = "sim"  # stamps from sim_hw's published clock (as ROS use_sim_time)
+
+
+class SlamEngineName(StrEnum):
+    LIDAR_INERTIAL = "lidar_inertial"
+    WHEEL_GPS = "wheel_gps"
+    LINEAR = "linear"
+    LIO_SAM = "lio_sam"
+
+
+class TrackingMode(StrEnum):
+    """How a robot keeps its common-target estimates consistent (ddf-math §8)."""
+
+    CONSERVATIVE = "conservative"  # HS-CF with conservative filtering (trees)
+    HS_CI = "hs_ci"  # covariance intersection (any topology, dropouts)
+    AUGMENTED = "augmented"  # exact, growing state (trees, full-rate)
+
+
+class FusionRule(StrEnum):
+    HS_CF = "hs_cf"  # channel filter: exact on trees, needs acknowledged exchange
+    HS_CI = "hs_ci"  # covariance intersection: any topology
+
+
+class Devices(_Section):
+    """Driver URLs. ``auto`` (emulation only) takes the URL sim_hw prints at start."""
+
+    base: str | None = None
+    autopilot: str | None = None
+    lidar: str | None = None
+    detections: str | None = None
+
+
+class SlamConfig(_Section):
+    engine: SlamEngineName
+    params: dict[str, Any] = {}
+
+
+class TargetPrior(_Section):
+    mean: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    variance: Positive = 100.0
+
+
+class TrackingConfig(_Section):
+    mode: TrackingMode = TrackingMode.CONSERVATIVE
+    targets: Annotated[list[Identifier], Field(min_length=1)]
+    dt_s: Positive = 0.1
+    process_noise: Positive = 0.08
+    prior: TargetPrior = TargetPrior()
+
+
+class ZenohLinkConfig(_Section):
+    mode: str = Field(default="peer", pattern="^(peer|client)$")
+    listen: list[str] = []
+    connect: list[str] = []
+    lease_ms: Annotated[int, Field(ge=100)] = 1000
+
+
+class Neighbour(_Section):
+    id: Identifier
+    rule: FusionRule = FusionRule.HS_CI
+    #: Common targets; when omitted, the intersection of both robots' target lists.
+    common_targets: list[Identifier] | None = None
+
+
+class FusionSchedule(_Section):
+    period_s: Positive = 0.5
+    ack_timeout_s: Positive = 0.5
+
+
+class LoggingConfig(_Section):
+    run_dir: str = "runs"
+    record_raw: bool = True
+
+
+class BridgeConfig(_Section):
+    ros2: bool = False
+    ros2_namespace: str | None = None
+    ros1: bool = False
+    ros1_master_uri: str | None = None
+
+
+class RobotConfig(_Section):
+    id: Identifier
+    clock: ClockSource = ClockSource.SYSTEM
+    devices: Devices = Devices()
+    slam: SlamConfig
+    tracking: TrackingConfig
+    zenoh: ZenohLinkConfig = ZenohLinkConfig()
+    neighbours: list[Neighbour] = []
+    fusion: FusionSchedule = FusionSchedule()
+    logging: LoggingConfig = LoggingConfig()
+    bridge: BridgeConfig = BridgeConfig()
+
+    @model_validator(mode="after")
+    def _consistent(self) -> RobotConfig:
+        ids = [n.id for n in self.neighbours]
+        if self.id in ids:
+            raise ValueError(f"robot '{self.id}' lists itself as a neighbour; fix: remove it")
+        dupes = sorted({i for i in ids if ids.count(i) > 1})
+        if dupes:
+            raise ValueError(f"neighbours {dupes} listed twice; fix: keep one entry each")
+        for n in self.neighbours:
+            unknown = sorted(set(n.common_targets or []) - set(self.tracking.targets))
+            if unknown:
+                raise ValueError(
+                    f"neighbour '{n.id}' shares targets {unknown} this robot does not track; "
+                    f"fix: add them to tracking.targets or remove them"
+                )
+        if self.clock is ClockSource.SYSTEM:
+            autos = [k for k, v in self.devices.model_dump().items() if v == "auto"]
+            if autos:
+                raise ValueError(
+                    f"devices {autos} are 'auto' but clock is 'system'; fix: give real driver "
+                    f"URLs, or set clock: sim for emulation"
+                )
+        return self
+
+
+class FleetConfig(_Section):
+    """An emulated fleet: a sim_hw scenario plus one robot config per robot."""
+
+    scenario: str | None = None
+    speed: Annotated[float, Field(ge=0.0)] | None = None
+    duration_s: Positive | None = None
+    robots: Annotated[list[RobotConfig], Field(min_length=1)]
+
+    @model_validator(mode="after")
+    def _links_are_mutual(self) -> FleetConfig:
+        by_id = {r.id: r for r in self.robots}
+        for r in self.robots:
+            for n in r.neighbours:
+                if n.id not in by_id:
+                    raise ValueError(
+                        f"robot '{r.id}' names unknown neighbour '{n.id}'; "
+                        f"fix: use one of {sorted(by_id)}"
+                    )
+                back = {m.id: m for m in by_id[n.id].neighbours}
+                if r.id not in back:
+                    raise ValueError(
+                        f"link {r.id}->{n.id} is one-way; fix: add '{r.id}' to the "
+                        f"neighbours of '{n.id}'"
+                    )
+                if back[r.id].rule != n.rule:
+                    raise ValueError(
+                        f"link {r.id}<->{n.id} uses different rules at its two ends; "
+                        f"fix: use the same rule on both"
+                    )
+        cyclic = edges_on_cycles(self.links())
+        for r in self.robots:
+            for n in r.neighbours:
+                if n.rule is FusionRule.HS_CF and tuple(sorted((r.id, n.id))) in cyclic:
+                    raise ValueError(
+                        f"link {r.id}<->{n.id} uses hs_cf but lies on a cycle of the fleet's "
+                        f"links, where a channel filter double counts; fix: use rule: hs_ci"
+                    )
+        return self
+
+    def links(self) -> set[tuple[str, str]]:
+        """Undirected links, each as a sorted (a, b) pair."""
+        return {(min(r.id, n.id), max(r.id, n.id)) for r in self.robots for n in r.neighbours}
+
+
+# ---------------------------------------------------------------------------- loading
+_FIXES = {
+    "missing": "add this key",
+    "string_pattern_mismatch": "use letters, digits and '_', starting with a letter",
+    "float_parsing": "write a number",
+    "int_parsing": "write an integer",
+    "bool_parsing": "write true or false",
+    "list_type": "write a list",
+    "too_short": "add at least one entry",
+    "model_type": "write a mapping of keys",
+    "greater_than": "use a larger value",
+    "greater_than_equal": "use a larger value",
+}
+
+M = TypeVar("M", bound=BaseModel)
+
+
+def _fix_for(error: Any, model: type[BaseModel]) -> str:
+    kind = error["type"]
+    if kind == "enum":
+        return f"use one of: {error.get('ctx', {}).get('expected', '')}"
+    if kind == "extra_forbidden":
+        known = _known_keys(model, error["loc"][:-1])
+        close = difflib.get_close_matches(str(error["loc"][-1]), known, n=1)
+        hint = f"did you mean '{close[0]}'? " if close else ""
+        return f"{hint}remove it or correct its spelling; known keys here: {', '.join(known)}"
+    return _FIXES.get(kind, "see field/config.py for the expected form")
+
+
+def _known_keys(model: type[BaseModel], loc: tuple[Any, ...]) -> list[str]:
+    current: Any = model
+    for part in loc:
+        if isinstance(part, int):
+            continue
+        field = getattr(current, "model_fields", {}).get(part)
+        if field is None:
+            return []
+        annotation = field.annotation
+        args = getattr(annotation, "__args__", ())
+        candidates = [annotation, *args]
+        current = next(
+            (c for c in candidates if isinstance(c, type) and issubclass(c, BaseModel)), None
+        )
+        if current is None:
+            return []
+    return sorted(getattr(current, "model_fields", {}))
+
+
+def _parse(model: type[M], data: Any, path: Path) -> M:
+    if not isinstance(data, dict):
+        raise ConfigError(path, "<top level>", "not a mapping of keys", "start with 'id: ...'")
+    try:
+        return model.model_validate(data)
+    except ValidationError as err:
+        first = err.errors()[0]
+        key = ".".join(str(p) for p in first["loc"]) or "<top level>"
+        problem, _, fix = str(first["msg"]).removeprefix("Value error, ").partition("; fix: ")
+        extra = len(err.errors()) - 1
+        if extra:
+            problem += f" (and {extra} more problem{'s' if extra > 1 else ''})"
+        raise ConfigError(path, key, problem, fix or _fix_for(first, model)) from None
+
+
+def _read_yaml(path: Path) -> Any:
+    try:
+        text = path.read_text()
+    except OSError as err:
+        raise ConfigError(
+            path, "<file>", f"cannot read it ({err.strerror})", "check the path"
+        ) from None
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as err:
+        mark = getattr(err, "problem_mark", None)
+        where = f"line {mark.line + 1}" if mark is not None else "<file>"
+        raise ConfigError(path, where, "not valid YAML", "fix the YAML syntax") from None
+
+
+def load_robot_config(path: str | Path) -> RobotConfig:
+    """Read and validate one robot's launch config."""
+    return _parse(RobotConfig, _read_yaml(Path(path)), Path(path))
+
+
+def load_fleet_config(path: str | Path) -> FleetConfig:
+    """Read and validate an emulated fleet config (scenario + robots)."""
+    return _parse(FleetConfig, _read_yaml(Path(path)), Path(path))
+
+
+def dump(config: BaseModel, path: str | Path) -> None:
+    """Write the effective config (defaults filled in) as YAML."""
+    Path(path).write_text(yaml.safe_dump(config.model_dump(mode="json"), sort_keys=False))

@@ -1,0 +1,24 @@
+# Real Husky A300 "husky1": lidar-inertial SLAM (VLP-16 + autopilot IMU/GPS + wheels).
+id: husky1
+clock: system
+devices:
+  base: "socketcan:can0"                            # Lynx motor controllers, 1 Mbit/s
+  autopilot: "udpin:0.0.0.0:14550"                  # autopilot streams MAVLink 2 here
+  lidar: "udp://0.0.0.0:2368?position_port=8308"    # VLP-16 factory ports
+  detections: "zenoh:fleet/husky1/detections?connect=tcp/127.0.0.1:7447"
+slam:
+  engine: lidar_inertial
+tracking:
+  mode: conservative
+  targets: [t1, t2, t3, t5]
+  dt_s: 0.1
+  process_noise: 0.08
+zenoh:
+  mode: peer
+  listen: ["tcp/0.0.0.0:7447"]
+  connect: ["tcp/192.168.131.12:7447"]              # husky2 on the team LAN
+neighbours:
+  - {id: husky2, rule: hs_cf}
+fusion: {period_s: 0.5, ack_timeout_s: 0.5}
+logging: {run_dir: /var/log/fieldstack, record_raw: true}
+bridge: {ros2: true, ros2_namespace: /husky1}

@@ -1,0 +1,20 @@
+# Real Husky A300 "husky2": wheel + GPS/IMU SLAM, no lidar.
+id: husky2
+clock: system
+devices:
+  base: "socketcan:can0"
+  autopilot: "/dev/ttyACM0:921600"                  # autopilot on USB serial
+  detections: "zenoh:fleet/husky2/detections?connect=tcp/127.0.0.1:7447"
+slam:
+  engine: wheel_gps
+tracking:
+  mode: conservative
+  targets: [t1, t2, t4, t5]
+zenoh:
+  mode: peer
+  listen: ["tcp/0.0.0.0:7447"]
+  connect: ["tcp/192.168.131.11:7447"]              # husky1 on the team LAN
+neighbours:
+  - {id: husky1, rule: hs_cf}
+logging: {run_dir: /var/log/fieldstack, record_raw: true}
+bridge: {ros2: true, ros2_namespace: /husky2}
