@@ -111,7 +111,6 @@ class BaseSpec(_Model):
     true_track_m: Positive = NOMINAL_TRACK_M
     slip: Annotated[float, Field(ge=0.0, lt=1.0)] = 0.0
     slip_noise: NonNegative = 0.0
-    can_port: Port = 0
 
 
 class GpsNoise(_Model):

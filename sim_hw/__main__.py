@@ -1,0 +1,60 @@
+"""``python -m sim_hw [SCENARIO] [--speed X] [--duration S]``: run the emulated hardware.
+
+Builds the world and devices of the scenario (default: ``sim_hw/scenarios/default.yaml``),
+prints one line per device with the URL its driver takes, runs until the duration
+is reached or SIGINT/SIGTERM arrives, then shuts everything down cleanly.
+Exit status: 0 on a clean run, 1 if an emulator failed, 2 for a bad scenario.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+from types import FrameType
+
+from sim_hw.runner import Runner
+from sim_hw.scenario import DEFAULT_SCENARIO, ScenarioError, load_scenario
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m sim_hw", description=__doc__.splitlines()[0])
+    parser.add_argument("scenario", nargs="?", default=str(DEFAULT_SCENARIO), help="scenario YAML")
+    parser.add_argument("--speed", type=float, help="sim seconds per wall second (0: max)")
+    parser.add_argument("--duration", type=float, help="sim seconds to run (default: scenario)")
+    args = parser.parse_args(argv)
+    try:
+        scenario = load_scenario(args.scenario)
+    except ScenarioError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    if args.speed is not None and args.speed < 0:
+        parser.error("--speed must be >= 0")
+    runner = Runner(scenario, speed=args.speed, duration_s=args.duration)
+
+    def _on_signal(signum: int, _frame: FrameType | None) -> None:
+        print(f"sim_hw: {signal.Signals(signum).name}, stopping", flush=True)
+        runner.stop()
+
+    signal.signal(signal.SIGINT, _on_signal)
+    signal.signal(signal.SIGTERM, _on_signal)
+    try:
+        endpoints = runner.start()
+        speed = "max" if runner.speed == 0 else f"{runner.speed:g}x"
+        print(f"sim_hw: scenario {scenario.name!r}, {runner.duration_s:g} s at {speed}", flush=True)
+        for e in endpoints:
+            print(f"sim_hw: {e.robot:<8} {e.device:<10} {e.url}", flush=True)
+        print("sim_hw: running", flush=True)
+        while not runner.wait(0.2):
+            pass
+    finally:
+        runner.close()
+    if runner.error is not None:
+        print(f"sim_hw: emulator failed: {runner.error!r}", file=sys.stderr)
+        return 1
+    print(f"sim_hw: stopped at sim time {runner.world.now():.3f} s", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

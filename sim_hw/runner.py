@@ -1,0 +1,202 @@
+"""Compose the emulated world and its devices into one run (``python -m sim_hw``).
+
+From a scenario the runner builds the ``World``, one Zenoh peer session (listening
+on the scenario's endpoint; the sim clock and the detectors publish on it) and, per
+robot, the devices the scenario gives it:
+
+- base: ``sim_hw.can_bus.RemoteCanServer`` (one python-can-remote server per robot)
+  and ``sim_hw.lynx_emulator.LynxEmulator.connect(channel, world, robot_id)``;
+  driver URL ``remote:127.0.0.1:PORT``.
+- detector: ``sim_hw.detector.ZenohDetector(session, world, robot_id, noise=,
+  rate_hz=, seed=)``; driver URL
+  ``zenoh:fleet/<robot>/detections?connect=tcp/127.0.0.1:PORT``.
+- clock: ``sim_hw.clock.SimClock`` publishing on ``sim/clock`` through the session.
+
+One runner thread advances the ``SimClock`` in fixed ticks and, at each tick,
+steps the world and then every emulator to the new sim time, in a fixed order.
+An emulator that raises stops the run (the error is kept in ``Runner.error``)
+rather than letting the world run on without it.
+"""
+
+from __future__ import annotations
+
+import socket
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+from drivers.zenoh_config import zenoh_config
+from sim_hw.clock import CLOCK_KEY, SimClock
+from sim_hw.scenario import DetectorSpec, RobotSpec, Scenario
+from sim_hw.sensors import RelativePositionNoise
+from sim_hw.world import World
+
+DEFAULT_TICK_S = 0.005
+
+
+class Device(Protocol):
+    def step(self, now: float) -> None: ...
+
+    def close(self) -> None: ...
+
+
+@dataclass(frozen=True)
+class Endpoint:
+    """Where a driver finds an emulated device."""
+
+    robot: str
+    device: str
+    url: str
+
+
+def free_tcp_port(host: str = "127.0.0.1") -> int:
+    """A port the kernel considers free now (Zenoh cannot report a port-0 bind)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.bind((host, 0))
+        return int(sock.getsockname()[1])
+
+
+def _resolve_listen(endpoint: str) -> str:
+    proto, _, address = endpoint.partition("/")
+    host, _, port = address.rpartition(":")
+    if port == "0":
+        return f"{proto}/{host}:{free_tcp_port(host)}"
+    return endpoint
+
+
+class Runner:
+    """Builds, steps and tears down one emulated run."""
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        *,
+        speed: float | None = None,
+        duration_s: float | None = None,
+        tick_s: float = DEFAULT_TICK_S,
+    ) -> None:
+        self.scenario = scenario
+        self.speed = scenario.speed if speed is None else speed
+        self.duration_s = scenario.duration_s if duration_s is None else duration_s
+        self.tick_s = tick_s
+        self.world = World.from_scenario(scenario)
+        self.endpoints: list[Endpoint] = []
+        self.error: BaseException | None = None
+        self._stop = threading.Event()
+        self._devices: list[tuple[str, Device]] = []
+        self._closers: list[Callable[[], None]] = []
+        self._thread: threading.Thread | None = None
+        self._session: Any = None
+        self.clock: SimClock | None = None
+        self.zenoh_listen = ""
+
+    # --- set-up ----------------------------------------------------------------------
+
+    def start(self) -> list[Endpoint]:
+        """Start every device and the runner thread; returns the endpoints."""
+        try:
+            self._open_zenoh()
+            for robot in self.scenario.robots:
+                self._start_robot(robot)
+        except BaseException:
+            self.close()
+            raise
+        self._thread = threading.Thread(target=self._loop, name="sim_hw-runner", daemon=True)
+        self._thread.start()
+        return self.endpoints
+
+    def _open_zenoh(self) -> None:
+        import zenoh
+
+        self.zenoh_listen = _resolve_listen(self.scenario.zenoh.listen)
+        self._session = zenoh.open(zenoh_config(listen=[self.zenoh_listen]))
+        self._closers.append(self._session.close)
+        pub = self._session.declare_publisher(CLOCK_KEY)
+        self._closers.append(pub.undeclare)
+        self.clock = SimClock(self.speed, publish=pub.put, stop_event=self._stop)
+        self.endpoints.append(Endpoint("*", "clock", self._zenoh_url(CLOCK_KEY)))
+
+    def _zenoh_url(self, key: str) -> str:
+        return f"zenoh:{key}?connect={self.zenoh_listen}"
+
+    def _start_robot(self, robot: RobotSpec) -> None:
+        devices = robot.devices
+        if devices.base is not None:
+            self._start_base(robot.id)
+        if devices.detector is not None:
+            self._start_detector(robot.id, devices.detector)
+
+    def _add(self, robot_id: str, name: str, device: Device, url: str) -> None:
+        self._devices.append((f"{robot_id}/{name}", device))
+        self._closers.append(device.close)
+        self.endpoints.append(Endpoint(robot_id, name, url))
+
+    def _start_base(self, robot_id: str) -> None:
+        from sim_hw.can_bus import RemoteCanServer
+        from sim_hw.lynx_emulator import LynxEmulator
+
+        server = RemoteCanServer(channel_name=f"{robot_id}_can").start()
+        self._closers.append(server.stop)
+        emulator = LynxEmulator.connect(server.channel, self.world, robot_id)
+        self._add(robot_id, "base", emulator, server.url)
+
+    def _start_detector(self, robot_id: str, spec: DetectorSpec) -> None:
+        from sim_hw.detector import ZenohDetector, detections_key
+
+        R = spec.covariance if spec.covariance is not None else (
+            (spec.noise_std_m**2, 0.0),
+            (0.0, spec.noise_std_m**2),
+        )
+        noise = RelativePositionNoise(R, spec.range_m)  # type: ignore[arg-type]
+        seed = self.scenario.seed * 1000 + self.world.robot_ids().index(robot_id)
+        detector = ZenohDetector(
+            self._session, self.world, robot_id, noise=noise, rate_hz=spec.rate_hz, seed=seed
+        )
+        self._add(robot_id, "detector", detector, self._zenoh_url(detections_key(robot_id)))
+
+    # --- running ---------------------------------------------------------------------
+
+    def _loop(self) -> None:
+        assert self.clock is not None
+        try:
+            while not self._stop.is_set() and self.clock.now() < self.duration_s - 1e-9:
+                t = self.clock.advance(min(self.tick_s, self.duration_s - self.clock.now()))
+                self.world.step(t)
+                for _, device in self._devices:
+                    device.step(t)
+        except BaseException as err:  # an emulator failed: stop the run and report it
+            self.error = err
+        finally:
+            self._stop.set()
+
+    def stop(self) -> None:
+        """Ask the runner thread to stop (safe from a signal handler)."""
+        self._stop.set()
+
+    def wait(self, timeout: float | None = None) -> bool:
+        """Block until the run ends (duration reached or stopped); False on timeout."""
+        return self._stop.wait(timeout)
+
+    def close(self) -> None:
+        """Stop the thread, then close devices, publishers, the session and servers."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+            self._thread = None
+        problems = []
+        while self._closers:
+            closer = self._closers.pop()
+            try:
+                closer()
+            except Exception as err:  # keep closing the rest; report at the end
+                problems.append(f"{closer!r}: {err}")
+        if problems:
+            raise RuntimeError("errors while closing the run: " + "; ".join(problems))
+
+    def __enter__(self) -> Runner:
+        self.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
