@@ -1,0 +1,72 @@
+"""field's clocks: the system clock, and sim time followed over a real Zenoh session."""
+
+from __future__ import annotations
+
+import socket
+import threading
+
+import pytest
+import zenoh
+
+from drivers.zenoh_config import zenoh_config
+from field.clock import SimClockFollower, SystemClock
+from sim_hw.clock import CLOCK_KEY, encode_clock
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def test_system_clock_sleep_until_and_stop() -> None:
+    clock = SystemClock()
+    t0 = clock.monotonic()
+    assert clock.sleep_until(t0 + 0.02)
+    assert clock.monotonic() >= t0 + 0.02
+    stop = threading.Event()
+    stop.set()
+    assert not clock.sleep_until(clock.monotonic() + 10.0, stop)
+
+
+@pytest.fixture
+def sessions():
+    port = _free_port()
+    pub = zenoh.open(zenoh_config(listen=[f"tcp/127.0.0.1:{port}"]))
+    sub = zenoh.open(zenoh_config(connect=[f"tcp/127.0.0.1:{port}"]))
+    try:
+        yield pub, sub
+    finally:
+        sub.close()
+        pub.close()
+
+
+def test_sim_clock_follows_published_time_and_rejects_bad_messages(sessions) -> None:
+    pub_session, sub_session = sessions
+    follower = SimClockFollower(sub_session)
+    publisher = pub_session.declare_publisher(CLOCK_KEY)
+    try:
+        # Keep publishing until the subscription is connected (route setup is async).
+        for _ in range(200):
+            publisher.put(encode_clock(1.0, 4.0))
+            if follower.wait_started(0.02):
+                break
+        assert follower.now() == pytest.approx(1.0)
+        publisher.put(b"not json")
+        publisher.put(encode_clock(0.5, 4.0))  # backwards: rejected
+        waiter_done = threading.Event()
+
+        def wait() -> None:
+            follower.sleep_until(2.0)
+            waiter_done.set()
+
+        thread = threading.Thread(target=wait)
+        thread.start()
+        publisher.put(encode_clock(2.5, 4.0))
+        thread.join(5.0)
+        assert waiter_done.is_set()
+        assert follower.now() == pytest.approx(2.5)
+        assert follower.rejected == 2
+    finally:
+        publisher.undeclare()
+        follower.close()
