@@ -126,7 +126,7 @@ def _cylinders(o: np.ndarray, d: np.ndarray, cyl: np.ndarray) -> np.ndarray:
     for plane in (zmin, zmax):
         with np.errstate(divide="ignore", invalid="ignore"):
             t = (plane - o[:, None, 2]) / dz
-        px, py = fx + t * dx, fy + t * dy
+            px, py = fx + t * dx, fy + t * dy
         valid = (np.abs(dz) > _EPS) & (t > _EPS) & (px * px + py * py <= r * r)
         caps = np.where(valid & (t < caps), t, caps)
     return _positive(np.minimum(side, caps))

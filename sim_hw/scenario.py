@@ -267,11 +267,15 @@ _FIXES = {
 
 def _error_from_validation(path: Path, err: ValidationError) -> ScenarioError:
     first = err.errors()[0]
-    key = ".".join(str(part) for part in first["loc"]) or "<top level>"
+    loc = list(first["loc"])
     message = str(first["msg"]).removeprefix("Value error, ")
     problem, _, fix = message.partition("; fix: ")
+    if first["type"] == "missing" and loc and isinstance(loc[-1], int):
+        fix = f"give the full list (entry {loc.pop()} is missing)"
+        problem = "too few entries"
     if not fix:
         fix = _FIXES.get(first["type"], "see sim_hw/scenario.py for the expected form")
+    key = ".".join(str(part) for part in loc) or "<top level>"
     more = len(err.errors()) - 1
     if more:
         problem += f" (and {more} more problem{'s' if more > 1 else ''})"
