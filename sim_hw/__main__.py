@@ -52,7 +52,9 @@ def main(argv: list[str] | None = None) -> int:
     if runner.error is not None:
         print(f"sim_hw: emulator failed: {runner.error!r}", file=sys.stderr)
         return 1
-    print(f"sim_hw: stopped at sim time {runner.world.now():.3f} s", flush=True)
+    lag = runner.clock.max_lag_s if runner.clock is not None else 0.0
+    print(f"sim_hw: stopped at sim time {runner.world.now():.3f} s (max lag {lag:.3f} s)",
+          flush=True)
     return 0
 
 

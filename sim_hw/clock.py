@@ -78,6 +78,7 @@ class SimClock:
         self._anchor_wall: float | None = None
         self._anchor_sim = start
         self.lag_s = 0.0
+        self.max_lag_s = 0.0
         self.published = 0
 
     def now(self) -> float:
@@ -101,6 +102,7 @@ class SimClock:
                 self.lag_s = 0.0
             else:
                 self.lag_s = -wait
+                self.max_lag_s = max(self.max_lag_s, self.lag_s)
         self._maybe_publish()
         return self._t
 

@@ -10,6 +10,10 @@ robot, the devices the scenario gives it:
 - detector: ``sim_hw.detector.ZenohDetector(session, world, robot_id, noise=,
   rate_hz=, seed=)``; driver URL
   ``zenoh:fleet/<robot>/detections?connect=tcp/127.0.0.1:PORT``.
+- lidar: ``sim_hw.vlp16_emulator.Vlp16Emulator(world, Vlp16Config(robot_id,
+  destination=, position_destination=, mount_xyz=, range_noise_m=, seed=))`` sending
+  UDP to free loopback ports; driver URL ``udp://127.0.0.1:PORT?position_port=PORT``
+  (the driver binds them).
 - clock: ``sim_hw.clock.SimClock`` publishing on ``sim/clock`` through the session.
 
 One runner thread advances the ``SimClock`` in fixed ticks and, at each tick,
@@ -28,7 +32,7 @@ from typing import Any, Protocol
 
 from drivers.zenoh_config import zenoh_config
 from sim_hw.clock import CLOCK_KEY, SimClock
-from sim_hw.scenario import DetectorSpec, RobotSpec, Scenario
+from sim_hw.scenario import DetectorSpec, LidarSpec, RobotSpec, Scenario
 from sim_hw.sensors import RelativePositionNoise
 from sim_hw.world import World
 
@@ -50,9 +54,10 @@ class Endpoint:
     url: str
 
 
-def free_tcp_port(host: str = "127.0.0.1") -> int:
-    """A port the kernel considers free now (Zenoh cannot report a port-0 bind)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+def free_port(host: str = "127.0.0.1", kind: int = socket.SOCK_STREAM) -> int:
+    """A port the kernel considers free now, for a server that cannot report a port-0
+    bind (Zenoh) or for a receiver that binds it later (the lidar driver)."""
+    with socket.socket(socket.AF_INET, kind) as sock:
         sock.bind((host, 0))
         return int(sock.getsockname()[1])
 
@@ -61,7 +66,7 @@ def _resolve_listen(endpoint: str) -> str:
     proto, _, address = endpoint.partition("/")
     host, _, port = address.rpartition(":")
     if port == "0":
-        return f"{proto}/{host}:{free_tcp_port(host)}"
+        return f"{proto}/{host}:{free_port(host)}"
     return endpoint
 
 
@@ -124,6 +129,8 @@ class Runner:
         devices = robot.devices
         if devices.base is not None:
             self._start_base(robot.id)
+        if devices.lidar is not None:
+            self._start_lidar(robot.id, devices.lidar)
         if devices.detector is not None:
             self._start_detector(robot.id, devices.detector)
 
@@ -141,6 +148,27 @@ class Runner:
         emulator = LynxEmulator.connect(server.channel, self.world, robot_id)
         self._add(robot_id, "base", emulator, server.url)
 
+    def _start_lidar(self, robot_id: str, spec: LidarSpec) -> None:
+        from sim_hw.vlp16_emulator import Vlp16Config, Vlp16Emulator
+
+        host = "127.0.0.1"
+        data = spec.data_port or free_port(host, socket.SOCK_DGRAM)
+        position = spec.position_port or free_port(host, socket.SOCK_DGRAM)
+        config = Vlp16Config(
+            robot_id,
+            destination=(host, data),
+            position_destination=(host, position),
+            mount_xyz=(0.0, 0.0, spec.height_m),
+            range_noise_m=spec.range_std_m,
+            seed=self._seed(robot_id, 2),
+        )
+        emulator = Vlp16Emulator(self.world, config)
+        self._add(robot_id, "lidar", emulator, f"udp://{host}:{data}?position_port={position}")
+
+    def _seed(self, robot_id: str, device: int) -> int:
+        """A distinct, reproducible seed per robot and device."""
+        return self.scenario.seed * 1000 + 10 * self.world.robot_ids().index(robot_id) + device
+
     def _start_detector(self, robot_id: str, spec: DetectorSpec) -> None:
         from sim_hw.detector import ZenohDetector, detections_key
 
@@ -149,9 +177,13 @@ class Runner:
             (0.0, spec.noise_std_m**2),
         )
         noise = RelativePositionNoise(R, spec.range_m)  # type: ignore[arg-type]
-        seed = self.scenario.seed * 1000 + self.world.robot_ids().index(robot_id)
         detector = ZenohDetector(
-            self._session, self.world, robot_id, noise=noise, rate_hz=spec.rate_hz, seed=seed
+            self._session,
+            self.world,
+            robot_id,
+            noise=noise,
+            rate_hz=spec.rate_hz,
+            seed=self._seed(robot_id, 3),
         )
         self._add(robot_id, "detector", detector, self._zenoh_url(detections_key(robot_id)))
 
