@@ -1,0 +1,103 @@
+"""Heterogeneous covariance intersection, HS-CI (ddf-math §7; Loefgren et al. 2019).
+
+No channel filter: the message j→i is the plain marginal (Λ̄_C^j, η̄_C^j). Robot i
+
+1. recomputes its *current* marginal Λ̄_C^i (never a stale one, §13);
+2. finds ω* = argmin_{ω∈[0,1]} det((ωΛ̄_C^i + (1−ω)Λ̄_C^j)⁻¹) with
+   ``scipy.optimize.minimize_scalar(method="bounded", options={"xatol": 1e-4})``;
+3. sets Λ_i ← Λ_i + E_C(ω*Λ̄_C^i + (1−ω*)Λ̄_C^j − Λ̄_C^i)E_Cᵀ (η likewise).
+
+So p_f = p^i(χ_L | χ_C) · p_CI(χ_C): the local conditional is kept (Λ_LL and Λ_LC do not
+change) and the common marginal becomes the CI combination, which is consistent for
+any unknown correlation between the two inputs; it needs no tree (cycles, dropouts).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from scipy.optimize import minimize_scalar
+
+from estimation.fusion.messages import (
+    FusionMessage,
+    MessageKind,
+    MessageNotPsdError,
+    MessageRoutingError,
+    MessageVariableError,
+)
+from estimation.gaussian import FloatArray, InfoGaussian, NotPositiveDefiniteError
+
+#: ω tolerance of the bounded scalar search (ddf-math §7).
+OMEGA_XATOL = 1e-4
+
+
+def prepare_ci_message(
+    joint: InfoGaussian,
+    common: Sequence[str],
+    *,
+    sender: str,
+    recipient: str,
+    seq: int,
+    epoch: int = 0,
+) -> FusionMessage:
+    """The HS-CI message: the Schur marginal of ``joint`` over ``common`` (sorted order)."""
+    marginal = joint.marginal(sorted(common))
+    return FusionMessage.from_gaussian(
+        marginal, sender=sender, recipient=recipient, seq=seq, epoch=epoch, kind=MessageKind.HS_CI
+    )
+
+
+def _neg_logdet(matrix: FloatArray) -> float:
+    sign, logdet = np.linalg.slogdet(matrix)
+    return float(-logdet) if sign > 0 else float("inf")
+
+
+def ci_weight(lam_i: FloatArray, lam_j: FloatArray) -> float:
+    """ω* minimising det((ωΛ_i + (1−ω)Λ_j)⁻¹) = maximising log det(ωΛ_i + (1−ω)Λ_j)."""
+    result = minimize_scalar(
+        lambda w: _neg_logdet(w * lam_i + (1.0 - w) * lam_j),
+        bounds=(0.0, 1.0),
+        method="bounded",
+        options={"xatol": OMEGA_XATOL},
+    )
+    omega = float(np.clip(result.x, 0.0, 1.0))
+    # the bounded search never evaluates the end points themselves: compare them too
+    candidates = {omega: _neg_logdet(omega * lam_i + (1 - omega) * lam_j)}
+    candidates[1.0] = _neg_logdet(lam_i)
+    candidates[0.0] = _neg_logdet(lam_j)
+    return min(candidates, key=lambda w: candidates[w])
+
+
+def fuse_ci_message(
+    joint: InfoGaussian,
+    message: FusionMessage,
+    common: Sequence[str],
+    *,
+    receiver: str,
+    sender: str | None = None,
+) -> tuple[InfoGaussian, float]:
+    """HS-CI fusion at the receiver: returns (new joint, ω*); ``joint`` is untouched."""
+    if message.kind is not MessageKind.HS_CI:
+        raise MessageRoutingError(f"expected an HS-CI message, got {message.kind}")
+    names = sorted(common)
+    for name in names:
+        if name not in joint:
+            raise MessageVariableError(f"receiver joint does not hold {name!r}")
+    message.validate(
+        recipient=receiver, sender=sender, variables={n: joint.dim_of(n) for n in names}
+    )
+    theirs = message.to_gaussian().reorder(names)
+    mine = joint.marginal(names)
+    omega = ci_weight(mine.information, theirs.information)
+    combined = InfoGaussian(
+        mine.blocks,
+        omega * mine.information + (1.0 - omega) * theirs.information,
+        omega * mine.information_vector + (1.0 - omega) * theirs.information_vector,
+    )
+    fused = joint.add(combined.subtract(mine))
+    try:
+        fused.require_pd("HS-CI fused joint")
+    except NotPositiveDefiniteError as exc:
+        raise MessageNotPsdError(str(exc)) from exc
+    return fused, omega
