@@ -226,7 +226,7 @@ class HuskyBase:
             except (can.CanError, OSError) as exc:
                 raise HuskyBusError(f"receive failed: {exc}") from exc
             idle = msg is None
-            if idle:
+            if msg is None:
                 waited += wait
                 continue
             with self._lock:
