@@ -155,7 +155,7 @@ class Vlp16Emulator:
             behind = int((now - self._next_packet) / PACKET_PERIOD_S)
             self.counts.skipped_packets += behind
             self._next_packet += behind * PACKET_PERIOD_S
-        due = int(math.floor((now - self._next_packet) / PACKET_PERIOD_S)) + 1
+        due = math.floor((now - self._next_packet) / PACKET_PERIOD_S) + 1
         if due > 0:
             starts = self._next_packet + PACKET_PERIOD_S * np.arange(due)
             self._next_packet += due * PACKET_PERIOD_S
