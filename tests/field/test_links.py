@@ -1,0 +1,118 @@
+"""Zenoh links between two robots on loopback: delivery, acks, rejection, liveliness."""
+
+from __future__ import annotations
+
+import queue
+import socket
+import time
+
+import numpy as np
+import pytest
+import zenoh
+
+from drivers.zenoh_config import zenoh_config
+from estimation.fusion.messages import FusionMessage, MessageKind
+from estimation.fusion.wire import Ack, encode
+from estimation.gaussian import InfoGaussian
+from field.links import LinkEvent, LinkEventKind, ZenohLink, alive_key, ddf_key
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _message(sender: str, recipient: str, seq: int, epoch: int) -> FusionMessage:
+    g = InfoGaussian([("t1", 4)], np.eye(4) * (seq + 1), np.arange(4.0))
+    return FusionMessage.from_gaussian(
+        g, sender=sender, recipient=recipient, seq=seq, epoch=epoch, kind=MessageKind.HS_CI
+    )
+
+
+def _next(events: queue.Queue[LinkEvent], kind: LinkEventKind, timeout: float = 5.0) -> LinkEvent:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            event = events.get(timeout=0.05)
+        except queue.Empty:
+            continue
+        if event.kind == kind:
+            return event
+    raise AssertionError(f"no {kind} event within {timeout} s")
+
+
+@pytest.fixture
+def pair():
+    port = _free_port()
+    a = zenoh.open(zenoh_config(listen=[f"tcp/127.0.0.1:{port}"]))
+    b = zenoh.open(zenoh_config(connect=[f"tcp/127.0.0.1:{port}"]))
+    ev_a: queue.Queue[LinkEvent] = queue.Queue()
+    ev_b: queue.Queue[LinkEvent] = queue.Queue()
+    tokens = {
+        "h1": a.liveliness().declare_token(alive_key("h1")),
+        "h2": b.liveliness().declare_token(alive_key("h2")),
+    }
+    link_a = ZenohLink(a, "h1", "h2", epoch=1, events=ev_a)
+    link_b = ZenohLink(b, "h2", "h1", epoch=1, events=ev_b)
+    try:
+        _next(ev_a, LinkEventKind.PEER_ALIVE)
+        _next(ev_b, LinkEventKind.PEER_ALIVE)
+        yield a, b, link_a, link_b, ev_a, ev_b, tokens
+    finally:
+        link_a.close()
+        link_b.close()
+        for token in tokens.values():
+            token.undeclare()
+        b.close()
+        a.close()
+
+
+def _deliver(link: ZenohLink, frame, events: queue.Queue[LinkEvent], kind: LinkEventKind):
+    for _ in range(100):  # the first puts may race the subscription's route set-up
+        link.send(frame)
+        try:
+            return _next(events, kind, timeout=0.05)
+        except AssertionError:
+            continue
+    raise AssertionError("frame never delivered")
+
+
+def test_messages_and_acks_flow_and_are_counted(pair) -> None:
+    _, _, link_a, link_b, ev_a, ev_b, _ = pair
+    msg = _message("h1", "h2", seq=link_a.next_seq(), epoch=1)
+    event = _deliver(link_a, msg, ev_b, LinkEventKind.MESSAGE)
+    assert isinstance(event.frame, FusionMessage) and event.frame.seq == msg.seq
+    assert np.array_equal(event.frame.upper, msg.upper)
+    link_b.send(Ack("h2", "h1", seq=msg.seq, epoch=1))
+    ack = _next(ev_a, LinkEventKind.ACK)
+    assert ack.frame == Ack("h2", "h1", msg.seq, 1)
+    assert link_a.stats()["bytes_sent"] >= len(encode(msg))
+    assert link_b.stats()["bytes_received"] >= len(encode(msg))
+
+
+def test_malformed_replayed_misrouted_and_stale_frames_are_rejected(pair) -> None:
+    a, _, link_a, link_b, _, ev_b, _ = pair
+    first = _message("h1", "h2", seq=5, epoch=1)
+    _deliver(link_a, first, ev_b, LinkEventKind.MESSAGE)
+    raw = a.declare_publisher(ddf_key("h1", "h2"))
+    try:
+        raw.put(b"garbage")
+        raw.put(encode(first))  # replay of seq 5
+        raw.put(encode(_message("h1", "h3", seq=6, epoch=1)))  # not for h2
+        raw.put(encode(_message("h1", "h2", seq=9, epoch=0)))  # older epoch
+        raw.put(encode(_message("h1", "h2", seq=0, epoch=2)))  # peer restarted
+        _next(ev_b, LinkEventKind.PEER_RESTARTED)
+        restarted_msg = _next(ev_b, LinkEventKind.MESSAGE)
+        assert restarted_msg.frame.epoch == 2
+    finally:
+        raw.undeclare()
+    rejected = link_b.stats()["rejected"]
+    assert rejected == {"malformed": 1, "replayed": 1, "misrouted": 1, "stale_epoch": 1}
+    assert link_b.stats()["received"]["message"] == 2
+
+
+def test_peer_loss_is_reported(pair) -> None:
+    *_, ev_a, _, tokens = pair
+    tokens.pop("h2").undeclare()
+    _next(ev_a, LinkEventKind.PEER_LOST)
