@@ -10,6 +10,9 @@ robot, the devices the scenario gives it:
 - detector: ``sim_hw.detector.ZenohDetector(session, world, robot_id, noise=,
   rate_hz=, seed=)``; driver URL
   ``zenoh:fleet/<robot>/detections?connect=tcp/127.0.0.1:PORT``.
+- autopilot: ``sim_hw.autopilot_emulator.AutopilotEmulator(world, robot_id,
+  tcp_port=, seed=, imu_noise=, gps_noise=)`` serving MAVLink 2 on TCP like SITL's
+  5760; driver URL ``tcp:127.0.0.1:PORT``.
 - lidar: ``sim_hw.vlp16_emulator.Vlp16Emulator(world, Vlp16Config(robot_id,
   destination=, position_destination=, mount_xyz=, range_noise_m=, seed=))`` sending
   UDP to free loopback ports; driver URL ``udp://127.0.0.1:PORT?position_port=PORT``
@@ -32,7 +35,7 @@ from typing import Any, Protocol
 
 from drivers.zenoh_config import zenoh_config
 from sim_hw.clock import CLOCK_KEY, SimClock
-from sim_hw.scenario import DetectorSpec, LidarSpec, RobotSpec, Scenario
+from sim_hw.scenario import AutopilotSpec, DetectorSpec, LidarSpec, RobotSpec, Scenario
 from sim_hw.sensors import RelativePositionNoise
 from sim_hw.world import World
 
@@ -129,6 +132,8 @@ class Runner:
         devices = robot.devices
         if devices.base is not None:
             self._start_base(robot.id)
+        if devices.autopilot is not None:
+            self._start_autopilot(robot.id, devices.autopilot)
         if devices.lidar is not None:
             self._start_lidar(robot.id, devices.lidar)
         if devices.detector is not None:
@@ -147,6 +152,24 @@ class Runner:
         self._closers.append(server.stop)
         emulator = LynxEmulator.connect(server.channel, self.world, robot_id)
         self._add(robot_id, "base", emulator, server.url)
+
+    def _start_autopilot(self, robot_id: str, spec: AutopilotSpec) -> None:
+        from sim_hw.autopilot_emulator import AutopilotEmulator, GpsNoise, ImuNoise
+
+        emulator = AutopilotEmulator(
+            self.world,
+            robot_id,
+            tcp_port=spec.port,
+            seed=self._seed(robot_id, 1),
+            imu_noise=ImuNoise(
+                accel_sigma=spec.imu.accel_std_m_s2, gyro_sigma=spec.imu.gyro_std_rad_s
+            ),
+            gps_noise=GpsNoise(
+                horizontal_sigma_m=spec.gps.horizontal_std_m,
+                vertical_sigma_m=spec.gps.vertical_std_m,
+            ),
+        )
+        self._add(robot_id, "autopilot", emulator, f"tcp:127.0.0.1:{emulator.tcp_port}")
 
     def _start_lidar(self, robot_id: str, spec: LidarSpec) -> None:
         from sim_hw.vlp16_emulator import Vlp16Config, Vlp16Emulator
@@ -172,9 +195,13 @@ class Runner:
     def _start_detector(self, robot_id: str, spec: DetectorSpec) -> None:
         from sim_hw.detector import ZenohDetector, detections_key
 
-        R = spec.covariance if spec.covariance is not None else (
-            (spec.noise_std_m**2, 0.0),
-            (0.0, spec.noise_std_m**2),
+        R = (
+            spec.covariance
+            if spec.covariance is not None
+            else (
+                (spec.noise_std_m**2, 0.0),
+                (0.0, spec.noise_std_m**2),
+            )
         )
         noise = RelativePositionNoise(R, spec.range_m)  # type: ignore[arg-type]
         detector = ZenohDetector(

@@ -107,11 +107,13 @@ def _stop(proc: subprocess.Popen[str]) -> str:
 def test_python_m_sim_hw_prints_endpoints_and_stops_on_sigterm(tmp_path: Path) -> None:
     proc, endpoints = _start(_scenario(tmp_path, lidar=True), "--speed", "1")
     try:
-        expected = {"*/clock", "husky1/base", "husky1/lidar", "husky1/detector",
+        expected = {"*/clock", "husky1/base", "husky1/autopilot", "husky1/lidar",
+                    "husky1/detector", "husky2/autopilot",
                     "husky2/base", "husky2/detector"}
         assert expected <= set(endpoints)
         assert endpoints["husky1/base"].startswith("remote:127.0.0.1:")
         assert endpoints["husky1/lidar"].startswith("udp://127.0.0.1:")
+        assert endpoints["husky2/autopilot"].startswith("tcp:127.0.0.1:")
         with DetectionBus(endpoints["husky1/detector"]) as bus:
             det = bus.recv(timeout=5.0)
         assert det is not None and det.target_id.startswith("t")
