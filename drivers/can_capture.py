@@ -15,6 +15,7 @@ from collections import Counter
 from pathlib import Path
 
 import can
+from can.io.generic import MessageReader
 
 from drivers.capture import CaptureSummary
 from drivers.husky_base import HuskyBase, HuskyBaseConfig
@@ -75,7 +76,7 @@ def summarize(path: str | Path, config: HuskyBaseConfig | None = None) -> Captur
     return summary
 
 
-def _frames(reader: can.LogReader, path: Path) -> list[can.Message]:
+def _frames(reader: MessageReader, path: Path) -> list[can.Message]:
     try:
         return list(reader)
     except (ValueError, IndexError, OSError) as exc:
