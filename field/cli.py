@@ -13,7 +13,9 @@ import sys
 from collections.abc import Sequence
 
 #: subcommand name -> (module, one-line help)
-COMMANDS: dict[str, tuple[str, str]] = {}
+COMMANDS: dict[str, tuple[str, str]] = {
+    "inspect": ("field.commands.inspect", "summarize a capture (pcap, .tlog, candump log)"),
+}
 
 
 def build_parser() -> argparse.ArgumentParser:
