@@ -292,8 +292,12 @@ class Autopilot:
         return True
 
     def _read(self) -> Any:
+        """Next parsed message, or ``None`` once nothing is buffered or waiting."""
         try:
-            return self._conn.recv_msg()
+            while True:
+                msg = self._conn.recv_msg()
+                if msg is not None or self._replay or not self._conn.select(0):
+                    return msg
         except OSError as exc:
             raise AutopilotConnectionError(f"autopilot link failed: {exc}") from exc
 
