@@ -176,7 +176,8 @@ class HuskyBase:
             speed = left if joint.side == "left" else right
             msg = can.Message(
                 arbitration_id=lynx.arbitration_id(lynx.MessageId.VELOCITY_DEMAND, joint.can_id),
-                data=lynx.encode_velocity_demand(speed * joint.direction), is_extended_id=True,
+                data=lynx.encode_velocity_demand(speed * joint.direction + 0.0),  # no -0.0
+                is_extended_id=True,
             )
             try:
                 self.send(msg)
