@@ -1,0 +1,304 @@
+"""The tracking module of one robot and its channel filter with SLAM (paper §III, Fig. 2).
+
+The module holds one information-form joint (``belief``) over
+
+- target states, named by target id (``"T1"``; the same name on every robot, so
+  fusion rules can match common targets), state [X, Ẋ, Y, Ẏ] (paper eq. 8), and
+- the robot's planar positions at the stamps where it observed targets, named
+  ``"<robot>/x@<ns>"`` with ``ns`` the stamp in integer nanoseconds (never shared
+  with another robot).
+
+It implements steps 3-7 of the pipeline, i.e. eq. 5's split of the robot's
+posterior into SLAM module × tracking module / CF:
+
+3-5. ``on_detection``: predict targets to the detection stamp (CV model, u = 0),
+     ask SLAM for the *joint* marginal over all held pose stamps plus the new one,
+     remove what the SLAM-tracking channel filter says tracking already has
+     (marginal − CF), add the remainder, set the CF to the marginal, then add the
+     eq. 9 detection factor. ``refresh_poses`` does the same without a detection.
+6.   ``add_target_information`` / ``apply_fused_belief``: the result of peer-to-peer
+     fusion over common targets (estimation/fusion.py works on ``InfoGaussian``).
+7.   ``send_pose_information``: tracking's marginal over its poses minus the CF goes
+     to SLAM as one ``PoseFactor`` (``add_pose_factor``, step 8); the CF absorbs it
+     only once SLAM has accepted it.
+
+Invariant: belief − CF = (tracking's own factors) − (what was sent to SLAM). After
+``refresh_poses`` the target marginal equals the single-graph posterior, and after a
+following ``send_pose_information`` so do SLAM's poses (exact mode; see
+tests/estimation/test_tracking_exactness.py).
+
+Exact mode (``max_poses=None``, the default) keeps every observation pose. With
+``max_poses=n`` the oldest poses beyond n are marginalized out of the belief and the
+CF after each send; that bounds the state but is an approximation.
+``use_channel_filter=False`` sends full marginals both ways: it double counts and
+exists only to show the hazard the CF prevents.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import numpy.typing as npt
+
+from estimation.channel import ChannelFilter
+from estimation.gaussian import FloatArray, GaussianError, InfoGaussian
+from estimation.models import (
+    POSITION_DIM,
+    TARGET_DIM,
+    ConstantVelocityModel,
+    predict,
+    relative_position_factor,
+)
+from estimation.slam.base import SlamEngine
+from estimation.slam.pose_factors import (
+    PoseFactorError,
+    check_pose_factor,
+    from_gaussian,
+    pose_name,
+    stamp_ns,
+    to_gaussian,
+)
+from estimation.types import PoseFactor, TargetDetection
+
+#: Stamps closer than this to the k·dt grid count as on it (seconds).
+GRID_TOLERANCE = 1e-6
+
+
+class TrackingError(ValueError):
+    """Base class of the tracking module's errors; the module state is then unchanged."""
+
+
+class InvalidDetectionError(TrackingError):
+    """A detection with wrong shapes, non-finite values or a non-PD covariance."""
+
+
+class UnknownTargetError(TrackingError):
+    """A detection of a target the module does not track (and no default prior)."""
+
+
+class OutOfOrderError(TrackingError):
+    """A stamp before the module's current time or off its dt grid."""
+
+
+def _check_detection(det: object) -> TargetDetection:
+    if not isinstance(det, TargetDetection):
+        raise InvalidDetectionError(f"expected a TargetDetection, got {type(det).__name__}")
+    z = np.asarray(det.relative_position, dtype=float)
+    R = np.asarray(det.covariance, dtype=float)
+    if z.shape != (POSITION_DIM,) or R.shape != (POSITION_DIM, POSITION_DIM):
+        raise InvalidDetectionError(f"detection shapes {z.shape}/{R.shape}, need (2,)/(2, 2)")
+    if not (np.all(np.isfinite(z)) and np.all(np.isfinite(R)) and np.isfinite(det.stamp)):
+        raise InvalidDetectionError("detection has non-finite values")
+    if not np.allclose(R, R.T, atol=1e-12) or np.linalg.eigvalsh(R).min() <= 0.0:
+        raise InvalidDetectionError("detection covariance is not symmetric positive definite")
+    if not isinstance(det.target_id, str) or not det.target_id:
+        raise InvalidDetectionError("detection target_id must be a non-empty string")
+    return det
+
+
+class TrackingModule:
+    """Targets + observation poses of one robot, exchanging with SLAM through a CF."""
+
+    def __init__(
+        self,
+        robot: str,
+        slam: SlamEngine,
+        *,
+        model: ConstantVelocityModel | None = None,
+        start_stamp: float = 0.0,
+        default_prior: tuple[npt.ArrayLike, npt.ArrayLike] | None = None,
+        max_poses: int | None = None,
+        use_channel_filter: bool = True,
+    ) -> None:
+        if max_poses is not None and max_poses < 1:
+            raise ValueError(f"max_poses must be at least 1, got {max_poses}")
+        self.robot = robot
+        self.slam = slam
+        self.model = model or ConstantVelocityModel()
+        self.max_poses = max_poses
+        self.use_channel_filter = use_channel_filter
+        self._default_prior = default_prior
+        self._time = float(start_stamp)
+        self._belief = InfoGaussian.zeros([])
+        self._cf = ChannelFilter.uninformed([])
+        self._poses: list[tuple[float, str]] = []  # (stamp, variable name), oldest first
+        self._targets: list[str] = []
+        self._sent = 0
+
+    # ------------------------------------------------------------------ accessors
+    @property
+    def belief(self) -> InfoGaussian:
+        """The joint over held poses and targets (information form)."""
+        return self._belief
+
+    @property
+    def channel_filter(self) -> InfoGaussian:
+        """The SLAM-tracking CF: the pose information both modules hold."""
+        return self._cf.state
+
+    @property
+    def time(self) -> float:
+        return self._time
+
+    @property
+    def targets(self) -> tuple[str, ...]:
+        return tuple(self._targets)
+
+    @property
+    def pose_stamps(self) -> tuple[float, ...]:
+        return tuple(s for s, _ in self._poses)
+
+    def pose_variable(self, stamp: float) -> str:
+        """Name of the robot position at ``stamp``: ``"<robot>/x@<ns>"``."""
+        return pose_name(f"{self.robot}/", stamp_ns(stamp))
+
+    def target_marginal(self, targets: Sequence[str] | None = None) -> InfoGaussian:
+        """Marginal over ``targets`` (default: all), e.g. for a fusion message."""
+        return self._belief.marginal(list(self._targets if targets is None else targets))
+
+    def target_estimate(self, target_id: str) -> tuple[FloatArray, FloatArray]:
+        """Mean and covariance of one target's state [X, Ẋ, Y, Ẏ]."""
+        return self._belief.marginal([target_id]).to_moments()
+
+    # ------------------------------------------------------------------ targets and time
+    def add_target(self, target_id: str, mean: npt.ArrayLike, covariance: npt.ArrayLike) -> None:
+        """Start tracking ``target_id`` at the current time with prior N(mean, covariance)."""
+        if target_id in self._targets:
+            raise TrackingError(f"target {target_id!r} is already tracked")
+        try:
+            prior = InfoGaussian.from_moments([(target_id, TARGET_DIM)], mean, covariance)
+        except GaussianError as exc:
+            raise TrackingError(f"bad prior for {target_id!r}: {exc}") from None
+        self._belief = self._belief.add(prior)
+        self._targets.append(target_id)
+
+    def _steps_to(self, stamp: float) -> int:
+        n = round((stamp - self._time) / self.model.dt)
+        if n < 0 or abs(stamp - self._time - n * self.model.dt) > GRID_TOLERANCE:
+            raise OutOfOrderError(
+                f"stamp {stamp} s is before the current time {self._time} s or off the "
+                f"{self.model.dt} s grid"
+            )
+        return n
+
+    def _predicted(self, steps: int) -> InfoGaussian:
+        belief = self._belief
+        for _ in range(steps):
+            for target in self._targets:
+                belief = predict(belief, target, self.model)
+        return belief
+
+    def advance_to(self, stamp: float) -> None:
+        """Predict every target to ``stamp`` with the CV model and u = 0 (eq. 8)."""
+        steps = self._steps_to(stamp)
+        self._belief = self._predicted(steps)
+        self._time = self._time + steps * self.model.dt
+
+    # ------------------------------------------------------------------ steps 3-5
+    def _with_slam_marginal(
+        self, belief: InfoGaussian, poses: list[tuple[float, str]]
+    ) -> tuple[InfoGaussian, ChannelFilter]:
+        """Steps 3-5: request the SLAM marginal over ``poses`` and add marginal − CF."""
+        stamps = [s for s, _ in poses]
+        names = [n for _, n in poses]
+        reply = self.slam.pose_marginal(stamps)
+        if check_pose_factor(reply) != [stamp_ns(s) for s in stamps]:
+            raise PoseFactorError(f"SLAM answered stamps {reply.stamps} for {stamps}")
+        marginal = to_gaussian(reply, names)
+        cf = ChannelFilter(self._cf.state.extended([(n, POSITION_DIM) for n in names]))
+        if not self.use_channel_filter:
+            return belief.add(marginal), ChannelFilter.uninformed(marginal.blocks)
+        belief = belief.add(cf.new_information(marginal))
+        cf.replace(marginal)
+        return belief, cf
+
+    def refresh_poses(self) -> None:
+        """Steps 3-5 without a detection: bring in what SLAM learnt about held poses."""
+        if not self._poses:
+            return
+        self._belief, self._cf = self._with_slam_marginal(self._belief, self._poses)
+
+    def on_detection(self, detection: TargetDetection) -> None:
+        """Process one detection (steps 3-5 plus the eq. 9 factor); atomic on error."""
+        det = _check_detection(detection)
+        steps = self._steps_to(det.stamp)
+        targets = list(self._targets)
+        belief = self._predicted(steps)
+        if det.target_id not in targets:
+            if self._default_prior is None:
+                raise UnknownTargetError(f"target {det.target_id!r} is not tracked")
+            mean, cov = self._default_prior
+            belief = belief.add(InfoGaussian.from_moments([(det.target_id, TARGET_DIM)], mean, cov))
+            targets.append(det.target_id)
+        name = self.pose_variable(det.stamp)
+        poses = list(self._poses)
+        if name not in {n for _, n in poses}:
+            poses.append((float(det.stamp), name))
+        belief, cf = self._with_slam_marginal(belief, poses)
+        belief = belief.add(
+            relative_position_factor(name, det.target_id, det.relative_position, det.covariance)
+        )
+        # commit
+        self._belief, self._cf, self._poses, self._targets = belief, cf, poses, targets
+        self._time = self._time + steps * self.model.dt
+
+    # ------------------------------------------------------------------ step 6
+    def add_target_information(self, factor: InfoGaussian) -> None:
+        """Add a factor over tracked targets only (e.g. a fusion message minus link CF)."""
+        unknown = [n for n in factor.names if n not in self._targets]
+        if unknown:
+            raise UnknownTargetError(f"factor over {unknown}, which are not tracked targets")
+        self._belief = self._belief.add(factor)
+
+    def apply_fused_belief(self, fused: InfoGaussian) -> None:
+        """Replace the belief by a fusion result over the same variables (step 6)."""
+        if sorted(fused.blocks) != sorted(self._belief.blocks):
+            raise TrackingError(
+                f"fused belief over {fused.names}, module holds {self._belief.names}"
+            )
+        try:
+            fused.require_pd("fused belief")
+        except GaussianError as exc:
+            raise TrackingError(str(exc)) from None
+        self._belief = fused.reorder(self._belief.names)
+
+    # ------------------------------------------------------------------ step 7
+    def send_pose_information(self) -> PoseFactor | None:
+        """Step 7: send marginal − CF over the held poses to SLAM; ``None`` if no poses."""
+        if not self._poses:
+            return None
+        stamps = [s for s, _ in self._poses]
+        names = [n for _, n in self._poses]
+        marginal = self._belief.marginal(names)
+        delta = self._cf.new_information(marginal) if self.use_channel_filter else marginal
+        factor = from_gaussian(
+            delta,
+            names,
+            stamps,
+            {"factor_id": f"{self.robot}/tracking/{self._sent}", "source": "tracking"},
+        )
+        self.slam.add_pose_factor(factor)  # raises before the CF changes
+        self._sent += 1
+        if self.use_channel_filter:
+            self._cf.absorb(delta)
+        self._forget_old_poses()
+        return factor
+
+    def exchange(self) -> PoseFactor | None:
+        """Refresh from SLAM, then send back: both sides hold the joint posterior after it."""
+        self.refresh_poses()
+        return self.send_pose_information()
+
+    def _forget_old_poses(self) -> None:
+        if self.max_poses is None or len(self._poses) <= self.max_poses:
+            return
+        old = [n for _, n in self._poses[: len(self._poses) - self.max_poses]]
+        self._belief = self._belief.marginalize(old)
+        if self.use_channel_filter:
+            self._cf.remove_variables(old)
+        else:
+            self._cf = ChannelFilter.uninformed(
+                self._belief.blocks_of(self._cf.variables[len(old) :])
+            )
+        self._poses = self._poses[len(old) :]
