@@ -95,8 +95,8 @@ def gprmc_sentence(utc: datetime, valid: bool, lat: float, lon: float, speed: fl
     """A ``$GPRMC`` sentence with checksum (no CR/LF); empty position when not valid."""
     hhmmss = f"{utc:%H%M%S}.{utc.microsecond // 10000:02d}"
     if valid:
-        lat_txt = f"{int(abs(lat)):02d}{(abs(lat) % 1) * 60:07.4f},{'N' if lat >= 0 else 'S'}"
-        lon_txt = f"{int(abs(lon)):03d}{(abs(lon) % 1) * 60:07.4f},{'E' if lon >= 0 else 'W'}"
+        lat_txt = f"{int(abs(lat)):02d}{(abs(lat) % 1) * 60:08.5f},{'N' if lat >= 0 else 'S'}"
+        lon_txt = f"{int(abs(lon)):03d}{(abs(lon) % 1) * 60:08.5f},{'E' if lon >= 0 else 'W'}"
         motion = f"{speed * _KNOTS_PER_M_S:.2f},{course % 360.0:.1f}"
     else:
         lat_txt, lon_txt, motion = ",", ",", ","
