@@ -40,6 +40,12 @@ SUMMARIZERS = {
     "tlog": "drivers.tlog_capture",
     "candump": "drivers.can_capture",
 }
+#: capture kind -> (module, class) of the typed error its driver raises for a bad file
+DRIVER_ERRORS = {
+    "pcap": ("drivers.velodyne.errors", "VelodyneError"),
+    "tlog": ("drivers.autopilot_types", "AutopilotError"),
+    "candump": ("drivers.can_capture", "CaptureError"),
+}
 
 
 class UnknownCaptureError(ValueError):
@@ -62,13 +68,21 @@ def detect_kind(path: Path) -> str:
     )
 
 
-def summarizer(kind: str) -> Callable[[Path], CaptureSummary]:
+def summarize(path: Path) -> CaptureSummary:
+    """Run ``path`` through the driver of its kind; driver errors become ours."""
+    kind = detect_kind(path)
     module_name = SUMMARIZERS[kind]
     try:
         module = importlib.import_module(module_name)
     except ModuleNotFoundError as err:
         raise UnknownCaptureError(f"{kind} captures need {module_name}: {err}") from err
-    return module.summarize  # type: ignore[no-any-return]
+    error_module, error_name = DRIVER_ERRORS[kind]
+    driver_error = getattr(importlib.import_module(error_module), error_name)
+    summarize_file: Callable[[Path], CaptureSummary] = module.summarize
+    try:
+        return summarize_file(path)
+    except driver_error as err:
+        raise UnknownCaptureError(f"{path}: the {kind} driver cannot read it: {err}") from err
 
 
 def _section(
@@ -104,7 +118,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         if not path.is_file():
             raise UnknownCaptureError(f"{path}: no such file")
-        summary = summarizer(detect_kind(path))(path)
+        summary = summarize(path)
     except UnknownCaptureError as err:
         print(f"field inspect: {err}", file=sys.stderr)
         return 2
