@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import select
 import sys
 import time
@@ -105,9 +106,10 @@ def main() -> None:
         emulator.step(world.t)
         wait = max(0.0, min(emulator.next_due() - (time.monotonic() - t0), 0.01))
         ready, _, _ = select.select([sys.stdin], [], [], wait)
-        if ready:
-            line = sys.stdin.readline()
-            running = bool(line) and _command(emulator, world, line)
+        if ready:  # read the fd itself: a buffered readline would hide queued lines
+            chunk = os.read(sys.stdin.fileno(), 4096).decode()
+            lines = chunk.splitlines()
+            running = bool(chunk) and all(_command(emulator, world, line) for line in lines)
     emulator.close()
 
 
