@@ -146,6 +146,9 @@ class VelodyneDriver:
         self._reader: PcapReader | None = None
         self._closed = False
         self.at_end = False
+        self._capture_roles = {self.config.data_port: DATA_PORT}
+        if self.config.position_port is not None:
+            self._capture_roles[self.config.position_port] = POSITION_PORT
         if self.config.scheme == "pcap":
             self._reader = PcapReader(self.config.path)
             self._capture = iter(self._reader)
@@ -213,12 +216,12 @@ class VelodyneDriver:
             if datagram is None:
                 self.at_end = True
                 return None
-            role = {self.config.data_port: DATA_PORT, self.config.position_port: POSITION_PORT}
-            if datagram.port not in role:
+            role = self._capture_roles.get(datagram.port)
+            if role is None:
                 self._health.datagrams += 1
                 self._health.by_port["other"] += 1
                 continue
-            self._handle(role[datagram.port], datagram.payload, datagram.source, datagram.time)
+            self._handle(role, datagram.payload, datagram.source, datagram.time)
         return self._pending.popleft()
 
     def _receive_ready(self, wait: float | None) -> None:
