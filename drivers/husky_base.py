@@ -22,7 +22,10 @@ What it implements (reference/hardware-protocols.md):
 
 No wall-clock reads: stamps, ages and the watchdog use ``clock``. The stream
 thread is paced by ``threading.Event.wait``; ``recv`` timeouts are waited on the
-bus and measured on ``clock``.
+bus and measured on ``clock``. Travel is taken as motor-shaft radians (inferred).
+
+Emulated twin: ``sim_hw/lynx_emulator.py`` (no current limits, slip, CAN timing
+or bus-off; its command timeout is an assumption).
 """
 
 from __future__ import annotations
