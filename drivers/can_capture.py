@@ -1,15 +1,21 @@
 """``summarize(path)``: a CAN capture of a Husky A300 run through the base driver.
 
 Reads any log python-can's ``can.LogReader`` knows by suffix (candump ``.log``,
-``.asc``, ``.blf``, ``.csv``, ``.trc``, ...) and replays every frame into a real
+``.asc``, ``.blf``, ``.csv``, ``.trc``, ...; candump ``-L`` text under any other
+suffix) and replays every frame into a real
 ``HuskyBase`` over a private in-process ``virtual`` bus, with the driver's clock
 set to each frame's log timestamp. So the summary counts exactly what the driver
 accepts, rejects (by reason, reference/hardware-protocols.md 2.3 and 9.2) and
 delivers (WheelOdometry, health events such as silent controllers or power resets).
+
+Known limit (python-can 4.6.1 ``CanutilsLogReader``): a candump error frame is
+recognised only when its id has the bus-error class bit (0x80); its classes are
+then lost. Other error ids read as data frames and count as ``unknown_id``.
 """
 
 from __future__ import annotations
 
+import re
 import uuid
 from collections import Counter
 from pathlib import Path
@@ -21,6 +27,8 @@ from drivers.capture import CaptureSummary
 from drivers.husky_base import HuskyBase, HuskyBaseConfig
 from drivers.husky_health import BaseHealth
 from estimation.types import WheelOdometry
+
+_CANDUMP_LINE = re.compile(r"^\(\d+(\.\d+)?\) \S+ [0-9A-Fa-f]+#")
 
 
 class CaptureError(ValueError):
@@ -43,7 +51,7 @@ def summarize(path: str | Path, config: HuskyBaseConfig | None = None) -> Captur
     if not path.is_file():
         raise CaptureError(f"no such capture file: {path}")
     try:
-        reader = can.LogReader(path)
+        reader = _open_reader(path)
     except (ValueError, OSError) as exc:
         raise CaptureError(f"cannot read {path} as a CAN log: {exc}") from exc
     summary = CaptureSummary(kind="can")
@@ -74,6 +82,18 @@ def summarize(path: str | Path, config: HuskyBaseConfig | None = None) -> Captur
             driver.close()
         feeder.shutdown()
     return summary
+
+
+def _open_reader(path: Path) -> MessageReader:
+    """python-can's reader for the suffix; candump ``-L`` text under any other suffix."""
+    try:
+        return can.LogReader(path)
+    except ValueError:
+        with path.open() as f:
+            first = f.readline()
+        if not _CANDUMP_LINE.match(first.strip()):
+            raise
+        return can.CanutilsLogReader(path)
 
 
 def _frames(reader: MessageReader, path: Path) -> list[can.Message]:

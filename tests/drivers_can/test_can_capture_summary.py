@@ -78,6 +78,12 @@ def test_summary_reports_a_power_reset_and_a_silent_controller(tmp_path: Path) -
         2.0 * 0.02 * 19 * 0.1625, abs=2.0 * 0.02 * 0.1625)
 
 
+def test_candump_text_under_another_suffix(tmp_path: Path) -> None:
+    path = tmp_path / "husky_candump.txt"
+    path.write_text("\n".join(driving_log(5)) + "\n")
+    assert summarize(path).decoded["WheelOdometry"] == 5
+
+
 def test_bad_files_raise_a_typed_error(tmp_path: Path) -> None:
     with pytest.raises(CaptureError, match="no such"):
         summarize(tmp_path / "missing.log")
