@@ -74,8 +74,11 @@ class ImuBuffer:
     def add(self, sample: ImuSample) -> bool:
         w = np.asarray(sample.angular_velocity, dtype=float).reshape(-1)
         f = np.asarray(sample.linear_acceleration, dtype=float).reshape(-1)
-        ok = w.shape == (3,) and f.shape == (3,) and np.all(np.isfinite(w)) and np.all(
-            np.isfinite(f)
+        ok = (
+            w.shape == (3,)
+            and f.shape == (3,)
+            and np.all(np.isfinite(w))
+            and np.all(np.isfinite(f))
         )
         if not ok or not np.isfinite(sample.stamp) or sample.stamp <= self.last_stamp:
             return False
@@ -83,6 +86,13 @@ class ImuBuffer:
         self._gyro.append(w)
         self._accel.append(f)
         return True
+
+    def mean_specific_force(self, t0: float, t1: float) -> FloatArray:
+        """Mean accelerometer sample over [t0, t1] (the newest one if none falls there)."""
+        i0 = bisect.bisect_left(self.stamps, t0)
+        i1 = bisect.bisect_right(self.stamps, t1)
+        chosen = self._accel[i0:i1] or self._accel[-1:]
+        return np.mean(np.asarray(chosen), axis=0)
 
     def gyro_between(self, t0: float, t1: float) -> tuple[FloatArray, FloatArray]:
         """Stamps and gyro of the samples covering [t0, t1] (incl. the one before t0)."""

@@ -118,6 +118,15 @@ class LocalMap:
         self._keyframes.append((keyframe_id, np.asarray(points_body, dtype=float)))
         self._target = None
 
+    def replace_keyframe(self, keyframe_id: int, points_body: FloatArray) -> None:
+        """Swap a stored keyframe's cloud (e.g. re-deskewed with a better velocity)."""
+        for i, (kid, _) in enumerate(self._keyframes):
+            if kid == keyframe_id:
+                self._keyframes[i] = (kid, np.asarray(points_body, dtype=float))
+                self._target = None
+                return
+        raise KeyError(keyframe_id)
+
     def rebuild(self, poses: dict[int, FloatArray], tolerance: float = 1e-3) -> None:
         """Place every stored keyframe with ``poses[id]`` (4x4 ``T_map_body``) and rebuild
         the target if a pose moved by more than ``tolerance`` since the last build."""

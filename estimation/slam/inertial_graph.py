@@ -1,0 +1,181 @@
+"""The inertial factor graph of the lidar-inertial engine: nodes, IMU edges, splits.
+
+States (GTSAM ``symbol_shorthand`` keys, style-anchors.md "GTSAM Python examples"):
+``X(i)`` Pose3 (ENU world, FLU body), ``V(i)`` world velocity, ``B(j)`` IMU bias at
+keyframes. Consecutive nodes are joined by an ``ImuFactor`` (and a wheel-odometry
+``BetweenFactorPose3`` when wheel data cover the interval), tagged by their start
+node so a split can remove them (estimation/slam/imu_chain.py explains splitting).
+Biases follow a random walk, ``BetweenFactorConstantBias`` with sigma
+``rw * sqrt(dt)`` between consecutive bias nodes.
+
+All new factors and values go into one ``gtsam_support.UpdateBatch`` that the owner
+commits with one ``ISAM2.update`` (only new factors per update).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import gtsam
+import numpy as np
+from gtsam.symbol_shorthand import B, V, X
+
+from estimation.slam import gtsam_support as gs
+from estimation.slam.base import SlamError
+from estimation.slam.imu_chain import ImuBuffer, ImuConfig, Node, NodeChain, WheelBuffer
+
+Bias = gtsam.imuBias.ConstantBias
+
+
+class InertialGraph:
+    """iSAM2 graph of IMU states with stamp-indexed nodes created on demand."""
+
+    def __init__(self, imu: ImuBuffer, wheel: WheelBuffer | None) -> None:
+        self.graph = gs.IsamGraph()
+        self.batch = gs.UpdateBatch()
+        self.chain = NodeChain()
+        self.imu = imu
+        self.wheel = wheel
+        self._next_index = 0
+        self._bias_stamps: list[float] = []
+        self.degraded_edges = 0
+        self.splits = 0
+        self.last_edge_degraded = False
+
+    @property
+    def imu_config(self) -> ImuConfig:
+        return self.imu.config
+
+    def commit(self) -> None:
+        self.graph.commit(self.batch)
+
+    # ------------------------------------------------------------------ values
+    def value(self, kind: str, index: int) -> Any:
+        """Current value of ``X``/``V``/``B`` (``kind`` "x", "v", "b"), pending ones first."""
+        key = {"x": X, "v": V, "b": B}[kind](index)
+        vals = self.batch.values
+        if vals.exists(key):
+            return {"x": vals.atPose3, "v": vals.atVector, "b": vals.atConstantBias}[kind](key)
+        isam = self.graph.isam
+        getter = {
+            "x": isam.calculateEstimatePose3,
+            "v": isam.calculateEstimateVector,
+            "b": isam.calculateEstimateConstantBias,
+        }[kind]
+        return getter(key)
+
+    def nav(self, node: Node) -> tuple[gtsam.NavState, Bias]:
+        pose, vel = self.value("x", node.index), self.value("v", node.index)
+        state = gtsam.NavState(pose.rotation(), pose.translation(), vel)
+        return state, self.value("b", node.bias_index)
+
+    def predict(self, stamp: float) -> tuple[gtsam.NavState, Bias]:
+        """IMU prediction from the node at or before ``stamp`` (no node is created)."""
+        before, _ = self.chain.bracket(stamp + 1e-9)
+        if before is None:
+            raise SlamError(f"stamp {stamp} is before the first pose")
+        nav, bias = self.nav(before)
+        if stamp - before.stamp <= 1e-9:
+            return nav, bias
+        pim, _ = self.imu.preintegrate(before.stamp, stamp, bias, nav.attitude())
+        return pim.predict(nav, bias), bias
+
+    # ------------------------------------------------------------------ nodes
+    def start(
+        self,
+        stamp: float,
+        nav: gtsam.NavState,
+        pose_sigmas: Sequence[float],
+        velocity_sigma: float,
+        bias_sigmas: Sequence[float],
+    ) -> Node:
+        """First node with priors (pose sigmas in Pose3 tangent order [r, t])."""
+        if self.chain.nodes:
+            raise SlamError("the graph has already started")
+        node = self._new_node(stamp, keyframe=True)
+        b = self.batch
+        pose_noise = gtsam.noiseModel.Diagonal.Sigmas(np.asarray(pose_sigmas, dtype=float))
+        vel_noise = gtsam.noiseModel.Isotropic.Sigma(3, velocity_sigma)
+        bias_noise = gtsam.noiseModel.Diagonal.Sigmas(np.asarray(bias_sigmas, dtype=float))
+        b.add(gtsam.PriorFactorPose3(X(0), nav.pose(), pose_noise))
+        b.add(gtsam.PriorFactorVector(V(0), nav.velocity(), vel_noise))
+        b.add(gtsam.PriorFactorConstantBias(B(0), Bias(), bias_noise))
+        b.values.insert(X(0), nav.pose())
+        b.values.insert(V(0), nav.velocity())
+        b.values.insert(B(0), Bias())
+        return node
+
+    def _new_node(self, stamp: float, keyframe: bool, bias_index: int | None = None) -> Node:
+        if bias_index is None:
+            bias_index = len(self._bias_stamps)
+            self._bias_stamps.append(stamp)
+        node = Node(self._next_index, stamp, bias_index, keyframe)
+        self._next_index += 1
+        self.chain.insert(node)
+        return node
+
+    def append(self, stamp: float, pose: gtsam.Pose3, vel: Any, keyframe: bool) -> Node:
+        """A node after the newest one; a keyframe also gets its own bias node."""
+        last = self.chain.last
+        if stamp <= last.stamp:
+            raise SlamError(f"stamp {stamp} is not after the newest node ({last.stamp})")
+        node = self._new_node(stamp, keyframe, None if keyframe else last.bias_index)
+        self.batch.values.insert(X(node.index), pose)
+        self.batch.values.insert(V(node.index), np.asarray(vel, dtype=float))
+        if keyframe:
+            ic = self.imu_config
+            dt = max(stamp - self._bias_stamps[last.bias_index], 1e-3)
+            sig = np.array([ic.accel_bias_rw] * 3 + [ic.gyro_bias_rw] * 3) * np.sqrt(dt)
+            self.batch.values.insert(B(node.bias_index), self.value("b", last.bias_index))
+            self.batch.add(
+                gtsam.BetweenFactorConstantBias(
+                    B(last.bias_index),
+                    B(node.bias_index),
+                    Bias(),
+                    gtsam.noiseModel.Diagonal.Sigmas(sig),
+                )
+            )
+        self._add_edge(last, node)
+        return node
+
+    def ensure_node(self, stamp: float) -> Node:
+        """The node at ``stamp``, created by appending or by splitting an edge.
+
+        The caller checks that ``stamp`` is in range (not before the first node).
+        """
+        found = self.chain.find(stamp)
+        if found is not None:
+            return found
+        before, after = self.chain.bracket(stamp)
+        if before is None:
+            raise SlamError(f"stamp {stamp} is before the first pose")
+        nav, _ = self.predict(stamp)
+        if after is None:
+            return self.append(stamp, nav.pose(), nav.velocity(), keyframe=False)
+        self._remove_edge(before)
+        node = self._new_node(stamp, keyframe=False, bias_index=before.bias_index)
+        self.batch.values.insert(X(node.index), nav.pose())
+        self.batch.values.insert(V(node.index), nav.velocity())
+        self._add_edge(before, node)
+        self._add_edge(node, after)
+        self.splits += 1
+        return node
+
+    # ------------------------------------------------------------------ edges
+    def _add_edge(self, start: Node, end: Node) -> None:
+        nav, bias = self.nav(start)
+        pim, degraded = self.imu.preintegrate(start.stamp, end.stamp, bias, nav.attitude())
+        self.degraded_edges += int(degraded)
+        self.last_edge_degraded = degraded
+        s, e, b = start.index, end.index, start.bias_index
+        self.batch.add(gtsam.ImuFactor(X(s), V(s), X(e), V(e), B(b), pim), ("imu", s))
+        if self.wheel is not None and self.wheel.covers(start.stamp, end.stamp):
+            delta, cov = self.wheel.between(start.stamp, end.stamp)
+            noise = gtsam.noiseModel.Gaussian.Covariance(cov)
+            self.batch.add(gtsam.BetweenFactorPose3(X(s), X(e), delta, noise), ("wheel", s))
+
+    def _remove_edge(self, start: Node) -> None:
+        for tag in (("imu", start.index), ("wheel", start.index)):
+            if not self.batch.drop(tag) and self.graph.has_tag(tag):
+                self.batch.remove_tags.append(tag)

@@ -1,0 +1,379 @@
+"""Lidar-inertial SLAM on iSAM2 (the LIO-SAM role), behind ``SlamEngine``.
+
+Structure after LIO-SAM (ros-zenoh-integration.md section 2): states Pose3 ``X(i)``,
+velocity ``V(i)`` and IMU bias ``B(j)``; an ``ImuFactor`` between consecutive nodes
+(estimation/slam/imu_chain.py) and a bias random walk between keyframes; every scan
+is deskewed with the IMU-predicted motion (deskew.py) and registered to a local map
+of recent keyframes (lidar_registration.py). A scan becomes a keyframe when the
+robot moved more than ``keyframe_distance`` / ``keyframe_angle`` (LIO-SAM's 1 m /
+0.2 rad) or ``keyframe_interval`` passed; its registration enters the graph as a
+``BetweenFactorPose3`` from the previous keyframe whose noise is derived from the
+GICP fit (not LIO-SAM's constants, section 2.4). Optional factors: wheel odometry
+on every edge, GPS fixes (ENU via estimation/geodesy.py) gated as below.
+
+GPS gate (replacing LIO-SAM's covariance thresholds, section 2.3): a fix is used if
+it is a 3-D fix, its horizontal covariance is finite, PD and below
+``gps_max_variance``, it is at least ``gps_min_interval`` after the last used fix,
+and the squared Mahalanobis distance of its horizontal innovation,
+``r^T (P + R)^-1 r`` with ``P`` the engine's marginal at the fix stamp, is below
+``gps_gate_chi2`` (chi-square, 2 dof, 0.999 by default). Rejections are counted.
+
+Degraded input never raises: scans with too few points, failed registrations, IMU
+gaps (edges fall back to a constant-velocity prediction with inflated noise) and
+malformed measurements are counted in ``health()``. Every ``ISAM2.update`` gets only
+new factors and values (gtsam_support.UpdateBatch / IsamGraph).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import gtsam
+import numpy as np
+from gtsam.symbol_shorthand import X
+
+from estimation.geodesy import LocalTangentPlane
+from estimation.slam import gtsam_support as gs
+from estimation.slam.base import SlamEngine, SlamError
+from estimation.slam.deskew import SweepMotion, deskew
+from estimation.slam.imu_chain import ImuBuffer, ImuConfig, Node, WheelBuffer, WheelConfig
+from estimation.slam.inertial_graph import Bias, InertialGraph
+from estimation.slam.lidar_registration import (
+    LocalMap,
+    RegistrationConfig,
+    RegistrationError,
+    downsample,
+)
+from estimation.slam.pose_factors import PoseFactorLedger, check_pose_factor
+from estimation.types import GpsFix, ImuSample, LidarScan, PoseEstimate, PoseFactor, WheelOdometry
+
+
+@dataclass(frozen=True)
+class LioConfig:
+    """Configuration of :class:`LidarInertialEngine` (SI units, ENU world)."""
+
+    imu: ImuConfig = field(default_factory=ImuConfig)
+    registration: RegistrationConfig = field(default_factory=RegistrationConfig)
+    wheel: WheelConfig = field(default_factory=WheelConfig)
+    use_wheel: bool = True
+    keyframe_distance: float = 1.0
+    keyframe_angle: float = 0.2
+    keyframe_interval: float = 1.0
+    scan_resolution: float = 0.2
+    min_range: float = 0.5
+    max_range: float = 100.0
+    min_scan_points: int = 300
+    T_body_lidar: tuple[tuple[float, ...], ...] = tuple(map(tuple, np.eye(4)))
+    initial_position: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    initial_yaw: float = 0.0
+    initial_position_sigma: float = 0.01
+    initial_yaw_sigma: float = 0.01
+    initial_tilt_sigma: float = 0.02
+    initial_velocity_sigma: float = 2.0
+    initial_accel_bias_sigma: float = 0.1
+    initial_gyro_bias_sigma: float = 0.01
+    datum: LocalTangentPlane | None = None
+    gps_max_variance: float = 25.0
+    gps_min_interval: float = 1.0
+    gps_gate_chi2: float = 13.82
+    max_extrapolation: float = 0.5
+    redeskew_velocity: float = 0.02
+    use_imu_orientation: bool = True
+
+
+class _Sweep:
+    """A scan's points (body frame, with relative times) and bias-corrected gyro,
+    kept for keyframes so they can be deskewed again with a better velocity."""
+
+    def __init__(self, stamp: float, pts: np.ndarray, st: np.ndarray, gyro: np.ndarray) -> None:
+        self.stamp, self.pts, self.st, self.gyro = stamp, pts, st, gyro
+        self.velocity = np.zeros(3)
+
+    def cloud(self, velocity_body: np.ndarray, resolution: float) -> np.ndarray:
+        self.velocity = np.asarray(velocity_body, dtype=float)
+        motion = SweepMotion.from_gyro(self.stamp, self.st, self.gyro, self.velocity)
+        return downsample(deskew(self.pts[:, :3], self.pts[:, 3], motion), resolution)
+
+
+_COUNTERS = (
+    "scans",
+    "keyframes",
+    "scans_few_points",
+    "scans_out_of_order",
+    "registration_failures",
+    "imu_samples",
+    "imu_rejected",
+    "wheel_rejected",
+    "gps_used",
+    "gps_rejected",
+    "gps_gated_out",
+    "pose_factors",
+    "rejected_measurements",
+)
+
+
+class LidarInertialEngine(SlamEngine):
+    """LIO-SAM-style lidar-inertial odometry and mapping with pose marginals."""
+
+    name = "lidar_inertial"
+
+    def __init__(self, config: LioConfig | None = None) -> None:
+        self.config = cfg = config or LioConfig()
+        wheel = WheelBuffer(cfg.wheel) if cfg.use_wheel else None
+        self.states = InertialGraph(ImuBuffer(cfg.imu), wheel)
+        self.map = LocalMap(cfg.registration)
+        self._ledger = PoseFactorLedger()
+        self._T_bl = np.asarray(cfg.T_body_lidar, dtype=float)
+        self._last_keyframe: Node | None = None
+        self._sweeps: dict[int, _Sweep] = {}
+        self._orientation: np.ndarray | None = None
+        self._last_gps_stamp = -np.inf
+        self._latest_stamp = -np.inf
+        self._counts = dict.fromkeys(_COUNTERS, 0)
+        self._flags: dict[str, str] = {"lidar": "ok", "gps": "none"}
+
+    @property
+    def graph(self) -> gs.IsamGraph:
+        return self.states.graph
+
+    # ------------------------------------------------------------------ ingest
+    def ingest(self, measurement: Any) -> bool:
+        """Consume one measurement in stamp order (see module docstring for what is used)."""
+        try:
+            if isinstance(measurement, ImuSample):
+                used = self.states.imu.add(measurement)
+                self._counts["imu_samples" if used else "imu_rejected"] += 1
+                if used and measurement.orientation_xyzw is not None:
+                    self._orientation = np.asarray(measurement.orientation_xyzw, dtype=float)
+            elif isinstance(measurement, LidarScan):
+                used = self._ingest_scan(measurement)
+            elif isinstance(measurement, WheelOdometry):
+                wheel = self.states.wheel
+                used = wheel is not None and wheel.add(measurement)
+                self._counts["wheel_rejected"] += int(wheel is not None and not used)
+            elif isinstance(measurement, GpsFix):
+                used = self._ingest_gps(measurement)
+            else:
+                return False
+        except (SlamError, RegistrationError, ValueError, RuntimeError) as exc:
+            self._counts["rejected_measurements"] += 1
+            self._flags["last_error"] = f"{type(measurement).__name__}: {exc}"[:200]
+            return False
+        if used:
+            self._latest_stamp = max(self._latest_stamp, float(measurement.stamp))
+        return used
+
+    def _scan_points(self, scan: LidarScan) -> np.ndarray:
+        """Finite, in-range points in the body frame with their times, (N, 4)."""
+        p = scan.points
+        xyz = np.stack([p["x"], p["y"], p["z"]], axis=1).astype(float)
+        t = p["time"].astype(float)
+        with np.errstate(invalid="ignore"):
+            r = np.linalg.norm(xyz, axis=1)
+            ok = np.isfinite(r) & np.isfinite(t) & (r >= self.config.min_range)
+            ok &= (r <= self.config.max_range) & (t >= 0.0) & (t < 0.5)
+        xyz = xyz[ok] @ self._T_bl[:3, :3].T + self._T_bl[:3, 3]
+        return np.column_stack([xyz, t[ok]])
+
+    def _ingest_scan(self, scan: LidarScan) -> bool:
+        self._counts["scans"] += 1
+        cfg, states = self.config, self.states
+        pts = self._scan_points(scan)
+        if pts.shape[0] < cfg.min_scan_points or len(states.imu) == 0:
+            self._counts["scans_few_points"] += int(pts.shape[0] < cfg.min_scan_points)
+            self._flags["lidar"] = "few points" if len(states.imu) else "waiting for imu"
+            return False
+        stamp = float(scan.stamp)
+        started = bool(states.chain.nodes)
+        if started and stamp <= states.chain.last.stamp:
+            self._counts["scans_out_of_order"] += 1
+            return False
+        nav, bias = states.predict(stamp) if started else (self._initial_state(stamp), Bias())
+        st, gyro = states.imu.gyro_between(stamp, stamp + float(pts[:, 3].max()))
+        sweep = _Sweep(stamp, pts, st, gyro - bias.gyroscope())
+        cloud = sweep.cloud(nav.attitude().unrotate(nav.velocity()), cfg.scan_resolution)
+        if not started:
+            self._start(stamp, nav, sweep, cloud)
+            return True
+        try:
+            self._refresh_keyframe_clouds()
+            kf_poses = {i: states.value("x", i).matrix() for i in self.map.keyframe_ids}
+            self.map.rebuild(kf_poses)
+            reg = self.map.register(cloud, nav.pose().matrix())
+        except RegistrationError as exc:
+            self._counts["registration_failures"] += 1
+            self._flags["lidar"] = f"registration failed: {exc}"[:120]
+            return False
+        self._flags["lidar"] = "ok"
+        assert self._last_keyframe is not None
+        T_reg = gtsam.Pose3(reg.T_map_body)
+        rel = states.value("x", self._last_keyframe.index).between(T_reg)
+        moved = np.linalg.norm(rel.translation())
+        turned = np.linalg.norm(gtsam.Rot3.Logmap(rel.rotation()))
+        elapsed = stamp - self._last_keyframe.stamp
+        if (
+            moved < cfg.keyframe_distance
+            and turned < cfg.keyframe_angle
+            and (elapsed < cfg.keyframe_interval)
+        ):
+            return True
+        node = states.append(stamp, T_reg, nav.velocity(), keyframe=True)
+        noise = gtsam.noiseModel.Gaussian.Covariance(reg.covariance)
+        states.batch.add(
+            gtsam.BetweenFactorPose3(X(self._last_keyframe.index), X(node.index), rel, noise)
+        )
+        self._add_keyframe(node, sweep, cloud)
+        states.commit()
+        return True
+
+    def _initial_state(self, stamp: float) -> gtsam.NavState:
+        """Attitude from the IMU's orientation if it gives one, else levelled from the
+        mean specific force of the last 0.2 s with the configured yaw."""
+        cfg = self.config
+        if cfg.use_imu_orientation and self._orientation is not None:
+            x, y, z, w = self._orientation
+            R = gtsam.Rot3.Quaternion(w, x, y, z)
+        else:
+            f = self.states.imu.mean_specific_force(stamp - 0.2, stamp)
+            roll, pitch = np.arctan2(f[1], f[2]), np.arctan2(-f[0], np.hypot(f[1], f[2]))
+            R = gtsam.Rot3.Ypr(cfg.initial_yaw, pitch, roll)
+        return gtsam.NavState(R, gtsam.Point3(*cfg.initial_position), np.zeros(3))
+
+    def _start(self, stamp: float, nav: gtsam.NavState, sweep: _Sweep, cloud: np.ndarray) -> None:
+        cfg = self.config
+        pose_sigmas = [cfg.initial_tilt_sigma] * 2 + [cfg.initial_yaw_sigma]
+        pose_sigmas += [cfg.initial_position_sigma] * 3
+        bias_sigmas = [cfg.initial_accel_bias_sigma] * 3 + [cfg.initial_gyro_bias_sigma] * 3
+        node = self.states.start(stamp, nav, pose_sigmas, cfg.initial_velocity_sigma, bias_sigmas)
+        self._add_keyframe(node, sweep, cloud)
+        self.states.commit()
+
+    def _add_keyframe(self, node: Node, sweep: _Sweep, cloud: np.ndarray) -> None:
+        self.map.add_keyframe(node.index, cloud)
+        self._sweeps[node.index] = sweep
+        for kid in [k for k in self._sweeps if k not in self.map.keyframe_ids]:
+            del self._sweeps[kid]
+        self._last_keyframe = node
+        self._counts["keyframes"] += 1
+
+    def _refresh_keyframe_clouds(self) -> None:
+        """Re-deskew map keyframes whose velocity estimate changed (the first keyframe
+        is deskewed with zero velocity until the graph knows better)."""
+        for kid, sweep in self._sweeps.items():
+            v = self.states.value("x", kid).rotation().unrotate(self.states.value("v", kid))
+            if np.linalg.norm(v - sweep.velocity) > self.config.redeskew_velocity:
+                self.map.replace_keyframe(kid, sweep.cloud(v, self.config.scan_resolution))
+
+    # ------------------------------------------------------------------ GPS
+    def _ingest_gps(self, fix: GpsFix) -> bool:
+        """Gate a fix (module docstring) and add it as an ENU XY position factor."""
+        cfg = self.config
+        if cfg.datum is None or not self.states.chain.nodes:
+            return False
+        Rh = _horizontal_covariance(fix)
+        if Rh is None or Rh.max() > cfg.gps_max_variance:
+            self._counts["gps_rejected"] += 1
+            return False
+        if fix.stamp - self._last_gps_stamp < cfg.gps_min_interval:
+            return False
+        z = cfg.datum.to_enu(fix.latitude_deg, fix.longitude_deg, fix.altitude_m)[:2]
+        node = self._node_at(fix.stamp)
+        self.states.commit()
+        mean, P = gs.joint_position_marginal(self.graph, [X(node.index)], "pose3")
+        r = z - mean
+        d2 = float(r @ np.linalg.solve(P + Rh, r))
+        if d2 > cfg.gps_gate_chi2:
+            self._counts["gps_gated_out"] += 1
+            self._flags["gps"] = f"gated out (d2={d2:.1f})"
+            return False
+        self.states.batch.add(gs.position_measurement_factor(X(node.index), "pose3", z, Rh))
+        self.states.commit()
+        self._last_gps_stamp = fix.stamp
+        self._counts["gps_used"] += 1
+        self._flags["gps"] = "ok"
+        return True
+
+    # ------------------------------------------------------------------ SlamEngine queries
+    def _check_stamps(self, stamps: Sequence[float]) -> None:
+        """Raise ``SlamError`` before any node is created if a stamp is out of range."""
+        chain = self.states.chain
+        newest = max(self._latest_stamp, self.states.imu.last_stamp) + self.config.max_extrapolation
+        for s in stamps:
+            if not np.isfinite(s):
+                raise SlamError(f"stamp {s} is not finite")
+            if not chain.nodes or s < chain.nodes[0].stamp - 1e-9:
+                raise SlamError(f"stamp {s} is before the first pose")
+            if s > newest:
+                raise SlamError(f"stamp {s} is after the newest measurement")
+
+    def _node_at(self, stamp: float) -> Node:
+        self._check_stamps([stamp])
+        return self.states.ensure_node(float(stamp))
+
+    def pose_marginal(self, stamps: Sequence[float]) -> PoseFactor:
+        """Joint marginal over world XY positions at ``stamps`` (nodes created if needed)."""
+        if not stamps or len({round(float(s) * 1e9) for s in stamps}) != len(stamps):
+            raise SlamError("pose_marginal needs distinct stamps")
+        self._check_stamps(stamps)
+        nodes = [self._node_at(s) for s in stamps]
+        self.states.commit()
+        mean, cov = gs.joint_position_marginal(self.graph, [X(n.index) for n in nodes], "pose3")
+        return gs.pose_factor_from_moments(stamps, mean, cov, {"engine": self.name})
+
+    def add_pose_factor(self, factor: PoseFactor) -> None:
+        """Add the tracking module's information once, as one factor over its stamps."""
+        check_pose_factor(factor)
+        self._ledger.check_new(factor)
+        self._check_stamps(factor.stamps)
+        keys = [X(self._node_at(s).index) for s in factor.stamps]
+        self.states.batch.add(
+            gs.position_information_factor(
+                keys, "pose3", factor.information, factor.information_vector
+            )
+        )
+        self.states.commit()
+        self._ledger.record(factor)
+        self._counts["pose_factors"] += 1
+
+    def pose(self, stamp: float) -> PoseEstimate:
+        """Estimate at ``stamp``: the node's value, or the IMU prediction from the node
+        before it (no node is created)."""
+        self._check_stamps([stamp])
+        return _estimate(stamp, self.states.predict(float(stamp))[0].pose())
+
+    def trajectory(self) -> list[PoseEstimate]:
+        return [
+            _estimate(n.stamp, self.states.value("x", n.index)) for n in self.states.chain.nodes
+        ]
+
+    def health(self) -> dict[str, float | int | str]:
+        out: dict[str, float | int | str] = dict(self._counts)
+        out.update(self._flags)
+        s = self.states
+        out["imu"] = "degraded (constant-velocity fill)" if s.last_edge_degraded else "ok"
+        out["imu_degraded_edges"] = s.degraded_edges
+        out["nodes_split"] = s.splits
+        out["nodes"] = len(s.chain)
+        out["factors"] = self.graph.active_factors
+        out["isam_updates"] = self.graph.updates
+        return out
+
+
+def _horizontal_covariance(fix: GpsFix) -> np.ndarray | None:
+    """The fix's 2x2 ENU horizontal covariance, or ``None`` if the fix is unusable."""
+    R = np.asarray(fix.position_covariance, dtype=float)
+    geo = [fix.latitude_deg, fix.longitude_deg, fix.altitude_m, fix.stamp]
+    if fix.fix_type < 3 or R.shape != (3, 3) or not np.all(np.isfinite(geo)):
+        return None
+    Rh = 0.5 * (R[:2, :2] + R[:2, :2].T)
+    if not np.all(np.isfinite(Rh)) or np.linalg.eigvalsh(Rh).min() <= 0.0:
+        return None
+    return Rh
+
+
+def _estimate(stamp: float, pose: gtsam.Pose3) -> PoseEstimate:
+    q = pose.rotation().toQuaternion()
+    position = np.asarray(pose.translation(), dtype=float)
+    return PoseEstimate(float(stamp), position, np.array([q.x(), q.y(), q.z(), q.w()]))
