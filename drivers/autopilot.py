@@ -36,6 +36,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from drivers import mavlink_decode as dec
 from drivers.autopilot_types import (
+    STREAM_OF_MESSAGE,
     AutopilotClosedError,
     AutopilotConfigError,
     AutopilotConnectionError,
@@ -45,32 +46,18 @@ from drivers.autopilot_types import (
     AutopilotTimeoutError,
     RateResult,
     SigningConfig,
+    classify_bad_data,
 )
 from estimation.types import GpsFix, ImuSample
 
-__all__ = [
-    "Autopilot", "AutopilotClosedError", "AutopilotConfigError", "AutopilotConnectionError",
-    "AutopilotError", "AutopilotHealth", "AutopilotReadOnlyError", "AutopilotTimeoutError",
-    "AutopilotValue", "RateResult", "SigningConfig",
-]  # fmt: skip
+__all__ = ["Autopilot", "AutopilotClosedError", "AutopilotConfigError", "AutopilotConnectionError",
+           "AutopilotError", "AutopilotHealth", "AutopilotReadOnlyError", "AutopilotTimeoutError",
+           "AutopilotValue", "RateResult", "SigningConfig"]  # fmt: skip
 
 AutopilotValue = GpsFix | ImuSample
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MAV_RESULT_ACCEPTED = 0
 _LINK_PREFIXES = ("udpin:", "udpout:", "udp:", "tcp:", "tcpin:")
-#: Legacy stream group of each message (ArduPilot Rover, hardware-protocols.md 5.2).
-STREAM_OF_MESSAGE = {
-    "RAW_IMU": 1, "SCALED_IMU": 1, "SCALED_IMU2": 1, "HIGHRES_IMU": 1,
-    "GPS_RAW_INT": 2, "ATTITUDE": 10, "ATTITUDE_QUATERNION": 10, "SYSTEM_TIME": 12,
-}  # fmt: skip
-_BAD_DATA_REASONS = (
-    ("Bad prefix", "garbage"), ("invalid MAVLink CRC", "crc"), ("Invalid signature", "signature"),
-    ("invalid incompat_flags", "incompat_flags"), ("message length", "length"),
-)  # fmt: skip
-
-
-def _classify_bad_data(reason: str) -> str:
-    return next((key for text, key in _BAD_DATA_REASONS if text in reason), "other")
 
 
 def _open_link(device: str, baud: int, source_system: int, source_component: int) -> Any:
@@ -331,7 +318,7 @@ class Autopilot:
         kind = msg.get_type()
         if kind == "BAD_DATA":
             self._counts["bad_data"] += 1
-            self._rejected[_classify_bad_data(str(msg.reason))] += 1
+            self._rejected[classify_bad_data(str(msg.reason))] += 1
             return
         if msg.get_msgId() < 0:
             self._rejected["unknown_msgid"] += 1

@@ -72,3 +72,19 @@ class AutopilotHealth:
     decoded: dict[str, int]
     rejected: dict[str, int]
     stamp_sources: dict[str, int]
+
+
+#: Legacy stream group of each message (ArduPilot Rover, hardware-protocols.md 5.2).
+STREAM_OF_MESSAGE = {
+    "RAW_IMU": 1, "SCALED_IMU": 1, "SCALED_IMU2": 1, "HIGHRES_IMU": 1,
+    "GPS_RAW_INT": 2, "ATTITUDE": 10, "ATTITUDE_QUATERNION": 10, "SYSTEM_TIME": 12,
+}  # fmt: skip
+_BAD_DATA_REASONS = (
+    ("Bad prefix", "garbage"), ("invalid MAVLink CRC", "crc"), ("Invalid signature", "signature"),
+    ("invalid incompat_flags", "incompat_flags"), ("message length", "length"),
+)  # fmt: skip
+
+
+def classify_bad_data(reason: str) -> str:
+    """Counter key of a pymavlink BAD_DATA reason."""
+    return next((key for text, key in _BAD_DATA_REASONS if text in reason), "other")

@@ -5,7 +5,8 @@ Implements hardware-protocols.md section 5.1 (units) and 5.3 (the mavros mapping
 * positions and velocities NED -> ENU ``(n, e, d) -> (e, n, -d)``, body FRD -> FLU
   ``(x, y, z) -> (x, -y, -z)``; attitudes ``R_enu_flu = M R_ned_frd F``;
 * GPS_RAW_INT covariance by mavros' precedence: h_acc/v_acc of a v2 frame, else
-  ``(eph/100 * gps_uere)^2``, else unknown (all-NaN matrix, mavros' ``cov[0] = -1``);
+  ``(eph/100 * gps_uere)^2`` and ``(epv/100 * gps_uere)^2``, else unknown (all-NaN
+  matrix, standing for mavros' ``cov[0] = -1``);
 * IMU scaling mG x 9.80665e-3 m/s^2, mrad/s x 1e-3 rad/s; covariances from the
   mavros parameters (a stdev of 0 gives ``None``: unknown).
 
@@ -15,6 +16,7 @@ Nothing here does I/O or reads a clock: stamps are given by the caller. ``TimeMa
 
 from __future__ import annotations
 
+import functools
 import math
 from collections import deque
 from dataclasses import dataclass
@@ -154,7 +156,8 @@ class ImuCovariances:
     orientation_stdev: float = 1.0
 
     @staticmethod
-    def _diag(stdev: float) -> FloatArray | None:
+    @functools.lru_cache(maxsize=16)
+    def _diag(stdev: float) -> FloatArray | None:  # read-only, so safely shared
         if stdev <= 0.0:
             return None
         cov = np.eye(3) * stdev**2
