@@ -173,7 +173,7 @@ class Autopilot:
     @property
     def local_address(self) -> tuple[str, int] | None:
         """Bound address of a UDP/TCP link (to learn an ephemeral port)."""
-        port = getattr(self._conn, "port", None)
+        port: Any = getattr(self._conn, "port", None)
         return port.getsockname() if hasattr(port, "getsockname") else None
 
     def recv(self, timeout: float | None = None) -> AutopilotValue | None:

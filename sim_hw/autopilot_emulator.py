@@ -23,12 +23,13 @@ from __future__ import annotations
 import math
 import socket
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from sim_hw.faults import FaultInjector
-from sim_hw.interfaces import WorldView
+from sim_hw.interfaces import RobotTruth, WorldView
 
 SIGNING_EPOCH_UNIX_S = 1420070400  # 2015-01-01, hardware-protocols.md 5.4
 GRAVITY = 9.80665
@@ -273,7 +274,7 @@ class AutopilotEmulator:
 
     # -- encoding ---------------------------------------------------------------------
 
-    def _encode(self, name: str, now: float) -> object:
+    def _encode(self, name: str, now: float) -> Any:
         mav, boot_ms = self._mav, int((now - self._boot) * 1e3)
         if name == "HEARTBEAT":
             return mav.heartbeat_encode(10, 3, 0x81, 0, 4)  # rover, ArduPilot, armed|custom
@@ -309,17 +310,17 @@ class AutopilotEmulator:
     def _flu_to_frd(v: np.ndarray) -> list[float]:
         return [float(v[0]), float(-v[1]), float(-v[2])]
 
-    def _gps(self, now: float, truth: object) -> object:
+    def _gps(self, now: float, truth: RobotTruth) -> Any:
         g, datum = self.gps_noise, self.world.datum
         usec = int((self.unix_epoch_s + now) * 1e6)  # ArduPilot: GPS time as Unix µs
         if not self.world.gps_available(self.robot_id):
             return self._mav.gps_raw_int_encode(usec, 1, 0, 0, 0, 0xFFFF, 0xFFFF, 0, 0xFFFF, 0)
         sigma = [g.horizontal_sigma_m, g.horizontal_sigma_m, g.vertical_sigma_m]
-        position = np.asarray(truth.position, dtype=float)[:3]  # type: ignore[attr-defined]
+        position = np.asarray(truth.position, dtype=np.float64)[:3]
         e, nth, u = position + self._rng.normal(0.0, sigma)
         lat, lon, alt = enu_to_geodetic(e, nth, u, datum.latitude_deg, datum.longitude_deg,
                                         datum.altitude_m)  # fmt: skip
-        vel = np.asarray(truth.velocity, dtype=float)  # type: ignore[attr-defined]
+        vel = np.asarray(truth.velocity, dtype=np.float64)
         speed_cms = min(round(math.hypot(vel[0], vel[1]) * 100), 0xFFFE)
         cog = round(math.degrees(math.atan2(vel[0], vel[1])) % 360 * 100) % 36000
         alt_mm = round(alt * 1e3)
@@ -332,11 +333,11 @@ class AutopilotEmulator:
 
     # -- transmission -------------------------------------------------------------------
 
-    def _send(self, msg: object, now: float) -> None:
+    def _send(self, msg: Any, now: float) -> None:
         if self._mav.signing.sign_outgoing:
             stamp = int((self.unix_epoch_s + now - SIGNING_EPOCH_UNIX_S) * 1e5)
             self._mav.signing.timestamp = max(self._mav.signing.timestamp, stamp)
-        self._mav.send(msg)  # type: ignore[arg-type]
+        self._mav.send(msg)
         frame = self._sink.frame
         self.counts["sent"] += 1
         if self._drop_next:
