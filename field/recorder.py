@@ -8,7 +8,8 @@ Topics (``<robot>`` is the robot id):
 - ``/<robot>/targets``: target estimates (``fieldstack_msgs/msg/TargetEstimate``);
 - ``/<robot>/links``: fusion frames in and out (``fieldstack_msgs/msg/LinkFrame``);
 - ``/<robot>/diagnostics``: health (``diagnostic_msgs/msg/DiagnosticArray``);
-- ``/truth/...``: ground truth when the run is emulated.
+- ``/truth/<robot>/odometry`` and ``/truth/targets`` (robot ``truth``): ground truth,
+  when the run is emulated (same types as the estimates).
 
 Log time is the message's stamp (system or sim time, in ns); writes are serialized
 by a lock so that driver threads and the estimator may record concurrently.
@@ -92,7 +93,14 @@ class RunRecorder:
         self.write(f"/{robot}/raw/{device}", "fieldstack_msgs/msg/RawFrame", stamp, msg)
 
     def target(
-        self, robot: str, target_id: str, stamp: float, state: Any, covariance: Any, mode: str
+        self,
+        robot: str,
+        target_id: str,
+        stamp: float,
+        state: Any,
+        covariance: Any,
+        mode: str,
+        topic: str | None = None,
     ) -> None:
         msg = typestore().types["fieldstack_msgs/msg/TargetEstimate"](
             stamp=to_ros_time(stamp),
@@ -102,7 +110,11 @@ class RunRecorder:
             covariance=np.asarray(covariance, dtype=np.float64).reshape(16),
             mode=mode,
         )
-        self.write(f"/{robot}/targets", "fieldstack_msgs/msg/TargetEstimate", stamp, msg)
+        self.write(topic or f"/{robot}/targets", "fieldstack_msgs/msg/TargetEstimate", stamp, msg)
+
+    def truth_target(self, target_id: str, stamp: float, state: Any) -> None:
+        """True target state (zero covariance) on ``/truth/targets``."""
+        self.target("truth", target_id, stamp, state, np.zeros(16), "truth", "/truth/targets")
 
     def link(self, robot: str, stamp: float, **fields: Any) -> None:
         data = np.frombuffer(fields.pop("data", b""), dtype=np.uint8)
@@ -112,7 +124,13 @@ class RunRecorder:
         self.write(f"/{robot}/links", "fieldstack_msgs/msg/LinkFrame", stamp, msg)
 
     def odometry(
-        self, robot: str, stamp: float, position: Any, orientation_xyzw: Any, covariance: Any = None
+        self,
+        robot: str,
+        stamp: float,
+        position: Any,
+        orientation_xyzw: Any,
+        covariance: Any = None,
+        topic: str | None = None,
     ) -> None:
         types = typestore().types
         pose_cov = np.zeros(36) if covariance is None else np.asarray(covariance).reshape(36)
@@ -138,7 +156,11 @@ class RunRecorder:
                 covariance=np.zeros(36),
             ),
         )
-        self.write(f"/{robot}/slam/odometry", "nav_msgs/msg/Odometry", stamp, msg)
+        self.write(topic or f"/{robot}/slam/odometry", "nav_msgs/msg/Odometry", stamp, msg)
+
+    def truth_pose(self, robot: str, stamp: float, position: Any, orientation_xyzw: Any) -> None:
+        """True robot pose on ``/truth/<robot>/odometry``."""
+        self.odometry(robot, stamp, position, orientation_xyzw, topic=f"/truth/{robot}/odometry")
 
     def health(self, robot: str, stamp: float, components: Mapping[str, Mapping[str, Any]]) -> None:
         """One DiagnosticStatus per component; level WARN when the component says ``ok: False``."""

@@ -62,6 +62,16 @@ def test_standard_types_decode_with_a_plain_ros2_typestore(tmp_path: Path) -> No
     assert odom.pose.pose.position.x == 3.0
 
 
+def test_truth_topics(tmp_path: Path) -> None:
+    path = tmp_path / "run.mcap"
+    with RunRecorder(path) as rec:
+        rec.truth_pose("husky1", 1.0, [1.0, 2.0, 0.0], [0, 0, 0, 1])
+        rec.truth_target("t1", 1.0, [5.0, 0.1, 6.0, 0.2])
+    topics = {m.topic: m.message for m in read_log(path)}
+    assert topics["/truth/husky1/odometry"].pose.pose.position.x == 1.0
+    assert topics["/truth/targets"].state[2] == 6.0 and topics["/truth/targets"].mode == "truth"
+
+
 def test_writing_after_close_is_an_error(tmp_path: Path) -> None:
     rec = RunRecorder(tmp_path / "run.mcap")
     rec.close()
