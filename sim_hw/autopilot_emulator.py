@@ -252,7 +252,7 @@ class AutopilotEmulator:
             for group_id, names in STREAM_GROUPS.items():
                 if stream in (0, group_id):
                     for name in names:
-                        self._set_rate(name, float(rate), now)
+                        self.set_rate(name, float(rate), now)
         elif kind == "TIMESYNC" and msg.tc1 == 0:  # type: ignore[attr-defined]
             boot_ns = round((now - self._boot) * 1e9)
             self._send(self._mav.timesync_encode(boot_ns, msg.ts1), now)  # type: ignore[attr-defined]
@@ -265,10 +265,11 @@ class AutopilotEmulator:
             hz = DEFAULT_RATES_HZ[name]
         else:
             hz = 0.0 if interval_us < 0 else min(1e6 / interval_us, MAX_MESSAGE_HZ)
-        self._set_rate(name, hz, self.world.now())
+        self.set_rate(name, hz, self.world.now())
         return mavlink2.MAV_RESULT_ACCEPTED
 
-    def _set_rate(self, name: str, hz: float, now: float) -> None:
+    def set_rate(self, name: str, hz: float, now: float) -> None:
+        """Stream ``name`` at ``hz`` (0 stops it) from ``now`` on."""
         self._interval[name] = 1.0 / hz if hz > 0 else 0.0
         self._next_due[name] = now
 

@@ -18,6 +18,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 from drivers.autopilot import Autopilot, SigningConfig
 from estimation.types import GpsFix, ImuSample
 from sim_hw.autopilot_emulator import AutopilotEmulator
+from sim_hw.faults import FaultInjector, PacketFaults
 
 #: hardware-protocols.md 5.1 example v2 HEARTBEAT (sys 1, comp 1).
 GOLDEN_HEARTBEAT = bytes.fromhex("fd09000000010100000000000000 0a03000403 12f6".replace(" ", ""))
@@ -196,3 +197,21 @@ def test_keyed_driver_rejects_unsigned_frames(world: ParkedRobotWorld) -> None:
         sender.send(sender.gps())
         assert drain(link) == []
         assert link.health().rejected == {"signature": 2}
+
+
+def test_fault_injector_losses_are_counted(world: ParkedRobotWorld, driver: Autopilot) -> None:
+    faults = FaultInjector(PacketFaults(drop=0.1, corrupt=0.2, truncate=0.05), seed=3)
+    emulator = AutopilotEmulator(world, "husky", udp_port=driver.local_address[1], faults=faults)
+    try:
+        step_until(world, emulator, driver, 0.5)
+        emulator.set_rate("HIGHRES_IMU", 100.0, world.t)
+        values = step_until(world, emulator, driver, 3.0)
+    finally:
+        emulator.close()
+    health = driver.health()
+    assert faults.counts["dropped"] > 10 and faults.counts["corrupted"] > 10
+    assert health.rejected.get("crc", 0) >= faults.counts["corrupted"] // 2
+    assert health.lost_messages >= faults.counts["dropped"]
+    imu = [v for v in values if isinstance(v, ImuSample)]
+    assert len(imu) > 150
+    assert all(abs(s.linear_acceleration[2] - 9.80665) < 0.5 for s in imu)  # nothing garbled
