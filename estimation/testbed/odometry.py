@@ -77,7 +77,9 @@ class OdometryChain:
         return self._nodes[-1]
 
     def __contains__(self, ns: object) -> bool:
-        i = bisect.bisect_left(self._nodes, ns)  # type: ignore[arg-type]
+        if not isinstance(ns, int):
+            return False
+        i = bisect.bisect_left(self._nodes, ns)
         return i < len(self._nodes) and self._nodes[i] == ns
 
     def append(self, edge: OdometryEdge) -> None:

@@ -66,7 +66,8 @@ def single_graph(
     fixes = [m for m in data if isinstance(m, PositionFix) and use_gps]
     marks = [m for m in data if isinstance(m, LandmarkObservation) and use_landmarks]
     steps = [m for m in data if isinstance(m, OdometryStep)]
-    node_stamps = {_ns(m.stamp) for m in [*dets, *fixes, *marks]}
+    node_stamps = {_ns(m.stamp) for m in dets}
+    node_stamps |= {_ns(m.stamp) for m in fixes} | {_ns(m.stamp) for m in marks}
     node_stamps |= {_ns(s) for s in extra_pose_stamps}
 
     est = CentralizedEstimator()
