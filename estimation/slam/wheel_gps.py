@@ -1,0 +1,353 @@
+"""Wheel-GPS SLAM engine: a planar Pose2 graph on iSAM2 for a robot without lidar.
+
+Graph (issue 4; shared machinery in ``estimation.slam.gtsam_support``):
+- pose nodes at accepted GPS fix stamps, at least every ``max_keyframe_gap_s`` (so
+  GPS outages still produce a trajectory), and wherever the tracking module asks;
+- one motion factor per consecutive node pair from wheel travel and gyro yaw rate
+  (``wheel_gps_motion``); a node between two nodes splits that factor;
+- GPS fixes (WGS-84 → ENU about ``datum`` with ``estimation.geodesy``) as world XY
+  position factors, after a Mahalanobis gate: with ν = z − p̂ and S = P + R (P the
+  iSAM2 marginal of the position at the fix, R the fix's horizontal covariance),
+  the fix is used if νᵀS⁻¹ν ≤ ``gps_gate_chi2`` (default χ²₂(0.999) = 13.82). After
+  ``gps_reacquire_after`` consecutive rejections (the estimate, not the GPS, is
+  likely wrong) the next fix is used with R inflated by d²/gate so that it sits on
+  the gate; ``health()['gps_reacquired']`` counts these;
+- optional IMU attitude yaw factors (``use_imu_attitude``), at most one per
+  ``attitude_interval_s`` since attitude errors are correlated in time;
+- ``PoseFactor`` s from the tracking module, each as one factor, exactly once.
+
+Only new factors are passed to each ``ISAM2.update`` (``IsamGraph``); a GPS fix
+costs two updates (create the node, then add the fix after gating it).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import gtsam
+import numpy as np
+
+from estimation.geodesy import GeodesyError, LocalTangentPlane
+from estimation.slam.base import SlamEngine, SlamError
+from estimation.slam.gtsam_support import (
+    IsamGraph,
+    PoseChain,
+    UpdateBatch,
+    joint_position_marginal,
+    pose_factor_from_moments,
+    position_covariance,
+    position_information_factor,
+    position_measurement_factor,
+    yaw_factor,
+)
+from estimation.slam.wheel_gps_motion import PlanarMotionLog, WheelNoise
+from estimation.types import GpsFix, ImuSample, PoseEstimate, PoseFactor, WheelOdometry
+
+CHI2_2DOF_999 = 13.815510557964274
+
+
+@dataclass(frozen=True)
+class WheelGpsConfig:
+    """Parameters of :class:`WheelGpsEngine` (units: m, rad, s)."""
+
+    datum: LocalTangentPlane
+    initial_pose: tuple[float, float, float] | None = None
+    initial_sigma: tuple[float, float] = (0.1, 0.05)  # (xy m, yaw rad)
+    unknown_yaw_sigma: float = math.pi
+    noise: WheelNoise = field(default_factory=WheelNoise)
+    imu_gap_s: float = 0.05
+    use_imu_attitude: bool = False
+    attitude_interval_s: float = 1.0
+    default_attitude_sigma: float = 0.05
+    gps_gate_chi2: float = CHI2_2DOF_999
+    gps_reacquire_after: int = 30
+    gps_min_fix_type: int = 2
+    gps_outage_s: float = 2.0
+    max_keyframe_gap_s: float = 0.5
+    stamp_tolerance: float = 1e-6
+
+
+def _yaw_of(q: np.ndarray) -> float:
+    x, y, z, w = (float(v) for v in q)
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def _estimate(stamp: float, pose: gtsam.Pose2) -> PoseEstimate:
+    half = 0.5 * pose.theta()
+    position = np.array([pose.x(), pose.y(), 0.0])
+    orientation = np.array([0.0, 0.0, math.sin(half), math.cos(half)])
+    position.setflags(write=False)
+    orientation.setflags(write=False)
+    return PoseEstimate(stamp, position, orientation)
+
+
+class WheelGpsEngine(SlamEngine):
+    """``SlamEngine`` on wheel odometry, IMU yaw rate (and attitude) and GPS."""
+
+    name = "wheel_gps"
+
+    def __init__(self, config: WheelGpsConfig) -> None:
+        self.config = config
+        self.graph = IsamGraph()
+        self.motion = PlanarMotionLog(config.noise, config.imu_gap_s)
+        self.chain = PoseChain(self.graph, "pose2", self.motion, "x", config.stamp_tolerance)
+        self._batch = UpdateBatch()
+        self._pending_gps: list[tuple[float, np.ndarray, np.ndarray]] = []
+        self._pending_yaw: list[tuple[float, float, float]] = []
+        self._last_attitude: tuple[float, float, float] | None = None
+        self._last_yaw_factor = -math.inf
+        self._last_stamp: dict[str, float] = {}
+        self._factor_digests: set[str] = set()
+        self._last_gps_accepted = -math.inf
+        self._last_imu = -math.inf
+        self._rejections_in_row = 0
+        self.counts: dict[str, int] = {
+            k: 0 for k in (
+                "odometry", "imu", "gps_accepted", "gps_rejected", "gps_invalid",
+                "gps_reacquired", "yaw_factors", "pose_factors", "imu_gaps", "out_of_order",
+                "invalid", "ignored", "errors",
+            )
+        }
+        self._last_error = ""
+
+    # ------------------------------------------------------------------ ingest
+    def ingest(self, measurement: Any) -> bool:
+        kind = type(measurement).__name__
+        stamp = getattr(measurement, "stamp", None)
+        if not isinstance(measurement, WheelOdometry | ImuSample | GpsFix):
+            self.counts["ignored"] += 1
+            return False
+        if stamp is None or not math.isfinite(stamp):
+            self.counts["invalid"] += 1
+            return False
+        if stamp < self._last_stamp.get(kind, -math.inf) + self.config.stamp_tolerance:
+            self.counts["out_of_order"] += 1
+            return False
+        try:
+            if isinstance(measurement, WheelOdometry):
+                used = self._ingest_odometry(measurement)
+            elif isinstance(measurement, ImuSample):
+                used = self._ingest_imu(measurement)
+            else:
+                used = self._ingest_gps(measurement)
+        except (SlamError, ValueError, RuntimeError) as exc:  # counted and reported
+            self.counts["errors"] += 1
+            self._last_error = f"{kind}@{stamp}: {exc}"
+            self._batch = UpdateBatch()
+            return False
+        if used:
+            self._last_stamp[kind] = stamp
+        return used
+
+    def _ingest_imu(self, imu: ImuSample) -> bool:
+        w = np.asarray(imu.angular_velocity, dtype=np.float64)
+        if w.shape != (3,) or not np.all(np.isfinite(w)):
+            self.counts["invalid"] += 1
+            return False
+        if imu.stamp - self._last_imu > self.config.imu_gap_s and math.isfinite(self._last_imu):
+            self.counts["imu_gaps"] += 1
+        self._last_imu = imu.stamp
+        self.motion.gyro.add(imu.stamp, float(w[2]))
+        self.counts["imu"] += 1
+        q = imu.orientation_xyzw
+        if q is not None and np.all(np.isfinite(q)) and abs(np.linalg.norm(q) - 1.0) < 1e-3:
+            cov = imu.orientation_covariance
+            sigma = (
+                math.sqrt(float(cov[2, 2])) if cov is not None and cov[2, 2] > 0
+                else self.config.default_attitude_sigma
+            )
+            self._last_attitude = (imu.stamp, _yaw_of(q), sigma)
+            if (
+                self.config.use_imu_attitude
+                and imu.stamp - self._last_yaw_factor >= self.config.attitude_interval_s
+            ):
+                self._pending_yaw.append(self._last_attitude)
+                self._last_yaw_factor = imu.stamp
+        return True
+
+    def _ingest_gps(self, fix: GpsFix) -> bool:
+        cov = np.asarray(fix.position_covariance, dtype=np.float64)
+        if fix.fix_type < self.config.gps_min_fix_type or cov.shape != (3, 3):
+            self.counts["gps_invalid"] += 1
+            return False
+        try:
+            enu = self.config.datum.to_enu(fix.latitude_deg, fix.longitude_deg, fix.altitude_m)
+        except GeodesyError:
+            self.counts["gps_invalid"] += 1
+            return False
+        R = 0.5 * (cov[:2, :2] + cov[:2, :2].T)
+        if not np.all(np.isfinite(R)) or np.linalg.eigvalsh(R).min() <= 0:
+            self.counts["gps_invalid"] += 1
+            return False
+        self._pending_gps.append((fix.stamp, enu[:2].copy(), R))
+        if not len(self.chain.registry):
+            self._try_start()
+        return True
+
+    def _ingest_odometry(self, odo: WheelOdometry) -> bool:
+        values = (odo.left_travel_m, odo.right_travel_m, odo.v, odo.omega)
+        if not all(math.isfinite(v) for v in values):
+            self.counts["invalid"] += 1
+            return False
+        self.motion.add_odometry(odo)
+        self.counts["odometry"] += 1
+        if not len(self.chain.registry):
+            self._try_start()
+            return True
+        self._process_pending(odo.stamp)
+        last = self.chain.registry.stamps[-1]
+        if odo.stamp - last >= self.config.max_keyframe_gap_s:
+            self.chain.ensure_node(odo.stamp, self._batch)
+        self.graph.commit(self._batch)
+        return True
+
+    # ------------------------------------------------------------------ graph building
+    def _try_start(self) -> None:
+        """First node at the first odometry stamp, once a position source exists."""
+        t0 = self.motion.end
+        if t0 is None:
+            return
+        cfg = self.config
+        sxy, syaw = cfg.initial_sigma
+        if cfg.initial_pose is not None:
+            x, y, yaw = cfg.initial_pose
+        else:
+            fixes = [g for g in self._pending_gps if g[0] <= t0 + cfg.max_keyframe_gap_s]
+            if not fixes:
+                return
+            stamp, xy, R = fixes[-1]
+            self._pending_gps.remove(fixes[-1])  # used as the prior, exactly once
+            x, y = float(xy[0]), float(xy[1])
+            sxy = math.sqrt(float(np.linalg.eigvalsh(R).max())) + 1.5 * abs(t0 - stamp)
+            if self._last_attitude is not None:
+                yaw, syaw = self._last_attitude[1], self._last_attitude[2]
+            else:
+                yaw, syaw = 0.0, cfg.unknown_yaw_sigma
+        self.chain.start(t0, gtsam.Pose2(x, y, yaw), np.diag([sxy**2, sxy**2, syaw**2]),
+                         self._batch)
+        self._pending_gps = [g for g in self._pending_gps if g[0] > t0]
+        self.graph.commit(self._batch)
+
+    def _process_pending(self, covered_to: float) -> None:
+        first = self.chain.registry.stamps[0]
+        self._pending_yaw = [m for m in self._pending_yaw if m[0] >= first]
+        self._pending_gps = [m for m in self._pending_gps if m[0] >= first]
+        while self._pending_yaw and self._pending_yaw[0][0] <= covered_to:
+            stamp, yaw, sigma = self._pending_yaw.pop(0)
+            key = self.chain.ensure_node(stamp, self._batch)
+            self._batch.add(yaw_factor(key, yaw, sigma))
+            self.counts["yaw_factors"] += 1
+        while self._pending_gps and self._pending_gps[0][0] <= covered_to:
+            self._add_gps(*self._pending_gps.pop(0))
+
+    def _add_gps(self, stamp: float, z: np.ndarray, R: np.ndarray) -> None:
+        key = self.chain.ensure_node(stamp, self._batch)
+        self.graph.commit(self._batch)
+        pose = self.graph.pose(key, "pose2")
+        P = position_covariance(pose, self.graph.isam.marginalCovariance(key))
+        nu = z - np.array([pose.x(), pose.y()])
+        d2 = float(nu @ np.linalg.solve(P + R, nu))
+        gate = self.config.gps_gate_chi2
+        if d2 > gate:
+            self._rejections_in_row += 1
+            if self._rejections_in_row < self.config.gps_reacquire_after:
+                self.counts["gps_rejected"] += 1
+                return
+            R = R * (d2 / gate)
+            self.counts["gps_reacquired"] += 1
+        else:
+            self.counts["gps_accepted"] += 1
+        self._rejections_in_row = 0
+        self._last_gps_accepted = stamp
+        self._batch.add(position_measurement_factor(key, "pose2", z, R), ("gps", stamp))
+
+    # ------------------------------------------------------------------ SlamEngine queries
+    def _keys_for(self, stamps: Sequence[float]) -> list[int]:
+        if not len(self.chain.registry):
+            raise SlamError("the engine has no pose yet")
+        values = [float(s) for s in stamps]
+        if not values or not all(math.isfinite(s) for s in values):
+            raise SlamError(f"need at least one finite stamp, got {list(stamps)}")
+        ordered = sorted(values)
+        if any(b - a <= self.config.stamp_tolerance for a, b in itertools.pairwise(ordered)):
+            raise SlamError(f"repeated stamps in {values}")
+        keys = [self.chain.ensure_node(s, self._batch) for s in values]
+        self.graph.commit(self._batch)
+        return keys
+
+    def pose_marginal(self, stamps: Sequence[float]) -> PoseFactor:
+        keys = self._keys_for(stamps)
+        mean, cov = joint_position_marginal(self.graph, keys, "pose2")
+        return pose_factor_from_moments(
+            stamps, mean, cov,
+            {"engine": self.name, "method": "isam2 joint marginal, linearized at estimate"},
+        )
+
+    def add_pose_factor(self, factor: PoseFactor) -> None:
+        digest = hashlib.sha256(
+            np.asarray(factor.stamps).tobytes()
+            + np.ascontiguousarray(factor.information).tobytes()
+            + np.ascontiguousarray(factor.information_vector).tobytes()
+        ).hexdigest()
+        if digest in self._factor_digests:
+            raise SlamError("this pose factor was already added")
+        built_keys = self._keys_for(factor.stamps)
+        self._batch.add(position_information_factor(
+            built_keys, "pose2", factor.information, factor.information_vector
+        ))
+        self.graph.commit(self._batch)
+        self._factor_digests.add(digest)
+        self.counts["pose_factors"] += 1
+
+    def pose(self, stamp: float) -> PoseEstimate:
+        reg = self.chain.registry
+        if not len(reg):
+            raise SlamError("the engine has no pose yet")
+        found = reg.find(stamp)
+        if found is not None:
+            return _estimate(stamp, self.graph.isam.calculateEstimatePose2(found[1]))
+        before, _ = reg.bracket(stamp)
+        if before is None or not self.motion.covers(stamp):
+            raise SlamError(f"stamp {stamp} is outside the ingested motion")
+        delta, _ = self.motion.relative(before, stamp)
+        start = self.graph.isam.calculateEstimatePose2(reg.key(before))
+        return _estimate(stamp, start.compose(delta))
+
+    def trajectory(self) -> list[PoseEstimate]:
+        values = self.graph.isam.calculateEstimate()
+        reg = self.chain.registry
+        return [_estimate(s, values.atPose2(k)) for s, k in zip(reg.stamps, reg.keys,
+                                                                 strict=True)]
+
+    def health(self) -> dict[str, float | int | str]:
+        latest = max(self._last_stamp.values(), default=-math.inf)
+        reasons = []
+        started = bool(len(self.chain.registry))
+        since_gps = latest - self._last_gps_accepted
+        if started and since_gps > self.config.gps_outage_s:
+            reasons.append("gps_outage")
+        if started and not self.motion.last_step_used_gyro():
+            reasons.append("imu_gap")
+        if self._rejections_in_row:
+            reasons.append("gps_rejecting")
+        state = "uninitialised" if not started else ("degraded" if reasons else "ok")
+        report: dict[str, float | int | str] = {
+            "state": state,
+            "degradation": ",".join(reasons),
+            "nodes": len(self.chain.registry),
+            "factors": self.graph.active_factors,
+            "graph_factors": self.graph.graph_factor_count(),
+            "updates": self.graph.updates,
+            "splits": self.chain.splits,
+            "seconds_since_gps": since_gps if math.isfinite(since_gps) else -1.0,
+            "gyro_steps": self.motion.gyro_steps,
+            "wheel_only_steps": self.motion.wheel_only_steps,
+            "last_error": self._last_error,
+        }
+        report.update(self.counts)
+        return report
