@@ -1,0 +1,106 @@
+"""The ``SlamEngine`` contract (estimation/slam/base.py), run against every engine.
+
+To add an engine, add a factory to ``ENGINES``: it returns a :class:`Scenario` with
+an engine that has ingested a short run, and a truth function (stamp → XY). Engines
+must report ``health()['state']`` and ``health()['factors']`` (active graph factors).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+from synthetic import DATUM, make_run
+
+from estimation.slam.base import SlamEngine, SlamError
+from estimation.slam.wheel_gps import WheelGpsConfig, WheelGpsEngine
+from estimation.types import PoseFactor
+
+
+@dataclass
+class Scenario:
+    engine: SlamEngine
+    truth_xy: Callable[[float], np.ndarray]
+    first: float  # stamp of the first pose
+    last: float  # newest ingested stamp
+    unused: object  # a measurement this engine does not use
+
+
+def _wheel_gps() -> Scenario:
+    run = make_run(11, duration=5.0)
+    engine = WheelGpsEngine(WheelGpsConfig(datum=DATUM, initial_pose=run.initial_pose))
+    for m in run.measurements:
+        engine.ingest(m)
+    return Scenario(engine, lambda t: run.truth_at(t)[:2], 0.0, 5.0, object())
+
+
+ENGINES: dict[str, Callable[[], Scenario]] = {"wheel_gps": _wheel_gps}
+
+
+@pytest.fixture(params=sorted(ENGINES), scope="module")
+def scenario(request: pytest.FixtureRequest) -> Scenario:
+    return ENGINES[request.param]()
+
+
+class TestSlamEngineContract:
+    def test_unused_measurements_are_refused_not_raised(self, scenario: Scenario) -> None:
+        assert scenario.engine.ingest(scenario.unused) is False
+
+    def test_joint_marginal_is_a_proper_factor_in_stamp_order(self, scenario: Scenario) -> None:
+        stamps = [scenario.last - 0.0137, scenario.first + 1.2345, scenario.last - 2.5]
+        f = scenario.engine.pose_marginal(stamps)
+        assert isinstance(f, PoseFactor) and f.stamps == tuple(stamps)
+        assert f.information.shape == (6, 6) and f.information_vector.shape == (6,)
+        np.testing.assert_allclose(f.information, f.information.T, atol=1e-9)
+        assert np.linalg.eigvalsh(f.information).min() > 0
+        mean = np.linalg.solve(f.information, f.information_vector)
+        for i, t in enumerate(stamps):
+            np.testing.assert_allclose(mean[2 * i : 2 * i + 2], scenario.truth_xy(t), atol=1.5)
+            np.testing.assert_allclose(
+                mean[2 * i : 2 * i + 2], scenario.engine.pose(t).position[:2], atol=1e-6
+            )
+        # The same stamps in another order are the same joint, permuted.
+        g = scenario.engine.pose_marginal([stamps[2], stamps[0]])
+        cov = np.linalg.inv(f.information)
+        sub = np.ix_([4, 5, 0, 1], [4, 5, 0, 1])
+        np.testing.assert_allclose(np.linalg.inv(g.information), cov[sub], rtol=1e-6, atol=1e-9)
+
+    def test_marginal_requests_outside_the_run_are_typed_errors(self, scenario: Scenario) -> None:
+        engine = scenario.engine
+        for bad in ([scenario.first - 10.0], [scenario.last + 10.0], [], [2.0, 2.0]):
+            with pytest.raises(SlamError):
+                engine.pose_marginal(bad)
+
+    def test_pose_factor_adds_its_information_once(self, scenario: Scenario) -> None:
+        engine = scenario.engine
+        stamps = [scenario.last - 1.111, scenario.last - 0.333]
+        before = engine.pose_marginal(stamps)
+        factors_before = int(engine.health()["factors"])
+        mean = np.linalg.solve(before.information, before.information_vector)
+        lam = np.diag([4.0, 2.0, 3.0, 5.0])
+        engine.add_pose_factor(PoseFactor(tuple(stamps), lam, lam @ mean))
+        after = engine.pose_marginal(stamps)
+        assert int(engine.health()["factors"]) == factors_before + 1
+        np.testing.assert_allclose(
+            after.information, before.information + lam, rtol=2e-3, atol=1e-3
+        )
+        with pytest.raises(SlamError):
+            engine.add_pose_factor(PoseFactor(tuple(stamps), lam, lam @ mean))
+        assert int(engine.health()["factors"]) == factors_before + 1
+
+    def test_bad_pose_factor_is_a_typed_error(self, scenario: Scenario) -> None:
+        bad = PoseFactor((scenario.last - 0.5,), -np.eye(2), np.zeros(2))
+        with pytest.raises(SlamError):
+            scenario.engine.add_pose_factor(bad)
+
+    def test_trajectory_and_health(self, scenario: Scenario) -> None:
+        traj = scenario.engine.trajectory()
+        stamps = [p.stamp for p in traj]
+        assert len(traj) > 2 and stamps == sorted(stamps)
+        for p in traj:
+            np.testing.assert_allclose(np.linalg.norm(p.orientation_xyzw), 1.0, atol=1e-9)
+        health = scenario.engine.health()
+        assert health["state"] in {"ok", "degraded"}
+        assert isinstance(health["factors"], int)
