@@ -27,9 +27,14 @@ Invariant: belief − CF = (tracking's own factors) − (what was sent to SLAM).
 following ``send_pose_information`` so do SLAM's poses (exact mode; see
 tests/estimation/test_tracking_exactness.py).
 
-Exact mode (``max_poses=None``, the default) keeps every observation pose. With
-``max_poses=n`` the oldest poses beyond n are marginalized out of the belief and the
-CF after each send; that bounds the state but is an approximation.
+Exact mode (``max_poses=None``, the default) keeps every observation pose, so the
+state grows with the number of observation stamps. With ``max_poses=n`` the oldest
+poses beyond n are marginalized out of the belief and the CF after each send; that
+bounds the state but is an approximation, neither exact nor guaranteed conservative
+(on the 12 s run of test_tracking_exactness.py, n = 3 moves target means by ~1e-3 m
+and makes some covariance directions ~5e-5 m² too small). A fixed-lag SLAM engine
+refuses stamps older than its lag, so exact mode with such an engine works only while
+every held pose stays inside the lag.
 ``use_channel_filter=False`` sends full marginals both ways: it double counts and
 exists only to show the hazard the CF prevents.
 """

@@ -184,3 +184,32 @@ def test_channel_filter_holds_the_shared_pose_marginal_after_an_exchange() -> No
     # nothing new on either side: the next exchange sends a zero factor
     sent = tracking.exchange()
     assert sent is not None and np.abs(sent.information).max() < 1e-8
+
+
+def test_bounded_pose_window_is_only_an_approximation() -> None:
+    """``max_poses`` marginalizes old poses: close to, but not equal to, the single graph."""
+    slam = LandmarkSmoother(WORLD.prior("r1"))
+    tracking = tracker(slam, max_poses=3)
+    fed = run_inner_loop(WORLD.stream("r1"), slam, tracking)
+    tracking.advance_to(12.0)
+    tracking.exchange()
+    assert len(tracking.pose_stamps) == 3
+    mt, Pt = tracking.target_marginal(["T1", "T2"]).to_moments()
+    mr, Pr = reference(fed, 12.0).moments(["T1", "T2"])
+    assert 1e-6 < np.abs(mt - mr).max() < 0.05
+    assert np.abs(Pt - Pr).max() < 0.01
+
+
+def test_whole_inner_loop_is_reproducible_from_the_seed() -> None:
+    def run(seed: int) -> InfoGaussian:
+        world = LinearWorld(
+            WorldConfig(seed=seed, duration=6.0), [RobotSpec("r1")], list(WORLD.targets.values())
+        )
+        slam = LandmarkSmoother(world.prior("r1"))
+        tracking = TrackingModule("r1", slam, model=world.model, default_prior=PRIORS["T1"])
+        run_inner_loop(world.stream("r1"), slam, tracking)
+        return tracking.belief
+
+    a, b, c = run(3), run(3), run(4)
+    assert a.names == b.names and a.max_abs_difference(b) == 0.0
+    assert a.names != c.names or a.max_abs_difference(c) > 1e-6
