@@ -60,19 +60,17 @@ def test_cmd_vel_moves_the_robot_and_odometry_and_gps_agree_with_truth() -> None
             base.stop()
             t_settle = world.now() + 1.0
             while world.now() < t_settle:
-                base.recv(0.02)
+                if isinstance(value := base.recv(0.02), WheelOdometry):
+                    odometry.append(value)
             while autopilot.recv(0.0) is not None:  # drop fixes taken while moving
                 pass
-            truth = world.robot_truth("husky1")
+            truth = world.robot_truth("husky1")  # stopped: truth stays put from here
             fixes: list[GpsFix] = []
             while len(fixes) < 10:
                 value = autopilot.recv(5.0)
                 assert value is not None, "no GPS fix from the autopilot"
                 if isinstance(value, GpsFix):
                     fixes.append(value)
-            while (value := base.recv(0.05)) is not None:
-                if isinstance(value, WheelOdometry):
-                    odometry.append(value)
     finally:
         runner.close()
     assert runner.error is None
