@@ -25,6 +25,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests" / "slam"))  # the synthetic stream generator
 
+from lio_runs import lidar_engine, make_lidar_run  # noqa: E402
 from synthetic import DATUM, SyntheticRun, make_run  # noqa: E402
 
 from estimation.slam.base import SlamEngine  # noqa: E402
@@ -48,7 +49,13 @@ def _wheel_gps(run: SyntheticRun) -> SlamEngine:
     return WheelGpsEngine(WheelGpsConfig(datum=DATUM, initial_pose=run.initial_pose))
 
 
-ENGINES: dict[str, Callable[[SyntheticRun], SlamEngine]] = {"wheel_gps": _wheel_gps}
+ENGINES: dict[str, Callable[[SyntheticRun], SlamEngine]] = {
+    "wheel_gps": _wheel_gps,
+    "lidar_inertial": lidar_engine,  # type: ignore[dict-item]
+}
+#: Engines that need another stream (lidar) and its longest sensible run (the room).
+RUNS: dict[str, Callable[..., SyntheticRun]] = {"lidar_inertial": make_lidar_run}  # type: ignore[dict-item]
+MAX_SIM_S: dict[str, float] = {"lidar_inertial": 12.0}
 
 
 def _percentile(values: list[float], q: float) -> float:
@@ -57,7 +64,8 @@ def _percentile(values: list[float], q: float) -> float:
 
 def bench(name: str, factory: Callable[[SyntheticRun], SlamEngine], duration: float,
           seed: int) -> dict[str, object]:
-    run = make_run(seed, duration=duration)
+    duration = min(duration, MAX_SIM_S.get(name, duration))
+    run = RUNS.get(name, make_run)(seed, duration=duration)
     engine = factory(run)
     per_type: dict[str, list[float]] = {}
     cpu0 = time.process_time()
@@ -115,8 +123,9 @@ def main() -> None:
         f"(seed {args.seed}). Machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}, "
         f"1-min load {m['load_avg_1m']:.2f} (shared machine; single run).", "",
         "| engine | CPU s / sim s | ATE RMS (m) | ATE max (m) | nodes | ingest mean µs "
-        "(imu / odo / gps) | gps p95 µs | marginal 1 / 2 / 5 stamps (ms) | newest (ms) |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "(imu / odo / gps) | gps p95 µs | scan mean / p95 ms | marginal 1 / 2 / 5 stamps (ms) "
+        "| newest (ms) | sim s |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         ing, q = r["ingest"], r["marginal_query"]
@@ -125,12 +134,14 @@ def main() -> None:
             return f"{ing[kind]['mean_us']:.0f}" if kind in ing else "-"
 
         gps_p95 = f"{ing['GpsFix']['p95_us']:.0f}" if "GpsFix" in ing else "-"
+        scan = ing.get("LidarScan")
+        scan_ms = f"{scan['mean_us'] / 1e3:.1f} / {scan['p95_us'] / 1e3:.1f}" if scan else "-"
         lines.append(
             f"| {r['engine']} | {r['cpu_s_per_sim_s']:.3f} | {r['ate_rms_m']:.3f} | "
             f"{r['ate_max_m']:.3f} | {r['nodes']} | {mean('ImuSample')} / "
-            f"{mean('WheelOdometry')} / {mean('GpsFix')} | {gps_p95} | "
+            f"{mean('WheelOdometry')} / {mean('GpsFix')} | {gps_p95} | {scan_ms} | "
             f"{q['1_stamps_median_ms']:.2f} / {q['2_stamps_median_ms']:.2f} / "
-            f"{q['5_stamps_median_ms']:.2f} | {q['newest_ms']:.2f} |"
+            f"{q['5_stamps_median_ms']:.2f} | {q['newest_ms']:.2f} | {r['sim_seconds']:.0f} |"
         )
     (args.out / "slam.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))

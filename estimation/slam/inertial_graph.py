@@ -32,7 +32,11 @@ class InertialGraph:
     """iSAM2 graph of IMU states with stamp-indexed nodes created on demand."""
 
     def __init__(self, imu: ImuBuffer, wheel: WheelBuffer | None) -> None:
-        self.graph = gs.IsamGraph()
+        params = gs.default_isam2_params()
+        # Cholesky throws IndeterminantLinearSystem on a node held only by an IMU factor
+        # (a fresh velocity prior is weak); QR does not (platform-notes.md section 2).
+        params.setFactorization("QR")
+        self.graph = gs.IsamGraph(params)
         self.batch = gs.UpdateBatch()
         self.chain = NodeChain()
         self.imu = imu

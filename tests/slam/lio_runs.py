@@ -44,3 +44,27 @@ def run(duration: float, seed: int, perturb: bool = True, **overrides) -> LidarI
 
 def planar_truth(stamps) -> np.ndarray:
     return np.concatenate([truth_pose(TRAJ, s)[0][:2] for s in stamps])
+
+
+class LidarRun:
+    """A full-rate stream (VLP-16 0.2 deg, 10 Hz; IMU 200 Hz) for benchmarks/slam.py."""
+
+    def __init__(self, seed: int, duration: float, traj: Trajectory) -> None:
+        self.traj = traj
+        self.measurements = measurement_stream(traj, duration, seed, azimuth_step_deg=0.2)
+        p0, yaw0 = truth_pose(traj, 0.0)
+        self.initial_pose = (float(p0[0]), float(p0[1]), yaw0)
+
+    def truth_at(self, t: float) -> np.ndarray:
+        return truth_pose(self.traj, t)[0]
+
+
+def make_lidar_run(seed: int, duration: float) -> LidarRun:
+    """Slow pass through the room (0.5 m/s: 12 s fit between the walls)."""
+    return LidarRun(seed, duration, Trajectory(x0=-3.0, speed=0.5, amp=0.8, omega=0.5))
+
+
+def lidar_engine(run: LidarRun) -> LidarInertialEngine:
+    x, y, yaw = run.initial_pose
+    p0 = truth_pose(run.traj, 0.0)[0]
+    return LidarInertialEngine(LioConfig(initial_position=(x, y, float(p0[2])), initial_yaw=yaw))

@@ -170,7 +170,11 @@ class ImuNoise:
 
 
 def make_imu(
-    traj: Trajectory, t0: float, t1: float, rng: np.random.Generator, rate: float = 200.0,
+    traj: Trajectory,
+    t0: float,
+    t1: float,
+    rng: np.random.Generator,
+    rate: float = 200.0,
     noise: ImuNoise = ImuNoise(),
 ) -> list[ImuSample]:
     """IMU samples at ``rate`` over [t0, t1) with white noise and constant biases."""
@@ -189,7 +193,10 @@ def truth_pose(traj: Trajectory, t: float) -> tuple[np.ndarray, float]:
 
 
 def measurement_stream(
-    traj: Trajectory, duration: float, seed: int, azimuth_step_deg: float = 0.2,
+    traj: Trajectory,
+    duration: float,
+    seed: int,
+    azimuth_step_deg: float = 0.2,
     scan_rate: float = 10.0,
 ) -> list:
     """IMU samples and scans over [0, duration], merged in stamp order.

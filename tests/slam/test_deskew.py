@@ -47,8 +47,13 @@ def test_deskew_with_true_motion_removes_the_sweep_distortion() -> None:
     gyro[:, 2] = traj.yaw_rate(imu_t)
     yaw0 = float(traj.yaw(np.array(stamp)))
     v_world = traj.velocity(np.array(stamp))
-    v_body = np.array([np.cos(yaw0) * v_world[0] + np.sin(yaw0) * v_world[1],
-                       -np.sin(yaw0) * v_world[0] + np.cos(yaw0) * v_world[1], 0.0])
+    v_body = np.array(
+        [
+            np.cos(yaw0) * v_world[0] + np.sin(yaw0) * v_world[1],
+            -np.sin(yaw0) * v_world[0] + np.cos(yaw0) * v_world[1],
+            0.0,
+        ]
+    )
     motion = SweepMotion.from_gyro(stamp, imu_t, gyro, v_body)
     start = _world_points(traj, stamp, deskew(xyz, times, motion), np.zeros_like(times))
     raw = _world_points(traj, stamp, xyz, np.zeros_like(times))

@@ -77,11 +77,14 @@ def test_pose_marginal_rejects_bad_stamps(engine) -> None:
 @pytest.mark.slow
 def test_pose_marginal_nees_is_not_overconfident() -> None:
     """Absolute NEES (initial pose drawn from its prior) and relative NEES (displacement
-    between two stamps, which tests the registration covariance) over four seeds."""
+    between two stamps) over four seeds. The initial prior is tight (0.2 mrad yaw, 1 mm),
+    so the uncertainty is that of the chained registrations, not of the prior.
+    Measured (6 seeds): NEES/dof 0.81 absolute, 0.36 relative with the default
+    inflation 4; 0.96 / 0.45 with inflation 1 (the sigma floors dominate on clean data)."""
     stamps = [0.75, 1.65, 2.45]
     abs_nees, rel_nees = [], []
     for seed in range(4):
-        eng = run(2.6, seed=seed)
+        eng = run(2.6, seed=seed, initial_yaw_sigma=2e-4, initial_position_sigma=1e-3)
         pf = eng.pose_marginal(stamps)
         P = np.linalg.inv(pf.information)
         e = P @ pf.information_vector - planar_truth(stamps)
@@ -96,8 +99,9 @@ def test_pose_marginal_nees_is_not_overconfident() -> None:
 def test_add_pose_factor_exactly_once_and_it_moves_the_estimate() -> None:
     eng = run(2.0, seed=2)
     stamps = (0.8, 1.6)
-    before = np.linalg.solve(*(lambda f: (f.information, f.information_vector))(
-        eng.pose_marginal(list(stamps))))
+    before = np.linalg.solve(
+        *(lambda f: (f.information, f.information_vector))(eng.pose_marginal(list(stamps)))
+    )
     target = before + np.array([0.05, 0.0, 0.05, 0.0])
     lam = np.eye(4) / 0.01**2
     factor = PoseFactor(stamps, lam, lam @ target, {"factor_id": "t1"})
