@@ -15,6 +15,7 @@ from collections.abc import Sequence
 #: subcommand name -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "inspect": ("field.commands.inspect", "summarize a capture (pcap, .tlog, candump log)"),
+    "review": ("field.commands.review", "HTML report of a run directory (RUN/report.html)"),
 }
 
 
