@@ -16,6 +16,8 @@ for one run (M = 1) the two-sided 95 % chi-square bounds of ``chi2_bounds(1, n)`
 from __future__ import annotations
 
 import json
+import re
+import struct
 from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -34,6 +36,12 @@ REJECTED_STATUSES = frozenset(
     {"rejected", "malformed", "misrouted", "stale_ack", "stale_epoch", "replayed", "invalid"}
 )
 CONFIDENCE = 0.95
+
+
+#: topics the review reads, besides ``/<robot>/raw/<device>`` (field/recorder.py)
+REVIEWED_TOPIC = re.compile(
+    r"^/(truth/targets|truth/[^/]+/odometry|[^/]+/(slam/odometry|targets|links|diagnostics))$"
+)
 
 
 class ReviewError(ValueError):
@@ -232,14 +240,16 @@ def load_log(path: Path) -> RunLog:
                 values = {kv.key: kv.value for kv in s.values}
                 health[(name, component)].append((t, int(s.level), s.message, values))
 
-    known = [t for t in counts if t not in raw_topics]
+    known = [t for t in counts if REVIEWED_TOPIC.match(t)]
+    for topic in sorted(set(counts) - set(known) - set(raw_topics)):
+        notes.append(f"topic {topic} ({counts[topic]} messages) is not part of this review")
     t_first, t_last = np.inf, -np.inf
     try:
         for msg in read_log(path, set(known)) if known else ():
             t_first, t_last = min(t_first, msg.log_time), max(t_last, msg.log_time)
             on_message(msg.topic, msg.log_time, msg.message)
         raw = _raw_stamps(path, raw_topics) if raw_topics else {}
-    except (McapError, OSError, ValueError, KeyError, AssertionError) as err:
+    except (McapError, OSError, ValueError, KeyError, IndexError, struct.error) as err:
         raise ReviewError(f"{path}: unreadable run log ({type(err).__name__}: {err})") from err
     for stamps in raw.values():
         if stamps.size:

@@ -100,7 +100,7 @@ def trajectories(log: RunLog) -> Plot | None:
         "trajectories",
         "Trajectories and target tracks",
         "Solid: estimates; dashed/dotted: ground truth; ellipses: "
-        f"{SIGMA:.0f}σ position covariance, every {ELLIPSES_PER_TRACK}th of a track.",
+        f"{SIGMA:.0f}σ position covariance at about {ELLIPSES_PER_TRACK} stamps per track.",
         _png(fig),
     )
 
@@ -203,7 +203,9 @@ def link_bytes(log: RunLog) -> Plot | None:
                 cum.step(t, np.cumsum(series) / 1e3, where="post", ls=ls, label=label)
                 bins, values = per_second(t, log.duration, series.astype(np.float64))
                 rate.step(bins, values / 1e3, where="post", ls=ls, label=label)
-        cum.set_title(f"{name}: cumulative link bytes")
+        total, homogeneous = links.bytes.sum(), links.bytes_homogeneous.sum()
+        share = f", {100 * total / homogeneous:.1f} % of homogeneous" if homogeneous else ""
+        cum.set_title(f"{name}: cumulative link bytes (in + out {total / 1e3:.1f} kB{share})")
         cum.set_ylabel("kB")
         rate.set_title(f"{name}: link bytes per second")
         rate.set_ylabel("kB/s")

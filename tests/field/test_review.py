@@ -23,6 +23,7 @@ import numpy as np
 import pytest
 
 from field.cli import main
+from field.log_types import typestore
 from field.recorder import RunRecorder
 from field.review import Health, Track, compare, load_run, pose_comparison
 from field.review_plots import covariance_ellipse
@@ -117,6 +118,13 @@ def write_run(run_dir: Path) -> None:
         for k in range(1000):  # lidar 50 Hz, silent from 5 s to 8 s (the WARN period)
             if not 250 <= k < 400:
                 rec.raw("husky1", "lidar", T0 + 0.02 * k, b"\x01" * 32)
+        vector = typestore().types["geometry_msgs/msg/Vector3"]
+        rec.write(
+            "/husky1/cmd_vel_debug",
+            "geometry_msgs/msg/Vector3",
+            T0 + 1.0,
+            vector(x=1.0, y=0.0, z=0.0),
+        )
         for t in T0 + np.arange(0.0, DURATION, 0.1):
             rec.raw("husky1", "base", t, b"\x02" * 8)
             rec.raw("husky2", "base", t, b"\x02" * 8)
@@ -181,6 +189,7 @@ def test_report_is_self_contained_with_all_figures(report: tuple[Path, str, _Tab
         assert f'id="fig-{name}"' in text
     assert "&quot;verdict&quot;: &quot;pass&quot;" in text  # summary.json shown
     assert "fusion: {rule: hs_cf}" in text  # config shown
+    assert "topic /husky1/cmd_vel_debug (1 messages) is not part of this review" in text
 
 
 def test_robot_table(report: tuple[Path, str, _Tables]) -> None:
