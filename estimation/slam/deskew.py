@@ -7,7 +7,8 @@ Deskewing re-expresses every point in the body frame at the scan stamp:
     x_0 = R(tau) x_tau + p(tau),
 
 where ``R(tau)`` is the body rotation from the sweep start to ``tau``, integrated from
-the IMU gyro samples (piecewise constant rate, exact Rodrigues rotation per piece),
+the IMU gyro samples (piecewise constant rate: exact Rodrigues rotation at each
+sample, first order within a sample period),
 and ``p(tau)`` the body translation, from the IMU-predicted body velocity held
 constant over the sweep and rotated at the midpoint, ``p(tau) = R(tau/2) v tau``
 (LIO-SAM's imageProjection does the same with IMU rotation and odometry
@@ -24,6 +25,9 @@ import numpy.typing as npt
 
 FloatArray = npt.NDArray[np.float64]
 
+#: Largest in-interval rotation (rad) applied to first order.
+FIRST_ORDER_MAX_ANGLE = 5e-3
+
 
 def rotate_by_rotvec(phi: FloatArray, x: FloatArray) -> FloatArray:
     """Rotate each row of ``x`` by the rotation vector in the same row of ``phi``
@@ -39,6 +43,15 @@ def rotate_by_rotvec(phi: FloatArray, x: FloatArray) -> FloatArray:
     rotated = x * cos + kx * sin + k * kdot * (1.0 - cos)
     first_order = x + np.cross(phi, x)
     return np.where(small, first_order, rotated)
+
+
+def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
+    """Row-wise cross product (cheaper than ``np.cross`` for (N, 3) arrays)."""
+    out = np.empty_like(b)
+    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
+    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
+    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+    return out
 
 
 def exp_so3(phi: FloatArray) -> FloatArray:
@@ -89,9 +102,18 @@ class SweepMotion:
         return SweepMotion(rel, rotations, rates, velocity)
 
     def rotate(self, tau: FloatArray, x: FloatArray) -> FloatArray:
-        """``R(tau_i) x_i`` for every row."""
+        """``R(tau_i) x_i`` for every row.
+
+        Within a knot interval (one IMU period, a few ms) the rotation is applied to
+        first order, ``x + phi x x``, while ``|phi| <= FIRST_ORDER_MAX_ANGLE`` (the
+        neglected term is ``|phi|^2 / 2`` <= 1.25e-5 rad); larger angles are exact.
+        """
         k = np.clip(np.searchsorted(self.knot_times, tau, side="right") - 1, 0, None)
-        local = rotate_by_rotvec(self.rates[k] * (tau - self.knot_times[k])[:, None], x)
+        phi = self.rates[k] * (tau - self.knot_times[k])[:, None]
+        local = x + _cross(phi, x)
+        big = np.einsum("ni,ni->n", phi, phi) > FIRST_ORDER_MAX_ANGLE**2
+        if np.any(big):  # long gaps between gyro samples: exact rotation
+            local[big] = rotate_by_rotvec(phi[big], x[big])
         return np.einsum("nij,nj->ni", self.knot_rotations[k], local)
 
     def translation(self, tau: FloatArray) -> FloatArray:

@@ -61,7 +61,7 @@ class LioConfig:
     keyframe_distance: float = 1.0
     keyframe_angle: float = 0.2
     keyframe_interval: float = 1.0
-    scan_resolution: float = 0.2
+    scan_resolution: float = 0.3
     min_range: float = 0.5
     max_range: float = 100.0
     min_scan_points: int = 300
@@ -94,7 +94,9 @@ class _Sweep:
     def cloud(self, velocity_body: np.ndarray, resolution: float) -> np.ndarray:
         self.velocity = np.asarray(velocity_body, dtype=float)
         motion = SweepMotion.from_gyro(self.stamp, self.st, self.gyro, self.velocity)
-        return downsample(deskew(self.pts[:, :3], self.pts[:, 3], motion), resolution)
+        return downsample(
+            deskew(self.pts[:, :3], self.pts[:, 3], motion), resolution, num_threads=1
+        )
 
 
 _COUNTERS = (

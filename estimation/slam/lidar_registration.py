@@ -40,12 +40,13 @@ class RegistrationError(RuntimeError):
 class RegistrationConfig:
     """Tuning of the scan-to-map step (defaults suit a VLP-16 indoors/outdoors)."""
 
-    downsampling_resolution: float = 0.3
     map_resolution: float = 0.3
     num_neighbors: int = 10
     max_correspondence_distance: float = 1.0
     max_iterations: int = 20
-    num_threads: int = 2
+    #: One thread: OpenMP workers spin while waiting, which costs CPU time on a loaded
+    #: 2-core machine for little wall-time gain at these cloud sizes.
+    num_threads: int = 1
     local_map_keyframes: int = 8
     min_points: int = 100
     min_inlier_fraction: float = 0.3
@@ -162,11 +163,10 @@ class LocalMap:
             raise RegistrationError("local map is not built")
         if points_body.shape[0] < cfg.min_points:
             raise RegistrationError(f"scan has only {points_body.shape[0]} points")
-        source, _ = small_gicp.preprocess_points(
-            np.ascontiguousarray(points_body, dtype=np.float64),
-            downsampling_resolution=cfg.downsampling_resolution,
-            num_neighbors=cfg.num_neighbors,
-            num_threads=cfg.num_threads,
+        # the caller downsampled the scan already: only covariances are estimated here
+        source = small_gicp.PointCloud(np.ascontiguousarray(points_body, dtype=np.float64))
+        small_gicp.estimate_covariances(
+            source, num_neighbors=cfg.num_neighbors, num_threads=cfg.num_threads
         )
         n_source = source.size()
         if n_source < cfg.min_points:
