@@ -33,6 +33,7 @@ from typing import Any
 import gtsam
 import numpy as np
 from gtsam.symbol_shorthand import X
+from scipy.spatial.transform import Rotation
 
 from estimation.geodesy import LocalTangentPlane
 from estimation.slam import gtsam_support as gs
@@ -376,6 +377,5 @@ def _horizontal_covariance(fix: GpsFix) -> np.ndarray | None:
 
 
 def _estimate(stamp: float, pose: gtsam.Pose3) -> PoseEstimate:
-    q = pose.rotation().toQuaternion()
-    position = np.asarray(pose.translation(), dtype=float)
-    return PoseEstimate(float(stamp), position, np.array([q.x(), q.y(), q.z(), q.w()]))
+    xyzw = Rotation.from_matrix(pose.rotation().matrix()).as_quat()
+    return PoseEstimate(float(stamp), np.asarray(pose.translation(), dtype=float), xyzw)
