@@ -200,7 +200,8 @@ def render(
         "<h2>Targets</h2>",
         table("targets", TARGET_HEADER, target_rows(log)),
         "<p>NEES ε = eᵀP⁻¹e with e = estimate − truth; bounds are the two-sided 95 % "
-        "χ² bounds for one run (M = 1). “—”: no truth or no positive-definite covariance.</p>",
+        "χ² bounds for one run (M = 1), with n = 2 for robot positions (x, y) and n = 4 for "
+        "targets [X, Ẋ, Y, Ẏ]. “—”: no truth or no positive-definite covariance.</p>",
         "<h2>Health</h2>",
         table("health", HEALTH_HEADER, health_rows(log)),
     ]
