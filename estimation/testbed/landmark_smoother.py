@@ -164,13 +164,19 @@ class LandmarkSmoother(SlamEngine):
         return self._solve()
 
     def _solve(self) -> InfoGaussian:
+        """Assemble Λ = Σ EΛ_fEᵀ, η = Σ Eη_f over all factors in one dense pass."""
         if self._joint is None:
-            joint = InfoGaussian.zeros(
-                [(pose_name("", ns), POSITION_DIM) for ns in self._chain.nodes]
-            )
+            names = [pose_name("", ns) for ns in self._chain.nodes] + sorted(self._landmarks)
+            offset = {n: POSITION_DIM * i for i, n in enumerate(names)}
+            lam = np.zeros((len(offset) * POSITION_DIM,) * 2)
+            eta = np.zeros(len(offset) * POSITION_DIM)
             for factor in self._factors.values():
-                joint = joint.add(factor)
-            self._joint = joint
+                idx = np.concatenate(
+                    [np.arange(offset[n], offset[n] + POSITION_DIM) for n in factor.names]
+                )
+                lam[np.ix_(idx, idx)] += factor.information
+                eta[idx] += factor.information_vector
+            self._joint = InfoGaussian([(n, POSITION_DIM) for n in names], lam, eta)
         return self._joint
 
     def _means(self) -> dict[str, FloatArray]:
