@@ -18,6 +18,7 @@ from __future__ import annotations
 import json
 import re
 import struct
+import tempfile
 from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -30,6 +31,7 @@ from mcap.reader import make_reader
 from estimation.gaussian import FloatArray
 from estimation.metrics import chi2_bounds, nees, rmse
 from field.recorder import read_log
+from field.review_recover import recover
 
 #: LinkFrame statuses that mean the receiver refused the frame (field/links.py reasons)
 REJECTED_STATUSES = frozenset(
@@ -129,15 +131,26 @@ class RunLog:
 
 
 # ---------------------------------------------------------------------------- loading
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+
+class TruncatedLogError(ReviewError):
+    """The log starts as MCAP but has no readable summary: the run did not finish it."""
+
+
 def _topics(path: Path) -> dict[str, int]:
     """Topic -> message count, from the log's summary section."""
+    magic = b""
     try:
         with path.open("rb") as f:
+            magic = f.read(len(MCAP_MAGIC))
+            f.seek(0)
             summary = make_reader(f).get_summary()
-    except (McapError, OSError) as err:
-        raise ReviewError(f"{path}: unreadable run log ({type(err).__name__}: {err})") from err
+    except (McapError, OSError, struct.error) as err:
+        error = TruncatedLogError if magic == MCAP_MAGIC else ReviewError
+        raise error(f"{path}: unreadable run log ({type(err).__name__}: {err})") from err
     if summary is None or summary.statistics is None:
-        raise ReviewError(f"{path}: the run log has no summary section (truncated run?)")
+        raise TruncatedLogError(f"{path}: the run log has no summary section")
     counts = summary.statistics.channel_message_counts
     return {c.topic: counts.get(cid, 0) for cid, c in summary.channels.items()}
 
@@ -200,14 +213,32 @@ def load_run(run_dir: str | Path) -> tuple[RunLog, str | None, Any | None]:
 
 
 def load_log(path: Path) -> RunLog:
-    """Read ``run.mcap`` into a :class:`RunLog`; unreadable logs raise :class:`ReviewError`."""
-    counts = _topics(path)
+    """Read ``run.mcap`` into a :class:`RunLog`; unreadable logs raise :class:`ReviewError`.
+
+    A truncated log (the run crashed) is reviewed from the messages before the cut
+    (:func:`field.review_recover.recover`), with a note saying so.
+    """
+    try:
+        return _load(path, path, _topics(path), [])
+    except TruncatedLogError as err:
+        with tempfile.TemporaryDirectory(prefix="field-review-") as tmp:
+            copy = Path(tmp) / "recovered.mcap"
+            count = recover(path, copy)
+            if count == 0:
+                raise ReviewError(f"{err}; no complete message before the cut") from err
+            note = (
+                f"{path} is truncated (the run did not finish its log): "
+                f"reviewing the {count} complete messages before the cut"
+            )
+            return _load(copy, path, _topics(copy), [note])
+
+
+def _load(path: Path, shown: Path, counts: dict[str, int], notes: list[str]) -> RunLog:
     raw_topics = sorted(t for t in counts if "/raw/" in t)
     robots: dict[str, RobotLog] = {}
     poses, targets, truth_p, truth_t = _Columns(), _Columns(), _Columns(), _Columns()
     links: dict[str, list[tuple[Any, ...]]] = defaultdict(list)
     health: dict[tuple[str, str], list[tuple[Any, ...]]] = defaultdict(list)
-    notes: list[str] = []
 
     def robot(name: str) -> RobotLog:
         return robots.setdefault(name, RobotLog(name))
@@ -250,12 +281,12 @@ def load_log(path: Path) -> RunLog:
             on_message(msg.topic, msg.log_time, msg.message)
         raw = _raw_stamps(path, raw_topics) if raw_topics else {}
     except (McapError, OSError, ValueError, KeyError, IndexError, struct.error) as err:
-        raise ReviewError(f"{path}: unreadable run log ({type(err).__name__}: {err})") from err
+        raise ReviewError(f"{shown}: unreadable run log ({type(err).__name__}: {err})") from err
     for stamps in raw.values():
         if stamps.size:
             t_first, t_last = min(t_first, stamps[0]), max(t_last, stamps[-1])
     if not np.isfinite(t_first):
-        raise ReviewError(f"{path}: the run log holds no messages")
+        raise ReviewError(f"{shown}: the run log holds no messages")
     t0 = float(t_first)
 
     def shifted(tr: Track) -> Track:
@@ -280,7 +311,7 @@ def load_log(path: Path) -> RunLog:
         name, _, device = topic.strip("/").split("/", 2)
         robot(name).raw[device] = stamps - t0
     return RunLog(
-        path=path,
+        path=shown,
         t0=t0,
         duration=float(t_last - t_first),
         robots=dict(sorted(robots.items())),
@@ -360,12 +391,3 @@ def target_comparison(log: RunLog, name: str, target_id: str) -> Comparison | No
     if truth is None or len(truth.t) == 0:
         return None
     return compare(log.robots[name].targets[target_id], truth)
-
-
-def per_second(
-    stamps: FloatArray, duration: float, weights: FloatArray | None = None
-) -> tuple[FloatArray, FloatArray]:
-    """Counts (or sums of ``weights``) in 1 s bins: bin starts and values per second."""
-    edges = np.arange(0.0, max(duration, 0.0) + 1.0 + 1e-9, 1.0)
-    values, _ = np.histogram(stamps, bins=edges, weights=weights)
-    return edges[:-1], values.astype(np.float64)

@@ -17,7 +17,8 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Ellipse
 
-from field.review import CONFIDENCE, RunLog, per_second, pose_comparison, target_comparison
+from estimation.gaussian import FloatArray
+from field.review import CONFIDENCE, RunLog, pose_comparison, target_comparison
 
 ELLIPSES_PER_TRACK = 8
 SIGMA = 2.0
@@ -30,6 +31,15 @@ class Plot:
     title: str
     caption: str
     png: bytes
+
+
+def per_second(
+    stamps: FloatArray, duration: float, weights: FloatArray | None = None
+) -> tuple[FloatArray, FloatArray]:
+    """Counts (or sums of ``weights``) in 1 s bins: bin starts and values per second."""
+    edges = np.arange(0.0, max(duration, 0.0) + 1.0 + 1e-9, 1.0)
+    values, _ = np.histogram(stamps, bins=edges, weights=weights)
+    return edges[:-1], values.astype(np.float64)
 
 
 def _png(fig: Figure) -> bytes:

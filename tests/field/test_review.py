@@ -276,6 +276,26 @@ def test_unreadable_log(
     assert main(["review", str(tmp_path)]) == 2
     err = capsys.readouterr().err
     assert str(log) in err and "run log" in err
+    if content == "truncated":
+        assert "no complete message before the cut" in err
+
+
+def test_truncated_log_is_reviewed_up_to_the_cut(
+    report: tuple[Path, str, _Tables], tmp_path: Path
+) -> None:
+    """A run that crashed while finishing its log: the messages before the cut are reviewed."""
+    run_dir = tmp_path / "crashed"
+    run_dir.mkdir()
+    data = (report[0] / "run.mcap").read_bytes()
+    (run_dir / "run.mcap").write_bytes(data[: len(data) * 2 // 3])
+    assert main(["review", str(run_dir)]) == 0
+    text = (run_dir / "report.html").read_text()
+    assert "is truncated (the run did not finish its log)" in text
+    assert "config.yaml is missing" in text
+    log, _, _ = load_run(run_dir)
+    full, _, _ = load_run(report[0])
+    assert log.counts == full.counts  # the cut fell after the (single) chunk: nothing lost
+    assert log.path == run_dir / "run.mcap"
 
 
 def test_warn_periods_and_interpolation() -> None:
