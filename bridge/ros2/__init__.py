@@ -1,0 +1,6 @@
+"""ROS 2 Jazzy (rclpy) side of the bridge: the stack's outputs and two inputs.
+
+Needs the ``ros2`` extra (unofficial PyPI wheels, ros-zenoh-integration.md §5.1); nothing
+outside ``bridge.ros2`` imports rclpy. ROS 1 and ROS 2 message packages share module
+names, so a process uses one of them (see ``bridge.ros1.ros1_path``).
+"""

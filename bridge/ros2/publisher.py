@@ -1,0 +1,229 @@
+"""A per-robot ROS 2 node: publishes the stack's outputs, hands two inputs to callbacks.
+
+Topics (relative to the robot namespace, e.g. ``/husky1/...``; mappings in
+``bridge.ros2.messages``):
+
+| dir | topic | type |
+|---|---|---|
+| out | ``slam/odometry`` | nav_msgs/Odometry (map -> base_link, planar covariance) |
+| out | ``targets/estimates`` | nav_msgs/Odometry, one message per target |
+| out | ``targets/markers`` | visualization_msgs/MarkerArray, 95 % covariance ellipses |
+| out | ``/tf`` | tf2_msgs/TFMessage map -> odom -> base_link (REP-105), *only if tf2_msgs
+  is importable*: no ``ros-jazzy-tf2-msgs`` wheel exists on PyPI, so with the ``ros2``
+  extra alone TF is not published and ``diagnostics`` says so |
+| out | ``/diagnostics`` | diagnostic_msgs/DiagnosticArray |
+| in | ``cmd_vel`` | geometry_msgs/Twist -> ``on_cmd_vel(v, omega)`` |
+| in | ``detections`` | nav_msgs/Odometry -> ``on_detection(TargetDetection)`` |
+
+The node spins in its own thread and its own rclpy ``Context``. Callbacks run on that
+thread and must not block: pass e.g. ``queue.put_nowait``. Invalid input messages are
+counted per reason in ``rejected`` and never reach the callbacks.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections import Counter
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import Twist
+from nav_msgs.msg import Odometry
+from rclpy.executors import SingleThreadedExecutor
+from visualization_msgs.msg import MarkerArray
+
+from bridge.ros2 import messages
+from estimation.types import FloatArray, PoseEstimate, TargetDetection
+
+try:  # not on PyPI; present where a full ROS 2 install provides it
+    from tf2_msgs.msg import TFMessage
+except ImportError:  # pragma: no cover - depends on the install
+    TFMessage = None
+
+TF_AVAILABLE = TFMessage is not None
+TARGET_RGBA = (1.0, 0.4, 0.0, 0.6)
+
+
+@dataclass(frozen=True)
+class Ros2Frames:
+    """REP-105 frame names (prefixed per robot by the caller when several share /tf)."""
+
+    map: str = "map"
+    odom: str = "odom"
+    base: str = "base_link"
+    #: Robot-centred frame with world-aligned axes in which detections are expressed.
+    detection: str = "base_link_enu"
+
+
+class Ros2Bridge:
+    """One robot's ROS 2 node (see the module docstring for topics)."""
+
+    def __init__(
+        self,
+        namespace: str,
+        on_cmd_vel: Callable[[float, float], None] | None = None,
+        on_detection: Callable[[TargetDetection], None] | None = None,
+        frames: Ros2Frames | None = None,
+        node_name: str = "fieldstack_bridge",
+        domain_id: int | None = None,
+    ) -> None:
+        self.frames = frames or Ros2Frames()
+        self.namespace = namespace
+        self._on_cmd_vel = on_cmd_vel
+        self._on_detection = on_detection
+        self.rejected: Counter[str] = Counter()
+        self.accepted: Counter[str] = Counter()
+        self._context = rclpy.Context()
+        rclpy.init(context=self._context, domain_id=domain_id)
+        self.node = rclpy.create_node(node_name, namespace=namespace, context=self._context)
+        self._pub_pose = self.node.create_publisher(Odometry, "slam/odometry", 10)
+        self._pub_targets = self.node.create_publisher(Odometry, "targets/estimates", 10)
+        self._pub_markers = self.node.create_publisher(MarkerArray, "targets/markers", 10)
+        self._pub_tf = self.node.create_publisher(TFMessage, "/tf", 10) if TF_AVAILABLE else None
+        self._pub_diag = self.node.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.node.create_subscription(Twist, "cmd_vel", self._cmd_vel, 10)
+        self.node.create_subscription(Odometry, "detections", self._detection, 10)
+        self._marker_ids: dict[str, int] = {}
+        self._executor = SingleThreadedExecutor(context=self._context)
+        self._executor.add_node(self.node)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._spin, name=f"ros2-{namespace}", daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        while not self._stop.is_set():
+            self._executor.spin_once(timeout_sec=0.05)
+
+    # -- inputs --------------------------------------------------------------------------
+    def _cmd_vel(self, msg: Twist) -> None:
+        try:
+            v, omega = messages.command_from_twist(msg)
+        except messages.MessageError:
+            self.rejected["cmd_vel: non-finite"] += 1
+            return
+        self.accepted["cmd_vel"] += 1
+        if self._on_cmd_vel is not None:
+            self._on_cmd_vel(v, omega)
+
+    def _detection(self, msg: Odometry) -> None:
+        try:
+            detection = messages.detection_from_odometry(msg, self.frames.detection)
+        except messages.MessageError as err:
+            self.rejected[f"detections: {err}"] += 1
+            return
+        self.accepted["detections"] += 1
+        if self._on_detection is not None:
+            self._on_detection(detection)
+
+    # -- outputs -------------------------------------------------------------------------
+    def publish_pose(
+        self,
+        pose: PoseEstimate,
+        planar_covariance: FloatArray | None = None,
+        odom_pose: PoseEstimate | None = None,
+    ) -> None:
+        """SLAM pose in map, and TF map -> odom -> base_link (REP-105).
+
+        ``odom_pose`` is the continuous odometry estimate of base_link in odom; without it
+        odom coincides with map (map -> odom identity), as LIO-SAM does.
+        """
+        f = self.frames
+        self._pub_pose.publish(messages.slam_odometry(pose, planar_covariance, f.map, f.base))
+        if self._pub_tf is None:
+            return
+        transforms = rep105_transforms(pose, odom_pose)
+        self._pub_tf.publish(
+            TFMessage(
+                transforms=[
+                    messages.transform(pose.stamp, f.map, f.odom, *transforms[0]),
+                    messages.transform(pose.stamp, f.odom, f.base, *transforms[1]),
+                ]
+            )
+        )
+
+    def publish_targets(
+        self, stamp: float, estimates: Mapping[str, tuple[FloatArray, FloatArray]]
+    ) -> None:
+        """Target estimates (id -> (state [X, Ẋ, Y, Ẏ], 4x4 covariance)) and their ellipses."""
+        markers = []
+        for target_id, (state, cov) in estimates.items():
+            self._pub_targets.publish(
+                messages.target_odometry(stamp, target_id, state, cov, self.frames.map)
+            )
+            marker_id = self._marker_ids.setdefault(target_id, len(self._marker_ids))
+            position_cov = np.asarray(cov)[np.ix_([0, 2], [0, 2])]
+            center = (state[0], state[2])
+            marker = messages.ellipse_marker(
+                stamp, self.frames.map, "targets", marker_id, center, position_cov, TARGET_RGBA
+            )
+            markers.append(marker)
+        self._pub_markers.publish(messages.ellipse_array(markers))
+
+    def publish_health(self, stamp: float, components: Mapping[str, Mapping[str, object]]) -> None:
+        """Diagnostics: one status per component; a component's ``level`` key (0-3) sets its
+        level, ``message`` its text. The bridge's own counters are added as ``ros2_bridge``."""
+        statuses: dict[str, tuple[int, str, Mapping[str, object]]] = {}
+        for name, values in components.items():
+            rest = {k: v for k, v in values.items() if k not in ("level", "message")}
+            level = int(values.get("level", 0))  # type: ignore[call-overload]
+            statuses[f"{self.namespace}/{name}"] = (level, str(values.get("message", "")), rest)
+        own = {**{f"accepted {k}": v for k, v in self.accepted.items()},
+               **{f"rejected {k}": v for k, v in self.rejected.items()}}  # fmt: skip
+        tf_note = "tf published" if TF_AVAILABLE else "tf not published: no tf2_msgs package"
+        statuses[f"{self.namespace}/ros2_bridge"] = (0 if TF_AVAILABLE else 1, tf_note, own)
+        self._pub_diag.publish(messages.diagnostics(stamp, statuses, self.namespace))
+
+    def close(self) -> None:
+        """Stop spinning, destroy the node and shut its context down."""
+        self._stop.set()
+        self._thread.join(timeout=5)
+        self._executor.shutdown()
+        self.node.destroy_node()
+        self._context.try_shutdown()
+
+
+def rep105_transforms(
+    pose: PoseEstimate, odom_pose: PoseEstimate | None
+) -> Sequence[tuple[FloatArray, FloatArray]]:
+    """(map -> odom, odom -> base_link) as (translation, xyzw) pairs (REP-105).
+
+    map -> odom = T_map_base · T_odom_base⁻¹, so that map -> odom -> base_link = the SLAM pose.
+    """
+    if odom_pose is None:
+        identity = (np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]))
+        return identity, (pose.position, pose.orientation_xyzw)
+    r_map = _rotation(pose.orientation_xyzw)
+    r_odom = _rotation(odom_pose.orientation_xyzw)
+    r = r_map @ r_odom.T
+    t = pose.position - r @ odom_pose.position
+    return (t, _quaternion(r)), (odom_pose.position, odom_pose.orientation_xyzw)
+
+
+def _rotation(q: FloatArray) -> np.ndarray:
+    x, y, z, w = (float(v) for v in q)
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def _quaternion(r: np.ndarray) -> FloatArray:
+    """xyzw of a rotation matrix (Shepperd's method, largest-diagonal branch)."""
+    trace = float(np.trace(r))
+    if trace > 0:
+        s = 2.0 * np.sqrt(trace + 1.0)
+        q = [(r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s, s / 4]
+    else:
+        i = int(np.argmax(np.diag(r)))
+        j, k = (i + 1) % 3, (i + 2) % 3
+        s = 2.0 * np.sqrt(1.0 + r[i, i] - r[j, j] - r[k, k])
+        q = [0.0, 0.0, 0.0, (r[k, j] - r[j, k]) / s]
+        q[i], q[j], q[k] = s / 4, (r[j, i] + r[i, j]) / s, (r[k, i] + r[i, k]) / s
+    out = np.array(q, dtype=np.float64)
+    return out / np.linalg.norm(out)
