@@ -68,8 +68,11 @@ def _check_finite(a: FloatArray, what: str) -> None:
 
 
 def _check_symmetric(a: FloatArray, what: str) -> None:
-    scale = max(1.0, float(np.max(np.abs(a)))) if a.size else 1.0
-    if not np.allclose(a, a.T, rtol=0.0, atol=SYMMETRY_RTOL * scale):
+    if not a.size:
+        return
+    scale = max(1.0, float(np.max(np.abs(a))))
+    # same test as np.allclose(a, a.T, rtol=0, atol=...) without its per-call overhead
+    if not float(np.max(np.abs(a - a.T))) <= SYMMETRY_RTOL * scale:
         raise NotSymmetricError(
             f"{what} is not symmetric (max |A - Aᵀ| = {np.max(np.abs(a - a.T)):.3e})"
         )

@@ -55,10 +55,23 @@ class ConservativeStep:
     approximation: InfoGaussian  #: Λ_s, the decoupled (undeflated) joint
 
 
+def _block_support(g: InfoGaussian, names: Sequence[str]) -> np.ndarray:
+    """Boolean matrix: does the information block (a, b) have a nonzero entry?"""
+    idx = g.indices(names)
+    nz = (g.information[np.ix_(idx, idx)] != 0.0).astype(np.int64)
+    starts = np.cumsum([0] + [g.dim_of(n) for n in names])[:-1]
+    rows = np.add.reduceat(nz, starts, axis=0)
+    return np.add.reduceat(rows, starts, axis=1) > 0
+
+
 def _decoupled(
-    true_state: InfoGaussian, local: list[str], common: list[str], adjacent: set[frozenset[str]]
+    true_state: InfoGaussian, local: list[str], common: list[str], adjacent: np.ndarray
 ) -> InfoGaussian:
-    """Λ_s = blkdiag(Λ̄_L, Λ̃_C) in ``true_state``'s variable order."""
+    """Λ_s = blkdiag(Λ̄_L, Λ̃_C) in ``true_state``'s variable order.
+
+    ``adjacent[a, b]`` tells whether the past states of commons a and b shared
+    information; cross blocks of non-adjacent commons are deleted (§6 step 3).
+    """
     lam = np.zeros_like(true_state.information)
     eta = np.zeros(true_state.dim)
     for group in (local, common):
@@ -66,24 +79,14 @@ def _decoupled(
             continue
         m = true_state.marginal(group)
         idx = true_state.indices(group)
-        lam[np.ix_(idx, idx)] = m.information
+        block = m.information.copy()
+        if group is common:
+            dims = [true_state.dim_of(n) for n in common]
+            keep = np.repeat(np.repeat(adjacent, dims, axis=0), dims, axis=1)
+            block[~keep] = 0.0
+        lam[np.ix_(idx, idx)] = block
         eta[idx] = m.information_vector
-    for i, a in enumerate(common):
-        for b in common[i + 1 :]:
-            if frozenset((a, b)) not in adjacent:
-                ia, ib = true_state.indices([a]), true_state.indices([b])
-                lam[np.ix_(ia, ib)] = 0.0
-                lam[np.ix_(ib, ia)] = 0.0
     return InfoGaussian(true_state.blocks, lam, eta)
-
-
-def _adjacent_pairs(joint: InfoGaussian, names: Sequence[str]) -> set[frozenset[str]]:
-    pairs: set[frozenset[str]] = set()
-    for i, a in enumerate(names):
-        for b in names[i + 1 :]:
-            if np.any(joint.information_block([a], [b]) != 0.0):
-                pairs.add(frozenset((a, b)))
-    return pairs
 
 
 def min_generalized_eigenvalue(lam_t: FloatArray, lam_s: FloatArray) -> float:
@@ -141,7 +144,7 @@ def conservative_predict(
     names = list(true_state.names)
     local = [n for n in names if n not in set(common)]
     commons = [n for n in names if n in set(common)]
-    adjacent = _adjacent_pairs(joint, commons)
+    adjacent = _block_support(joint, commons) if commons else np.zeros((0, 0), bool)
     approx = _decoupled(true_state, local, commons, adjacent)
     lam_t, lam_s = true_state.information, approx.information
     if not local or not commons:

@@ -1,0 +1,165 @@
+"""Monte Carlo runs of a scenario/mode against the centralized estimator (ddf-math §11, §12.16).
+
+Each run draws its own truth and measurements from a seeded generator, steps a
+:class:`~estimation.scenarios.fleet.Fleet` (which feeds the centralized estimator the
+same factors) and records, per robot and step, the errors against truth and against
+the centralized mean, the NEES ε = eᵀΛe of the robot's current state (and of every
+variable's marginal), and the covariance traces of both estimators.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from estimation.gaussian import FloatArray
+from estimation.metrics import chi2_bounds, fraction_outside, nees, rmse
+from estimation.scenarios.definitions import RobotSpec, Scenario
+from estimation.scenarios.fleet import Fleet, Mode
+from estimation.scenarios.truth import Truth, generate_truth
+
+
+@dataclass
+class McResult:
+    scenario: str
+    mode: Mode
+    runs: int
+    steps: int
+    #: (robot) -> [M, K] NEES of the robot's whole current state; ``dims`` its dimension
+    nees_robot: dict[str, FloatArray] = field(default_factory=dict)
+    nees_central: dict[str, FloatArray] = field(default_factory=dict)
+    dims: dict[str, int] = field(default_factory=dict)
+    #: (robot, var) -> [M, K, d] errors against truth / against the centralized mean
+    err_truth: dict[tuple[str, str], FloatArray] = field(default_factory=dict)
+    err_central: dict[tuple[str, str], FloatArray] = field(default_factory=dict)
+    err_central_truth: dict[tuple[str, str], FloatArray] = field(default_factory=dict)
+    #: (robot, var) -> [M, K] marginal NEES; traces of DDF and centralized covariances
+    nees_var: dict[tuple[str, str], FloatArray] = field(default_factory=dict)
+    trace: dict[tuple[str, str], FloatArray] = field(default_factory=dict)
+    trace_central: dict[tuple[str, str], FloatArray] = field(default_factory=dict)
+    max_info_error: float = 0.0
+    bytes_per_message: float = 0.0
+    seconds_per_step: float = 0.0
+    lambdas: dict[str, FloatArray] = field(default_factory=dict)
+
+    def nees_summary(self, robot: str, confidence: float = 0.95) -> tuple[float, float, float]:
+        """(mean NEES over runs and steps, fraction of steps above, below the bounds)."""
+        avg = self.nees_robot[robot].mean(axis=0)
+        above, below = fraction_outside(avg, self.runs, self.dims[robot], confidence)
+        return float(avg.mean()), above, below
+
+    def bounds(self, robot: str, confidence: float = 0.95) -> tuple[float, float]:
+        return chi2_bounds(self.runs, self.dims[robot], confidence)
+
+    def rmse_truth(self, robot: str, var: str) -> float:
+        return float(rmse(self.err_truth[(robot, var)]))
+
+    def rmse_central(self, robot: str, var: str) -> float:
+        return float(rmse(self.err_central[(robot, var)]))
+
+    def trace_ratio(self, robot: str, var: str, step: int = -1) -> float:
+        return float(self.trace[(robot, var)][step] / self.trace_central[(robot, var)][step])
+
+
+def run_monte_carlo(
+    scenario: Scenario,
+    mode: Mode,
+    *,
+    runs: int,
+    steps: int,
+    seed: int = 0,
+    delivery: float = 1.0,
+    common_weight: float = 1.0,
+    replicas: int = 10,
+) -> McResult:
+    """M = ``runs`` independent runs of ``steps`` steps each (k = 0 … steps − 1).
+
+    Runs are evaluated ``replicas`` at a time as independent replicas of every variable
+    (:meth:`Scenario.replicated`). With ``delivery`` < 1 each batch shares its dropout
+    draws (one Bernoulli draw per link message), so use ``replicas=1`` when the dropout
+    pattern itself must vary from run to run.
+    """
+    res = McResult(scenario.name, mode, runs, steps)
+    for r in scenario.robots:
+        res.dims[r.name] = sum(d for _, d in r.blocks)
+        res.nees_robot[r.name] = np.zeros((runs, steps))
+        res.nees_central[r.name] = np.zeros((runs, steps))
+        for name, d in r.blocks:
+            for store in (res.err_truth, res.err_central, res.err_central_truth):
+                store[(r.name, name)] = np.zeros((runs, steps, d))
+            res.nees_var[(r.name, name)] = np.zeros((runs, steps))
+            res.trace[(r.name, name)] = np.zeros(steps)
+            res.trace_central[(r.name, name)] = np.zeros(steps)
+    fusion_time = 0.0
+    nbytes: list[int] = []
+    first = 0
+    while first < runs:
+        copies = min(replicas, runs - first)
+        batch = scenario.replicated(copies)
+        rng = np.random.default_rng([seed, first])
+        truth = generate_truth(batch, steps, rng)
+        fleet = Fleet(batch, mode, delivery=delivery, common_weight=common_weight)
+        team = [n for n, _ in batch.team_blocks]
+        offsets = np.cumsum([0] + [d for _, d in batch.team_blocks])
+        where = {n: np.arange(offsets[i], offsets[i + 1]) for i, n in enumerate(team)}
+        for k in range(steps):
+            t0 = time.perf_counter()
+            fleet.step(truth, rng)
+            fusion_time += time.perf_counter() - t0
+            c_mean, c_cov = fleet.central.moments(team)
+            for spec, base in zip(batch.robots, scenario.robots, strict=True):
+                _record(res, fleet, spec, base, truth, k, first, copies, c_mean, c_cov, where)
+            nbytes.extend(fleet.bytes_sent)
+            fleet.bytes_sent.clear()
+        if first == 0:
+            res.lambdas = {r: np.asarray(n.lambdas) for r, n in fleet.nodes.items()}
+        first += copies
+    res.bytes_per_message = float(np.mean(nbytes)) if nbytes else 0.0
+    res.seconds_per_step = fusion_time / (-(-runs // replicas) * steps)
+    return res
+
+
+def _record(
+    res: McResult,
+    fleet: Fleet,
+    spec: RobotSpec,
+    base: RobotSpec,
+    truth: Truth,
+    k: int,
+    first: int,
+    copies: int,
+    c_mean: FloatArray,
+    c_cov: FloatArray,
+    where: dict[str, np.ndarray],
+) -> None:
+    """Per-replica errors, NEES and traces of one robot at step k."""
+    joint = fleet.nodes[spec.name].joint.marginal(list(spec.variables))
+    P_all, mu_all = joint.covariance(), joint.mean()
+    for c in range(copies):
+        names = [f"{n}#{c}" for n in base.variables]
+        idx = joint.indices(names)
+        mu, P = mu_all[idx], P_all[np.ix_(idx, idx)]
+        lam = np.linalg.inv(P)
+        cidx = np.concatenate([where[n] for n in names])
+        cmu, cP = c_mean[cidx], c_cov[np.ix_(cidx, cidx)]
+        x = np.concatenate([truth.value(n, k) for n in names])
+        m = first + c
+        res.nees_robot[base.name][m, k] = float(nees(mu - x, lam))
+        res.nees_central[base.name][m, k] = float(nees(cmu - x, np.linalg.inv(cP)))
+        if m == 0 and res.mode == "hs_cf_augmented":
+            err = float(np.max(np.abs(lam - np.linalg.inv(cP))))
+            res.max_info_error = max(res.max_info_error, err)
+        off = 0
+        for name, d in base.blocks:
+            s = slice(off, off + d)
+            off += d
+            key = (base.name, name)
+            res.err_truth[key][m, k] = mu[s] - x[s]
+            res.err_central[key][m, k] = mu[s] - cmu[s]
+            res.err_central_truth[key][m, k] = cmu[s] - x[s]
+            res.nees_var[key][m, k] = float(nees(mu[s] - x[s], np.linalg.inv(P[s, s])))
+            if m == 0:
+                res.trace[key][k] = np.trace(P[s, s])
+                res.trace_central[key][k] = np.trace(cP[s, s])
