@@ -33,12 +33,11 @@ from geometry_msgs.msg import TransformStamped, Twist
 from nav_msgs.msg import Odometry
 from visualization_msgs.msg import Marker, MarkerArray
 
+from bridge.ros2.geometry import ellipse_axes
 from estimation.types import FloatArray, PoseEstimate, TargetDetection
 
 #: Variance for components a message must carry but the stack does not estimate.
 UNKNOWN_VARIANCE = 1e6
-#: 95 % probability region of a 2-D Gaussian: chi-square(2) quantile 5.991.
-ELLIPSE_CHI2 = 5.991
 
 
 class MessageError(ValueError):
@@ -157,17 +156,14 @@ def ellipse_marker(
     center: Sequence[float], covariance: FloatArray, rgba: Sequence[float],
 ) -> Marker:  # fmt: skip
     """A flat cylinder covering the 95 % region of a 2-D Gaussian (axes = eigenvectors)."""
-    values, vectors = np.linalg.eigh(np.asarray(covariance, dtype=np.float64))
-    values = np.clip(values, 0.0, None)
-    yaw = math.atan2(vectors[1, 1], vectors[0, 1])  # major axis along the marker's x
+    major, minor, yaw = ellipse_axes(covariance)
     m = Marker()
     m.header.stamp = to_time(stamp)
     m.header.frame_id = frame
     m.ns, m.id, m.type, m.action = namespace, int(marker_id), Marker.CYLINDER, Marker.ADD
     m.pose.position.x, m.pose.position.y = float(center[0]), float(center[1])
     m.pose.orientation.z, m.pose.orientation.w = math.sin(yaw / 2), math.cos(yaw / 2)
-    m.scale.x = 2.0 * math.sqrt(ELLIPSE_CHI2 * values[1])
-    m.scale.y = 2.0 * math.sqrt(ELLIPSE_CHI2 * values[0])
+    m.scale.x, m.scale.y = major, minor
     m.scale.z = 0.05
     m.color.r, m.color.g, m.color.b, m.color.a = (float(c) for c in rgba)
     return m

@@ -18,7 +18,6 @@ from typing import Any
 import numpy as np
 import pytest
 from lio_sam_world import CENTROID
-from ros1_master import roscore
 
 HERE = Path(__file__).parent
 NS = "husky1"
@@ -29,23 +28,22 @@ def _landmark_centroid() -> list[str]:
 
 
 @pytest.fixture(scope="module")
-def run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Any]]:
-    home = tmp_path_factory.mktemp("ros_home")
-    with roscore(home) as env:
-        double = subprocess.Popen(
-            [sys.executable, str(HERE / "lio_sam_double_node.py"), NS, *_landmark_centroid()],
-            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+def run(ros1_env: dict[str, str]) -> Iterator[dict[str, Any]]:
+    env = ros1_env
+    double = subprocess.Popen(
+        [sys.executable, str(HERE / "lio_sam_double_node.py"), NS, *_landmark_centroid()],
+        env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+    try:
+        result = subprocess.run(
+            [sys.executable, str(HERE / "lio_sam_scenario.py"), NS],
+            env=env, capture_output=True, text=True, timeout=60,
         )  # fmt: skip
-        try:
-            result = subprocess.run(
-                [sys.executable, str(HERE / "lio_sam_scenario.py"), NS],
-                env=env, capture_output=True, text=True, timeout=60,
-            )  # fmt: skip
-        finally:
-            double.terminate()
-            double_log, _ = double.communicate(timeout=10)
-        assert result.returncode == 0, f"scenario failed:\n{result.stderr}\ndouble:\n{double_log}"
-        yield json.loads(result.stdout.strip().splitlines()[-1])
+    finally:
+        double.terminate()
+        double_log, _ = double.communicate(timeout=10)
+    assert result.returncode == 0, f"scenario failed:\n{result.stderr}\ndouble:\n{double_log}"
+    yield json.loads(result.stdout.strip().splitlines()[-1])
 
 
 def test_cloud_layout_and_imu_accepted_by_lio_sam(run: dict[str, Any]) -> None:
