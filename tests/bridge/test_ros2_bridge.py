@@ -21,7 +21,7 @@ import pytest
 
 HERE = Path(__file__).parent
 ROOT = HERE.parent.parent
-NS = "husky1"
+NS = f"husky{os.getpid()}"  # unique: other runs may share the domain id
 
 
 def _last_json(text: str) -> dict[str, Any]:
