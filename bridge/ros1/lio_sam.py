@@ -157,7 +157,11 @@ class LioSamEngine(SlamEngine):
         return True
 
     def _send_sample(self, sample: GpsSample, covariance: np.ndarray) -> None:
+        """Publish on ``odometry/gps`` and queue in the shadow gate with the stamp exactly as
+        LIO-SAM reads it (nanosecond ``ros::Time``), so the ±0.2 s window edges agree."""
         self._sync()
+        wire_stamp = messages.ros_time(sample.stamp).to_sec()
+        sample = GpsSample(wire_stamp, sample.position, sample.variances, sample.source)
         self._pub_gps.publish(
             messages.gps_odometry(
                 sample.stamp, sample.position, covariance, self.frames.odometry, self.frames.gps

@@ -3,7 +3,7 @@
 It speaks LIO-SAM's topics and is written independently of ``bridge.ros1``:
 - checks every ``points_raw`` cloud as ``imageProjection.cpp`` would (fields, offsets,
   datatypes, point_step 22, is_dense) and counts layout errors;
-- needs IMU orientation; a cloud is mapped once IMU covers its end (+0.25 s);
+- needs IMU orientation; a cloud is mapped once IMU covers its end (+0.3 s);
 - "scan matching" against a known map: the cloud is the world landmark set seen from the
   robot, so position = landmark centroid - R * body centroid, R from the IMU;
 - LIO-SAM's back end: keyframes every 1 m / 0.2 rad, prior + constant between noise
@@ -197,9 +197,10 @@ def fill_pose(target, pose):
     target.orientation.z, target.orientation.w = q.z(), q.w()
 
 
+last_report = ""
 while not rospy.is_shutdown():
     with lock:
-        ready = [c for c in clouds if imus and imus[-1][0] >= c[0] + 0.25]
+        ready = [c for c in clouds if imus and imus[-1][0] >= c[0] + 0.3]
         for stamp, body in ready:
             clouds.remove((stamp, body))
             rot = min(imus, key=lambda s, t=stamp: abs(s[0] - t))[1]
@@ -209,6 +210,8 @@ while not rospy.is_shutdown():
             odom.child_frame_id = "odom_mapping"
             fill_pose(odom.pose.pose, pose)
             pub_odom.publish(odom)
-        if ready:
-            pub_report.publish(String(json.dumps(report)))
+        text = json.dumps(report)
+        if text != last_report:
+            pub_report.publish(String(text))
+            last_report = text
     time.sleep(0.005)

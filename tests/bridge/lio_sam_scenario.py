@@ -110,7 +110,7 @@ def main() -> None:
     out: dict = {"connected": engine.connected()}
     out["imu_no_orientation_used"] = engine.ingest(ImuSample(T0 - 1, np.zeros(3), np.zeros(3)))
     drive(engine, T0, 103.5, with_gps=False)
-    wait_for(engine, 103.2)
+    wait_for(engine, 103.1)
     pose = engine.pose(102.55)
     out["pose_error_m"] = float(np.linalg.norm(pose.position - truth(102.55)))
     before = engine.pose_marginal([101.0, 102.05])
@@ -128,7 +128,7 @@ def main() -> None:
         out["malformed"] = str(err)
     engine.add_pose_factor(factor([round(103.6 + 0.1 * k, 6) for k in range(6)], 0.04))
     drive(engine, 103.5, 108.0, with_gps=True)
-    wait_for(engine, 107.7)
+    wait_for(engine, 107.6)
     time.sleep(0.3)
     out["marginal_after"] = marginal_var(engine, [101.0, 107.0])
     out["health"] = engine.health()

@@ -54,7 +54,7 @@ def test_cloud_layout_and_imu_accepted_by_lio_sam(run: dict[str, Any]) -> None:
     assert health["points_dropped_nonfinite"] == 2 * 80  # NaN returns removed: is_dense holds
     assert double["imu_no_orientation"] == 0
     assert run["imu_no_orientation_used"] is False and health["imu_rejected_no_orientation"] == 1
-    assert double["imu"] >= health["imu_sent"] - 2  # first samples may precede the connection
+    assert double["imu"] == health["imu_sent"] == 400
 
 
 def test_pose_follows_lio_sam_odometry(run: dict[str, Any]) -> None:
