@@ -138,7 +138,7 @@ def command_from_twist(msg: Twist) -> tuple[float, float]:
 
 
 def transform(
-    stamp: float, parent: str, child: str, position: Sequence[float], xyzw: Sequence[float]
+    stamp: float, parent: str, child: str, position: FloatArray, xyzw: FloatArray
 ) -> TransformStamped:
     msg = TransformStamped()
     msg.header.stamp = to_time(stamp)
