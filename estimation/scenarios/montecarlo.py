@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from estimation.fusion.accounting import DOUBLE_BYTES, header_bytes, upper_triangle_floats
 from estimation.gaussian import FloatArray
 from estimation.metrics import chi2_bounds, fraction_outside, nees, rmse
 from estimation.scenarios.definitions import RobotSpec, Scenario
@@ -116,9 +117,23 @@ def run_monte_carlo(
         if first == 0:
             res.lambdas = {r: np.asarray(n.lambdas) for r, n in fleet.nodes.items()}
         first += copies
-    res.bytes_per_message = float(np.mean(nbytes)) if nbytes else 0.0
+    # bytes of one run's message: measured without replicas, else from the base link sets
+    if replicas == 1 or mode == "hs_cf_augmented":
+        per_copy = float(np.mean(nbytes)) / (1 if replicas == 1 else min(replicas, runs))
+    else:
+        sizes = [message_bytes_for(scenario.robot(a).blocks, scenario.common(a, b))
+                 for a, b in scenario.edges]
+        per_copy = float(np.mean(sizes))
+    res.bytes_per_message = per_copy if nbytes else 0.0
     res.seconds_per_step = fusion_time / (-(-runs // replicas) * steps)
     return res
+
+
+def message_bytes_for(blocks: list[tuple[str, int]], common: tuple[str, ...]) -> int:
+    """Bytes of a message over ``common`` (upper triangle + vector + header, §10)."""
+    dims = dict(blocks)
+    n = sum(dims[c] for c in common)
+    return upper_triangle_floats(n) * DOUBLE_BYTES + header_bytes([(c, dims[c]) for c in common])
 
 
 def _record(

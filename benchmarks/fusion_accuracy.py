@@ -1,0 +1,146 @@
+"""Fusion accuracy benchmark (ddf-math §12 check 16): every mode on every scenario.
+
+Runs 2T_2A, 5T_3A (chain), the 3-robot cycle and the 100-target team for every fusion
+mode against the centralized estimator, and writes a JSON list of rows plus a markdown
+table with a machine description under benchmarks/results/. Invalid pairs (HS-CF on a
+cycle) are skipped and listed as hazards; the augmented mode runs a shorter horizon
+(its state grows by 4 dims per common target per step).
+
+    .venv/bin/python benchmarks/fusion_accuracy.py [--runs M] [--quick] [--json PATH]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+from estimation.fusion.accounting import homogeneous_bytes
+from estimation.scenarios.definitions import (
+    Scenario,
+    cycle3,
+    five_targets_chain,
+    team,
+    two_targets_two_robots,
+)
+from estimation.scenarios.fleet import MODES
+from estimation.scenarios.montecarlo import McResult, run_monte_carlo
+
+RESULTS = Path(__file__).resolve().parent / "results"
+
+
+def machine() -> dict[str, object]:
+    cpu = platform.processor()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {"cpu": cpu, "cores": os.cpu_count(), "python": sys.version.split()[0],
+            "numpy": np.__version__, "platform": platform.platform()}
+
+
+def rows_for(sc: Scenario, res: McResult) -> list[dict[str, object]]:
+    rows = []
+    hom = homogeneous_bytes(sc.team_blocks)
+    for spec in sc.robots:
+        mean, above, below = res.nees_summary(spec.name)
+        for var, _ in spec.blocks:
+            key = (spec.name, var)
+            nv = res.nees_var[key].mean(axis=0)
+            rows.append({
+                "scenario": sc.name, "mode": res.mode, "robot": spec.name, "variable": var,
+                "runs": res.runs, "steps": res.steps,
+                "rmse_vs_centralized": res.rmse_central(*key),
+                "rmse_vs_truth": res.rmse_truth(*key),
+                "rmse_centralized_vs_truth": float(np.sqrt(np.mean(np.sum(
+                    res.err_central_truth[key] ** 2, axis=-1)))),
+                "trace_ratio": res.trace_ratio(*key),
+                "nees_mean": float(nv.mean()),
+                "robot_nees_mean": mean,
+                "nees_above_pct": 100.0 * above, "nees_below_pct": 100.0 * below,
+                "bytes_per_message": res.bytes_per_message,
+                "bytes_homogeneous": hom,
+                "max_info_error_vs_centralized": (
+                    res.max_info_error if res.mode == "hs_cf_augmented" else None),
+                "time_per_fusion_step_s": res.seconds_per_step,
+            })
+    return rows
+
+
+def run(runs: int, quick: bool) -> tuple[list[dict[str, object]], list[str]]:
+    steps = 30 if quick else 100
+    scenarios = [two_targets_two_robots(), five_targets_chain(), cycle3(), team()]
+    rows: list[dict[str, object]] = []
+    hazards: list[str] = []
+    with threadpool_limits(1):
+        for sc in scenarios:
+            for mode in MODES:
+                if mode.startswith("hs_cf") and not sc.is_tree():
+                    hazards.append(f"{sc.name}/{mode}: cycle, HS-CF double counts (check 11)")
+                    continue
+                m, k = runs, steps
+                if sc.name.startswith("100T"):
+                    if mode == "hs_cf_augmented":
+                        hazards.append(f"{sc.name}/{mode}: skipped, state too large")
+                        continue
+                    m, k = (1, 8) if quick else (max(1, min(runs, 5)), min(steps, 50))
+                if mode == "hs_cf_augmented":
+                    m, k = max(1, min(runs, 5)), min(steps, 20)
+                t0 = time.perf_counter()
+                res = run_monte_carlo(sc, mode, runs=m, steps=k, seed=0,
+                                      replicas=1 if sc.name.startswith("100T") else 10)
+                rows.extend(rows_for(sc, res))
+                print(f"{sc.name:8s} {mode:20s} M={m:3d} N={k:3d} "
+                      f"{time.perf_counter() - t0:6.1f} s", file=sys.stderr)
+    return rows, hazards
+
+
+def markdown(rows: list[dict[str, object]], hazards: list[str], info: dict[str, object]) -> str:
+    head = ("| scenario | mode | robot | var | RMSE vs cent | RMSE vs truth | tr ratio | NEES "
+            "| >UB % | <LB % | bytes/msg | bytes hom. |\n|" + "---|" * 12)
+    lines = [f"# Fusion accuracy\n\nMachine: {info}\n", head]
+    for r in rows:
+        lines.append(
+            f"| {r['scenario']} | {r['mode']} | {r['robot']} | {r['variable']} "
+            f"| {r['rmse_vs_centralized']:.3g} | {r['rmse_vs_truth']:.3g} "
+            f"| {r['trace_ratio']:.3f} | {r['nees_mean']:.2f} | {r['nees_above_pct']:.0f} "
+            f"| {r['nees_below_pct']:.0f} | {r['bytes_per_message']:.0f} "
+            f"| {r['bytes_homogeneous']} |")
+    lines.append("\nHazards / skipped:\n" + "\n".join(f"- {h}" for h in hazards))
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--runs", type=int, default=50)
+    p.add_argument("--quick", action="store_true", help="small M and N (for tests)")
+    p.add_argument("--json", type=Path, default=None)
+    args = p.parse_args(argv)
+    return bench(args.runs, args.quick, args.json)
+
+
+def bench(runs: int, quick: bool, json_path: Path | None) -> int:
+    runs = min(runs, 3) if quick else runs
+    info = machine()
+    rows, hazards = run(runs, quick)
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    out = json_path or RESULTS / "fusion_accuracy.json"
+    out.write_text(json.dumps({"machine": info, "hazards": hazards, "rows": rows}, indent=1))
+    md = out.with_suffix(".md")
+    md.write_text(markdown(rows, hazards, info))
+    print(f"wrote {out} and {md}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,30 @@
+"""``field bench fusion --quick --json`` writes rows with the documented keys."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+KEYS = {
+    "scenario", "mode", "robot", "variable", "rmse_vs_centralized", "rmse_vs_truth",
+    "trace_ratio", "nees_mean", "nees_above_pct", "nees_below_pct", "bytes_per_message",
+    "bytes_homogeneous", "max_info_error_vs_centralized", "time_per_fusion_step_s",
+}
+
+
+def test_bench_fusion_quick_json(tmp_path: Path) -> None:
+    out = tmp_path / "fusion.json"
+    field = Path(sys.executable).parent / "field"
+    subprocess.run([str(field), "bench", "fusion", "--quick", "--json", str(out)], check=True,
+                   timeout=240, capture_output=True)
+    data = json.loads(out.read_text())
+    assert {"cpu", "cores", "python", "numpy"} <= set(data["machine"])
+    rows = data["rows"]
+    assert {r["scenario"] for r in rows} == {"2T_2A", "5T_3A", "cycle3", "100T_5A"}
+    for row in rows:
+        assert set(row) >= KEYS
+    # exact in one round per step only where the diameter is 1 (2T_2A; 5T_3A lags a step)
+    exact = [r for r in rows if r["mode"] == "hs_cf_augmented" and r["scenario"] == "2T_2A"]
+    assert exact and max(r["max_info_error_vs_centralized"] for r in exact) <= 1e-9
+    assert any("cycle3/hs_cf" in h for h in data["hazards"])
+    assert out.with_suffix(".md").exists()
