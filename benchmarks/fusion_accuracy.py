@@ -98,7 +98,8 @@ def run(runs: int, quick: bool) -> tuple[list[dict[str, object]], list[str]]:
                     m, k = max(1, min(runs, 5)), min(steps, 20)
                 t0 = time.perf_counter()
                 res = run_monte_carlo(sc, mode, runs=m, steps=k, seed=0,
-                                      replicas=1 if sc.name.startswith("100T") else 10)
+                                      replicas=1 if sc.name.startswith("100T") else 10,
+                                      timer=time.perf_counter)
                 rows.extend(rows_for(sc, res))
                 print(f"{sc.name:8s} {mode:20s} M={m:3d} N={k:3d} "
                       f"{time.perf_counter() - t0:6.1f} s", file=sys.stderr)

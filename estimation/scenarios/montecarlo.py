@@ -9,7 +9,7 @@ variable's marginal), and the covariance traces of both estimators.
 
 from __future__ import annotations
 
-import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -74,6 +74,7 @@ def run_monte_carlo(
     delivery: float = 1.0,
     common_weight: float = 1.0,
     replicas: int = 10,
+    timer: Callable[[], float] | None = None,
 ) -> McResult:
     """M = ``runs`` independent runs of ``steps`` steps each (k = 0 … steps − 1).
 
@@ -81,6 +82,10 @@ def run_monte_carlo(
     (:meth:`Scenario.replicated`). With ``delivery`` < 1 each batch shares its dropout
     draws (one Bernoulli draw per link message), so use ``replicas=1`` when the dropout
     pattern itself must vary from run to run.
+
+    ``timer`` (e.g. ``time.perf_counter``, passed by the benchmark) times the fusion
+    steps; ``estimation`` reads no clock of its own, so without it
+    ``seconds_per_step`` is NaN.
     """
     res = McResult(scenario.name, mode, runs, steps)
     for r in scenario.robots:
@@ -106,9 +111,9 @@ def run_monte_carlo(
         offsets = np.cumsum([0] + [d for _, d in batch.team_blocks])
         where = {n: np.arange(offsets[i], offsets[i + 1]) for i, n in enumerate(team)}
         for k in range(steps):
-            t0 = time.perf_counter()
+            t0 = timer() if timer else 0.0
             fleet.step(truth, rng)
-            fusion_time += time.perf_counter() - t0
+            fusion_time += (timer() - t0) if timer else 0.0
             c_mean, c_cov = fleet.central.moments(team)
             for spec, base in zip(batch.robots, scenario.robots, strict=True):
                 _record(res, fleet, spec, base, truth, k, first, copies, c_mean, c_cov, where)
@@ -125,7 +130,8 @@ def run_monte_carlo(
                  for a, b in scenario.edges]
         per_copy = float(np.mean(sizes))
     res.bytes_per_message = per_copy if nbytes else 0.0
-    res.seconds_per_step = fusion_time / (-(-runs // replicas) * steps)
+    n_steps = -(-runs // replicas) * steps
+    res.seconds_per_step = fusion_time / n_steps if timer else float("nan")
     return res
 
 
