@@ -41,18 +41,18 @@ exists only to show the hazard the CF prevents.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 import numpy.typing as npt
 
 from estimation.channel import ChannelFilter
+from estimation.fusion.prediction import predict_targets
 from estimation.gaussian import FloatArray, GaussianError, InfoGaussian
 from estimation.models import (
     POSITION_DIM,
     TARGET_DIM,
     ConstantVelocityModel,
-    predict,
     relative_position_factor,
 )
 from estimation.slam.base import SlamEngine
@@ -68,6 +68,9 @@ from estimation.types import PoseFactor, TargetDetection
 
 #: Stamps closer than this to the k·dt grid count as on it (seconds).
 GRID_TOLERANCE = 1e-6
+
+#: One prediction step of the named targets in a belief (see ``TrackingModule``).
+Predictor = Callable[[InfoGaussian, Sequence[str]], InfoGaussian]
 
 
 class TrackingError(ValueError):
@@ -115,6 +118,7 @@ class TrackingModule:
         default_prior: tuple[npt.ArrayLike, npt.ArrayLike] | None = None,
         max_poses: int | None = None,
         use_channel_filter: bool = True,
+        predictor: Predictor | None = None,
     ) -> None:
         if max_poses is not None and max_poses < 1:
             raise ValueError(f"max_poses must be at least 1, got {max_poses}")
@@ -123,6 +127,9 @@ class TrackingModule:
         self.model = model or ConstantVelocityModel()
         self.max_poses = max_poses
         self.use_channel_filter = use_channel_filter
+        self._predictor: Predictor = predictor or (
+            lambda belief, targets: predict_targets(belief, targets, self.model)
+        )
         self._default_prior = default_prior
         self._time = float(start_stamp)
         self._belief = InfoGaussian.zeros([])
@@ -187,31 +194,34 @@ class TrackingModule:
             )
         return n
 
-    def _predicted(self, steps: int) -> InfoGaussian:
-        belief = self._belief
-        for _ in range(steps):
-            for target in self._targets:
-                belief = predict(belief, target, self.model)
-        return belief
-
     def advance_to(self, stamp: float) -> None:
-        """Predict every target to ``stamp`` with the CV model and u = 0 (eq. 8)."""
+        """Predict every target to ``stamp`` on the dt grid (eq. 8, u = 0).
+
+        Each step goes through the ``predictor`` (default: plain filtering); the fusion
+        agent passes its own, which also predicts and deflates the link channel filters
+        in lockstep (conservative filtering, ddf-math §5.2). Steps are committed one by
+        one, so the belief and the channel filters never disagree about the time.
+        """
         steps = self._steps_to(stamp)
-        self._belief = self._predicted(steps)
-        self._time = self._time + steps * self.model.dt
+        for _ in range(steps):
+            if self._targets:
+                self._belief = self._predictor(self._belief, list(self._targets))
+            self._time = self._time + self.model.dt
 
     # ------------------------------------------------------------------ steps 3-5
-    def _with_slam_marginal(
-        self, belief: InfoGaussian, poses: list[tuple[float, str]]
-    ) -> tuple[InfoGaussian, ChannelFilter]:
-        """Steps 3-5: request the SLAM marginal over ``poses`` and add marginal − CF."""
+    def _slam_marginal(self, poses: list[tuple[float, str]]) -> InfoGaussian:
+        """Steps 3-4: the SLAM engine's joint marginal over ``poses``, as a Gaussian."""
         stamps = [s for s, _ in poses]
-        names = [n for _, n in poses]
         reply = self.slam.pose_marginal(stamps)
         if check_pose_factor(reply) != [stamp_ns(s) for s in stamps]:
             raise PoseFactorError(f"SLAM answered stamps {reply.stamps} for {stamps}")
-        marginal = to_gaussian(reply, names)
-        cf = ChannelFilter(self._cf.state.extended([(n, POSITION_DIM) for n in names]))
+        return to_gaussian(reply, [n for _, n in poses])
+
+    def _absorb(
+        self, belief: InfoGaussian, marginal: InfoGaussian
+    ) -> tuple[InfoGaussian, ChannelFilter]:
+        """Step 5: add marginal − CF to the belief; the CF becomes the marginal."""
+        cf = ChannelFilter(self._cf.state.extended(marginal.blocks))
         if not self.use_channel_filter:
             return belief.add(marginal), ChannelFilter.uninformed(marginal.blocks)
         belief = belief.add(cf.new_information(marginal))
@@ -222,31 +232,36 @@ class TrackingModule:
         """Steps 3-5 without a detection: bring in what SLAM learnt about held poses."""
         if not self._poses:
             return
-        self._belief, self._cf = self._with_slam_marginal(self._belief, self._poses)
+        self._belief, self._cf = self._absorb(self._belief, self._slam_marginal(self._poses))
 
     def on_detection(self, detection: TargetDetection) -> None:
-        """Process one detection (steps 3-5 plus the eq. 9 factor); atomic on error."""
+        """Process one detection (steps 3-5 plus the eq. 9 factor); atomic on error.
+
+        SLAM is asked first; only when it answered are the targets predicted to the
+        detection stamp (through the predictor, which may also advance the fusion
+        agent's channel filters) and the marginal and the detection added.
+        """
         det = _check_detection(detection)
-        steps = self._steps_to(det.stamp)
-        targets = list(self._targets)
-        belief = self._predicted(steps)
-        if det.target_id not in targets:
-            if self._default_prior is None:
-                raise UnknownTargetError(f"target {det.target_id!r} is not tracked")
-            mean, cov = self._default_prior
-            belief = belief.add(InfoGaussian.from_moments([(det.target_id, TARGET_DIM)], mean, cov))
-            targets.append(det.target_id)
+        if det.target_id not in self._targets and self._default_prior is None:
+            raise UnknownTargetError(f"target {det.target_id!r} is not tracked")
+        self._steps_to(det.stamp)
         name = self.pose_variable(det.stamp)
         poses = list(self._poses)
         if name not in {n for _, n in poses}:
             poses.append((float(det.stamp), name))
-        belief, cf = self._with_slam_marginal(belief, poses)
+        marginal = self._slam_marginal(poses)
+        self.advance_to(det.stamp)
+        belief, targets = self._belief, list(self._targets)
+        if det.target_id not in targets:
+            assert self._default_prior is not None
+            mean, cov = self._default_prior
+            belief = belief.add(InfoGaussian.from_moments([(det.target_id, TARGET_DIM)], mean, cov))
+            targets.append(det.target_id)
+        belief, cf = self._absorb(belief, marginal)
         belief = belief.add(
             relative_position_factor(name, det.target_id, det.relative_position, det.covariance)
         )
-        # commit
         self._belief, self._cf, self._poses, self._targets = belief, cf, poses, targets
-        self._time = self._time + steps * self.model.dt
 
     # ------------------------------------------------------------------ step 6
     def add_target_information(self, factor: InfoGaussian) -> None:
