@@ -22,7 +22,18 @@ What it implements (reference/hardware-protocols.md):
 
 No wall-clock reads: stamps, ages and the watchdog use ``clock``. The stream
 thread is paced by ``threading.Event.wait``; ``recv`` timeouts are waited on the
-bus and measured on ``clock``. Travel is taken as motor-shaft radians (inferred).
+bus and end on ``clock`` or after ``timeout`` of idle bus waits (``drivers.raw``),
+so a stopped sim clock cannot hang ``recv``. Travel is taken as motor-shaft radians
+(inferred).
+
+Raw tap and replay (``drivers.raw``): ``raw_sink`` gets every received frame, error
+frames included, as a 16-byte ``struct can_frame`` on channel ``can`` before it is
+decoded; ``HuskyBase.from_recording(frames)`` replays them (no bus, nothing sent: the
+stream thread and watchdog are off, commands raise ``HuskyReplayError``). Replay
+reproduces every ``WheelOdometry``, the frame/rejection/error-class counters and the
+frame-driven health events (power reset, flags, bus off/restart) exactly. Events that
+depend on when the caller polled (periodic, silent/recovered, watchdog) are evaluated
+at frame stamps in replay, so they may differ in stamp (not in what the frames say).
 
 Emulated twin: ``sim_hw/lynx_emulator.py`` (no current limits, slip, CAN timing
 or bus-off; its command timeout is an assumption).
@@ -33,70 +44,31 @@ from __future__ import annotations
 import math
 import threading
 from collections import Counter, deque
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Iterable
 from types import TracebackType
 from typing import Any
 
 import can
 
-from drivers import lynx
+from drivers import can_frame, lynx
 from drivers.husky_health import BaseHealth, JointState
-from drivers.kinematics import A300, SkidSteerKinematics
+from drivers.husky_types import (
+    HuskyBaseConfig,
+    HuskyBaseError,
+    HuskyBusError,
+    HuskyClosedError,
+    HuskyConfigError,
+    HuskyReplayError,
+    ReplayCanBus,
+    parse_url,
+)
+from drivers.raw import CAN_CHANNEL, RawSink, Recording, RecvBudget
 from estimation.types import WheelOdometry
 
+__all__ = ["BaseValue", "HuskyBase", "HuskyBaseConfig", "HuskyBaseError", "HuskyBusError",
+           "HuskyClosedError", "HuskyConfigError", "HuskyReplayError", "parse_url"]  # fmt: skip
+
 BaseValue = WheelOdometry | BaseHealth
-
-
-class HuskyBaseError(Exception):
-    """Base of the driver's errors."""
-
-
-class HuskyConfigError(HuskyBaseError, ValueError):
-    """A bad URL or configuration value."""
-
-
-class HuskyBusError(HuskyBaseError):
-    """The CAN bus could not be opened, read or written."""
-
-
-class HuskyClosedError(HuskyBaseError):
-    """The driver was used after ``close``."""
-
-
-@dataclass(frozen=True)
-class HuskyBaseConfig:
-    feedback_hz: float = 50.0
-    silent_periods: int = 5
-    watchdog_timeout_s: float = 0.25
-    stream_hz: float = 20.0  # 0: no thread, the caller's command rate is the stream
-    health_period_s: float = 1.0
-    max_wheel_speed_rad_s: float = 12.0
-    reset_tolerance_rad: float = 0.1
-    joints: tuple[lynx.Joint, ...] = lynx.A300_JOINTS
-    kinematics: SkidSteerKinematics = A300
-
-    def __post_init__(self) -> None:
-        if self.feedback_hz <= 0 or self.silent_periods < 1 or self.stream_hz < 0:
-            raise HuskyConfigError("feedback_hz > 0, silent_periods >= 1, stream_hz >= 0")
-        if self.watchdog_timeout_s <= 0 or self.health_period_s <= 0:
-            raise HuskyConfigError("watchdog_timeout_s and health_period_s must be > 0")
-        if self.max_wheel_speed_rad_s <= 0 or self.reset_tolerance_rad <= 0:
-            raise HuskyConfigError("max_wheel_speed_rad_s and reset_tolerance_rad > 0")
-
-    @property
-    def silent_after_s(self) -> float:
-        return self.silent_periods / self.feedback_hz
-
-
-def parse_url(url: str) -> tuple[str, str]:
-    """``interface:channel`` -> (interface, channel); the channel may hold colons."""
-    interface, sep, channel = url.partition(":")
-    if not sep or not interface or not channel:
-        raise HuskyConfigError(f"CAN URL must be 'interface:channel', got {url!r}")
-    if interface not in can.VALID_INTERFACES:
-        raise HuskyConfigError(f"unknown python-can interface {interface!r} in {url!r}")
-    return interface, channel
 
 
 def _mean_pair(values: list[tuple[float, float]]) -> tuple[float, float]:
@@ -109,15 +81,36 @@ class HuskyBase:
 
     def __init__(
         self, url: str, clock: Callable[[], float], config: HuskyBaseConfig | None = None,
-        **bus_kwargs: Any,
+        *, raw_sink: RawSink | None = None, **bus_kwargs: Any,
+    ) -> None:
+        interface, channel = parse_url(url)
+        try:
+            bus = can.Bus(interface=interface, channel=channel, **bus_kwargs)
+        except (can.CanError, OSError, ValueError, ImportError) as exc:
+            raise HuskyBusError(f"cannot open CAN bus {url!r}: {exc}") from exc
+        self._setup(url, bus, clock, config, raw_sink)
+
+    @classmethod
+    def from_recording(
+        cls, frames: Iterable[tuple[str, float, bytes]], config: HuskyBaseConfig | None = None,
+        *, raw_sink: RawSink | None = None,
+    ) -> HuskyBase:
+        """A driver that replays ``(channel, stamp, bytes)`` frames a ``raw_sink`` recorded."""
+        recording = Recording(frames, [CAN_CHANNEL])
+        driver = cls.__new__(cls)
+        driver._setup("replay:", ReplayCanBus(recording), recording.clock, config, raw_sink)
+        return driver
+
+    def _setup(
+        self, url: str, bus: can.BusABC | ReplayCanBus, clock: Callable[[], float],
+        config: HuskyBaseConfig | None, raw_sink: RawSink | None,
     ) -> None:
         self.config = config or HuskyBaseConfig()
         self._clock = clock
-        interface, channel = parse_url(url)
-        try:
-            self._bus = can.Bus(interface=interface, channel=channel, **bus_kwargs)
-        except (can.CanError, OSError, ValueError, ImportError) as exc:
-            raise HuskyBusError(f"cannot open CAN bus {url!r}: {exc}") from exc
+        self._bus = bus
+        self._replay = isinstance(bus, ReplayCanBus)
+        self._raw_sink = raw_sink
+        self.at_end = False
         self.url = url
         self._joints = {j.can_id: JointState(j) for j in self.config.joints}
         self._known_ids = frozenset(self._joints)
@@ -139,13 +132,15 @@ class HuskyBase:
         self._closed = False
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        if self.config.stream_hz > 0:
+        if self.config.stream_hz > 0 and not self._replay:
             self._thread = threading.Thread(target=self._stream, name="husky-cmd", daemon=True)
             self._thread.start()
 
     # -- commanding ---------------------------------------------------------------
     def command_velocity(self, v: float, omega: float) -> None:
         """Command body ``v`` (m/s) and ``omega`` (rad/s); re-arms the watchdog."""
+        if self._replay:
+            raise HuskyReplayError("a replayed Husky base cannot be commanded")
         if not (math.isfinite(v) and math.isfinite(omega)):
             raise HuskyConfigError(f"velocity command must be finite, got ({v}, {omega})")
         left, right = self.config.kinematics.wheel_speeds(v, omega)
@@ -210,31 +205,47 @@ class HuskyBase:
 
     # -- receiving ----------------------------------------------------------------
     def recv(self, timeout: float | None = None) -> BaseValue | None:
-        """Next ``WheelOdometry`` or ``BaseHealth``; ``None`` after ``timeout`` seconds."""
+        """Next ``WheelOdometry`` or ``BaseHealth``; ``None`` after ``timeout`` seconds
+        (injected clock, or idle bus waits: ``drivers.raw``) or at the end of a replay."""
         self._check_open()
-        slice_s = 1.0 / self.config.feedback_hz
-        budget = math.inf if timeout is None else timeout
-        deadline = self._clock() + budget
-        waited, idle = 0.0, False
+        budget = RecvBudget(self._clock, timeout, slice_s=1.0 / self.config.feedback_hz)
         while True:
             with self._lock:
-                now = self._clock()
-                self._service(now)
+                self._service(self._clock())
                 if self._ready:
                     return self._ready.popleft()
-            if (idle and waited >= budget) or now > deadline:
+            if self._replay:
+                if not self._replay_one():
+                    self.at_end = True
+                    return None
+                continue
+            if budget.expired():
                 return None
-            wait = min(slice_s, max(0.0, budget - waited))
+            wait = budget.wait()
             try:
                 msg = self._bus.recv(wait)
             except (can.CanError, OSError) as exc:
                 raise HuskyBusError(f"receive failed: {exc}") from exc
-            idle = msg is None
             if msg is None:
-                waited += wait
+                budget.idle(wait)
                 continue
             with self._lock:
-                self._handle(msg, self._clock())
+                stamp = self._clock()
+                if self._raw_sink is not None:
+                    self._raw_sink(CAN_CHANNEL, stamp, can_frame.pack(msg))
+                self._handle(msg, stamp)
+
+    def _replay_one(self) -> bool:
+        """Handle the next recorded frame at its stamp; False at the end of the recording."""
+        msg = self._bus.recv(0.0)
+        if msg is None:
+            return False
+        with self._lock:
+            stamp = self._clock()
+            if self._raw_sink is not None:
+                self._raw_sink(CAN_CHANNEL, stamp, can_frame.pack(msg))
+            self._handle(msg, stamp)
+        return True
 
     def health(self, reason: str = "snapshot") -> BaseHealth:
         with self._lock:
