@@ -37,6 +37,7 @@ from scipy.spatial.transform import Rotation
 
 from estimation.geodesy import LocalTangentPlane
 from estimation.slam import gtsam_support as gs
+from estimation.slam import position_factors as pf
 from estimation.slam.base import SlamEngine, SlamError
 from estimation.slam.deskew import SweepMotion, deskew
 from estimation.slam.imu_chain import ImuBuffer, ImuConfig, Node, WheelBuffer, WheelConfig
@@ -82,6 +83,10 @@ class LioConfig:
     max_extrapolation: float = 0.5
     redeskew_velocity: float = 0.02
     use_imu_orientation: bool = True
+    #: Factor k on the covariance ``pose_marginal`` reports; measured on sim_hw emulated
+    #: runs (NEES ~2.2x its dimension at k = 1, inside the bound at k = 2; see
+    #: tests/slam/test_emulated_engines.py). Pose factors are added at face value.
+    marginal_inflation: float = 1.0
 
 
 class _Sweep:
@@ -124,6 +129,8 @@ class LidarInertialEngine(SlamEngine):
 
     def __init__(self, config: LioConfig | None = None) -> None:
         self.config = cfg = config or LioConfig()
+        if not cfg.marginal_inflation >= 1.0:
+            raise SlamError(f"marginal_inflation must be >= 1, got {cfg.marginal_inflation}")
         wheel = WheelBuffer(cfg.wheel) if cfg.use_wheel else None
         self.states = InertialGraph(ImuBuffer(cfg.imu), wheel)
         self.map = LocalMap(cfg.registration)
@@ -284,14 +291,14 @@ class LidarInertialEngine(SlamEngine):
         z = cfg.datum.to_enu(fix.latitude_deg, fix.longitude_deg, fix.altitude_m)[:2]
         node = self._node_at(fix.stamp)
         self.states.commit()
-        mean, P = gs.joint_position_marginal(self.graph, [X(node.index)], "pose3")
+        mean, P = pf.joint_position_marginal(self.graph, [X(node.index)], "pose3")
         r = z - mean
         d2 = float(r @ np.linalg.solve(P + Rh, r))
         if d2 > cfg.gps_gate_chi2:
             self._counts["gps_gated_out"] += 1
             self._flags["gps"] = f"gated out (d2={d2:.1f})"
             return False
-        self.states.batch.add(gs.position_measurement_factor(X(node.index), "pose3", z, Rh))
+        self.states.batch.add(pf.position_measurement_factor(X(node.index), "pose3", z, Rh))
         self.states.commit()
         self._last_gps_stamp = fix.stamp
         self._counts["gps_used"] += 1
@@ -322,8 +329,10 @@ class LidarInertialEngine(SlamEngine):
         self._check_stamps(stamps)
         nodes = [self._node_at(s) for s in stamps]
         self.states.commit()
-        mean, cov = gs.joint_position_marginal(self.graph, [X(n.index) for n in nodes], "pose3")
-        return gs.pose_factor_from_moments(stamps, mean, cov, {"engine": self.name})
+        mean, cov = pf.joint_position_marginal(self.graph, [X(n.index) for n in nodes], "pose3")
+        k = self.config.marginal_inflation
+        meta = {"engine": self.name, "covariance_inflation": f"{k:g}"}
+        return pf.pose_factor_from_moments(stamps, mean, k * cov, meta)
 
     def add_pose_factor(self, factor: PoseFactor) -> None:
         """Add the tracking module's information once, as one factor over its stamps."""
@@ -332,7 +341,7 @@ class LidarInertialEngine(SlamEngine):
         self._check_stamps(factor.stamps)
         keys = [X(self._node_at(s).index) for s in factor.stamps]
         self.states.batch.add(
-            gs.position_information_factor(
+            pf.position_information_factor(
                 keys, "pose3", factor.information, factor.information_vector
             )
         )

@@ -34,10 +34,9 @@ import numpy as np
 
 from estimation.geodesy import GeodesyError, LocalTangentPlane
 from estimation.slam.base import SlamEngine, SlamError
-from estimation.slam.gtsam_support import (
-    IsamGraph,
-    PoseChain,
-    UpdateBatch,
+from estimation.slam.gtsam_support import IsamGraph, UpdateBatch
+from estimation.slam.pose_chain import PoseChain
+from estimation.slam.position_factors import (
     joint_position_marginal,
     pose_factor_from_moments,
     position_covariance,
@@ -70,6 +69,12 @@ class WheelGpsConfig:
     gps_outage_s: float = 2.0
     max_keyframe_gap_s: float = 0.5
     stamp_tolerance: float = 1e-6
+    #: Factor k on the covariance ``pose_marginal`` reports (information / k); 1 = none.
+    #: Explicit and measured, never hidden: on sim_hw emulated runs (wheel radius, track
+    #: and slip differ from nominal, unmodelled gyro bias) the NEES of k = 1 is about
+    #: 2.2x its dimension, k = 2 brings it inside the chi-square bound
+    #: (tests/slam/test_emulated_engines.py). Pose factors are added at face value.
+    marginal_inflation: float = 1.0
 
 
 def _yaw_of(q: np.ndarray) -> float:
@@ -92,6 +97,8 @@ class WheelGpsEngine(SlamEngine):
     name = "wheel_gps"
 
     def __init__(self, config: WheelGpsConfig) -> None:
+        if not config.marginal_inflation >= 1.0:
+            raise SlamError(f"marginal_inflation must be >= 1, got {config.marginal_inflation}")
         self.config = config
         self.graph = IsamGraph()
         self.motion = PlanarMotionLog(config.noise, config.imu_gap_s)
@@ -283,9 +290,11 @@ class WheelGpsEngine(SlamEngine):
     def pose_marginal(self, stamps: Sequence[float]) -> PoseFactor:
         keys = self._keys_for(stamps)
         mean, cov = joint_position_marginal(self.graph, keys, "pose2")
+        k = self.config.marginal_inflation
         return pose_factor_from_moments(
-            stamps, mean, cov,
-            {"engine": self.name, "method": "isam2 joint marginal, linearized at estimate"},
+            stamps, mean, k * cov,
+            {"engine": self.name, "method": "isam2 joint marginal, linearized at estimate",
+             "covariance_inflation": f"{k:g}"},
         )
 
     def add_pose_factor(self, factor: PoseFactor) -> None:

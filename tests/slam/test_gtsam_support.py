@@ -7,12 +7,9 @@ import numpy as np
 import pytest
 
 from estimation.slam.base import SlamError
-from estimation.slam.gtsam_support import (
-    InvalidPoseFactorError,
-    IsamGraph,
-    PoseChain,
-    PoseNodeRegistry,
-    UpdateBatch,
+from estimation.slam.gtsam_support import InvalidPoseFactorError, IsamGraph, UpdateBatch
+from estimation.slam.pose_chain import PoseChain, PoseNodeRegistry
+from estimation.slam.position_factors import (
     joint_position_marginal,
     pose_factor_from_moments,
     position_covariance,

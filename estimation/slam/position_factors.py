@@ -1,0 +1,179 @@
+"""World-position factors on pose keys and world-frame position marginals.
+
+- World-position information (a ``PoseFactor``: Λ, η over planar world positions) on
+  Pose2/Pose3 keys is a ``gtsam.CustomFactor`` with an exact Jacobian
+  (:func:`position_information_factor`). Choice: a custom factor, not a
+  ``LinearContainerFactor``, because position is nonlinear in the pose tangent
+  (the translation perturbation is rotated by R), so a linear factor frozen at one
+  linearization point would be wrong after relinearization.
+- Marginals: iSAM2's (joint) tangent-space marginal covariance converted to the
+  world-frame position covariance. GTSAM's pose tangent is body-frame: a Pose2
+  tangent is (v_x, v_y, ω) and a Pose3 tangent (ω, v), with the world translation
+  perturbed by R·v, so the world position Jacobian is [R, 0] (Pose2) and [0, R]
+  (Pose3; its first two rows for the planar position). reference/ddf-math.md §2 for
+  the canonical form.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import gtsam
+import numpy as np
+import numpy.typing as npt
+
+from estimation.slam.base import SlamError
+from estimation.slam.gtsam_support import (
+    FloatArray,
+    InvalidPoseFactorError,
+    IsamGraph,
+    Pose,
+    PoseKind,
+)
+from estimation.types import POSITION_DIM, PoseFactor
+
+
+def position_jacobian(pose: Pose) -> FloatArray:
+    """d(world XY)/d(tangent) at ``pose``: [R, 0] for Pose2, [0, R][:2] for Pose3."""
+    if isinstance(pose, gtsam.Pose2):
+        return np.hstack([pose.rotation().matrix(), np.zeros((2, 1))])
+    return np.hstack([np.zeros((3, 3)), pose.rotation().matrix()])[:POSITION_DIM]
+
+
+def _position(values: gtsam.Values, key: int, kind: PoseKind) -> tuple[FloatArray, FloatArray]:
+    pose = values.atPose2(key) if kind == "pose2" else values.atPose3(key)
+    return np.asarray(pose.translation())[:POSITION_DIM], position_jacobian(pose)
+
+
+def position_information_factor(
+    keys: Sequence[int],
+    kind: PoseKind,
+    information: npt.ArrayLike,
+    information_vector: npt.ArrayLike,
+    rank_rtol: float = 1e-10,
+) -> gtsam.CustomFactor:
+    """A factor ∝ exp(−½ pᵀΛp + ηᵀp) over the stacked world XY positions p of ``keys``.
+
+    With Λ = V S Vᵀ (eigenvalues below ``rank_rtol``·max dropped, so a PSD, rank
+    deficient Λ is fine), the whitened error is r = S^½ Vᵀ p − S^-½ Vᵀ η, whose
+    squared norm equals pᵀΛp − 2ηᵀp up to a constant. The component of η outside
+    the range of Λ carries no information and is ignored.
+    """
+    lam = np.asarray(information, dtype=np.float64)
+    eta = np.asarray(information_vector, dtype=np.float64).reshape(-1)
+    n = POSITION_DIM * len(keys)
+    if lam.shape != (n, n) or eta.shape != (n,):
+        raise InvalidPoseFactorError(f"information {lam.shape}/{eta.shape} do not match {n}")
+    if not (np.all(np.isfinite(lam)) and np.all(np.isfinite(eta))):
+        raise InvalidPoseFactorError("pose factor has non-finite entries")
+    if not np.allclose(lam, lam.T, atol=1e-9 * max(1.0, float(np.abs(lam).max()))):
+        raise InvalidPoseFactorError("pose factor information is not symmetric")
+    if len(set(keys)) != len(keys):
+        raise InvalidPoseFactorError("pose factor names a pose twice")
+    s, v = np.linalg.eigh(0.5 * (lam + lam.T))
+    top = max(float(s.max()), 0.0)
+    if s.min() < -rank_rtol * max(top, 1.0):
+        raise InvalidPoseFactorError(f"pose factor information is indefinite ({s.min():.3e})")
+    keep = s > rank_rtol * top if top > 0 else np.zeros_like(s, dtype=bool)
+    if not np.any(keep):
+        raise InvalidPoseFactorError("pose factor carries no information")
+    root = np.sqrt(s[keep])
+    W = root[:, None] * v[:, keep].T
+    c = (v[:, keep].T @ eta) / root
+    key_list = [int(k) for k in keys]
+
+    def error(this: gtsam.CustomFactor, values: gtsam.Values, H: list | None) -> FloatArray:
+        p = np.empty(n)
+        jac = []
+        for i, key in enumerate(key_list):
+            p[2 * i : 2 * i + 2], J = _position(values, key, kind)
+            jac.append(J)
+        if H is not None:
+            for i, J in enumerate(jac):
+                H[i] = W[:, 2 * i : 2 * i + 2] @ J
+        return np.asarray(W @ p - c)
+
+    return gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(int(keep.sum())), key_list, error)
+
+
+def position_measurement_factor(
+    key: int, kind: PoseKind, position: npt.ArrayLike, covariance: npt.ArrayLike
+) -> gtsam.CustomFactor:
+    """A world XY position measurement z ~ N(p, R) of one pose (GPS in ENU)."""
+    R = np.asarray(covariance, dtype=np.float64)
+    z = np.asarray(position, dtype=np.float64).reshape(-1)
+    try:
+        lam = np.linalg.inv(np.linalg.cholesky(R))
+    except np.linalg.LinAlgError as exc:
+        raise InvalidPoseFactorError("position covariance is not positive definite") from exc
+    info = lam.T @ lam
+    return position_information_factor([key], kind, info, info @ z)
+
+
+def yaw_factor(key: int, yaw: float, sigma: float) -> gtsam.CustomFactor:
+    """An absolute heading measurement of a Pose2 key (error wrapped to (−π, π])."""
+    if not sigma > 0:
+        raise InvalidPoseFactorError(f"yaw sigma must be positive, got {sigma}")
+
+    def error(this: gtsam.CustomFactor, values: gtsam.Values, H: list | None) -> FloatArray:
+        theta = values.atPose2(this.keys()[0]).theta()
+        if H is not None:
+            H[0] = np.array([[0.0, 0.0, 1.0 / sigma]])
+        return np.array([np.arctan2(np.sin(theta - yaw), np.cos(theta - yaw)) / sigma])
+
+    return gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(1), [int(key)], error)
+
+
+def position_covariance(pose: Pose, tangent_covariance: npt.ArrayLike) -> FloatArray:
+    """World XY covariance J Σ Jᵀ of one pose from its tangent-space covariance."""
+    J = position_jacobian(pose)
+    return np.asarray(J @ np.asarray(tangent_covariance, dtype=np.float64) @ J.T)
+
+
+def joint_position_marginal(
+    graph: IsamGraph, keys: Sequence[int], kind: PoseKind
+) -> tuple[FloatArray, FloatArray]:
+    """Mean (2n) and joint covariance (2n x 2n) of the world XY positions at ``keys``.
+
+    One key uses ``ISAM2.marginalCovariance``; several keys use
+    ``ISAM2.jointMarginalCovariance`` and read its blocks by key (the order of its
+    full matrix is not relied upon).
+    """
+    keys = [int(k) for k in keys]
+    if len(set(keys)) != len(keys):
+        raise SlamError("joint marginal requested over a repeated pose")
+    n = len(keys)
+    poses = [graph.pose(k, kind) for k in keys]
+    jacobians = [position_jacobian(p) for p in poses]
+    cov = np.zeros((POSITION_DIM * n, POSITION_DIM * n))
+    if n == 1:
+        blocks = {(0, 0): graph.isam.marginalCovariance(keys[0])}
+    else:
+        joint = graph.isam.jointMarginalCovariance(keys)
+        blocks = {(i, j): joint.at(keys[i], keys[j]) for i in range(n) for j in range(i, n)}
+    for (i, j), block in blocks.items():
+        c = jacobians[i] @ np.asarray(block) @ jacobians[j].T
+        cov[2 * i : 2 * i + 2, 2 * j : 2 * j + 2] = c
+        cov[2 * j : 2 * j + 2, 2 * i : 2 * i + 2] = c.T
+    mean = np.concatenate([np.asarray(p.translation())[:POSITION_DIM] for p in poses])
+    return mean, 0.5 * (cov + cov.T)
+
+
+def pose_factor_from_moments(
+    stamps: Sequence[float],
+    mean: npt.ArrayLike,
+    covariance: npt.ArrayLike,
+    metadata: dict[str, str] | None = None,
+) -> PoseFactor:
+    """Λ = P⁻¹, η = Λ μ over positions at ``stamps`` (ddf-math.md §2 canonical form)."""
+    P = np.asarray(covariance, dtype=np.float64)
+    try:
+        inv_chol = np.linalg.inv(np.linalg.cholesky(P))
+    except np.linalg.LinAlgError as exc:
+        raise SlamError("position marginal covariance is not positive definite") from exc
+    lam = inv_chol.T @ inv_chol
+    lam = 0.5 * (lam + lam.T)
+    eta = lam @ np.asarray(mean, dtype=np.float64)
+    lam.setflags(write=False)
+    eta.setflags(write=False)
+    return PoseFactor(tuple(float(s) for s in stamps), lam, eta, dict(metadata or {}))
