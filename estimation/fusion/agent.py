@@ -122,7 +122,7 @@ class FusionAgent:
         if link.pending:
             self.degrade(peer, f"no acknowledgement for seq {sorted(link.pending)}")
 
-    def prepare(self, belief: InfoGaussian, peer: str) -> FusionMessage:
+    def prepare(self, belief: InfoGaussian, peer: str, stamp: float = 0.0) -> FusionMessage:
         link = self.links[peer]
         self.close_round(peer)
         seq = link.seq
@@ -130,12 +130,24 @@ class FusionAgent:
         if link.rule is MessageKind.HS_CF:
             assert link.cf is not None
             msg = prepare_cf_message(
-                belief, link.cf, sender=self.robot, recipient=peer, seq=seq, epoch=self.epoch
+                belief,
+                link.cf,
+                sender=self.robot,
+                recipient=peer,
+                seq=seq,
+                epoch=self.epoch,
+                stamp=stamp,
             )
             link.pending[seq] = msg
         else:
             msg = prepare_ci_message(
-                belief, link.common, sender=self.robot, recipient=peer, seq=seq, epoch=self.epoch
+                belief,
+                link.common,
+                sender=self.robot,
+                recipient=peer,
+                seq=seq,
+                epoch=self.epoch,
+                stamp=stamp,
             )
         link.sent += 1
         return msg

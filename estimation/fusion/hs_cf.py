@@ -50,11 +50,18 @@ def prepare_cf_message(
     recipient: str,
     seq: int,
     epoch: int = 0,
+    stamp: float = 0.0,
 ) -> FusionMessage:
     """m_ij = Schur marginal of ``joint`` over the CF's variables minus the CF (§5.1 step 1)."""
     delta = cf.new_information(joint.marginal(list(cf.variables)))
     return FusionMessage.from_gaussian(
-        delta, sender=sender, recipient=recipient, seq=seq, epoch=epoch, kind=MessageKind.HS_CF
+        delta,
+        sender=sender,
+        recipient=recipient,
+        seq=seq,
+        epoch=epoch,
+        kind=MessageKind.HS_CF,
+        stamp=stamp,
     )
 
 

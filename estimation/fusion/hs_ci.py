@@ -40,11 +40,18 @@ def prepare_ci_message(
     recipient: str,
     seq: int,
     epoch: int = 0,
+    stamp: float = 0.0,
 ) -> FusionMessage:
     """The HS-CI message: the Schur marginal of ``joint`` over ``common`` (sorted order)."""
     marginal = joint.marginal(sorted(common))
     return FusionMessage.from_gaussian(
-        marginal, sender=sender, recipient=recipient, seq=seq, epoch=epoch, kind=MessageKind.HS_CI
+        marginal,
+        sender=sender,
+        recipient=recipient,
+        seq=seq,
+        epoch=epoch,
+        kind=MessageKind.HS_CI,
+        stamp=stamp,
     )
 
 

@@ -94,6 +94,9 @@ class FusionMessage:
     blocks: tuple[tuple[str, int], ...]
     upper: FloatArray
     vector: FloatArray
+    #: the time (s) of the target states the message describes (the fusion round);
+    #: both ends of a link must fuse it at that time, when their CF copies agree
+    stamp: float = 0.0
 
     @classmethod
     def from_gaussian(
@@ -105,12 +108,13 @@ class FusionMessage:
         seq: int,
         epoch: int,
         kind: MessageKind,
+        stamp: float = 0.0,
     ) -> FusionMessage:
         upper = _upper(g.information)
         vector = np.array(g.information_vector, dtype=np.float64)
         upper.setflags(write=False)
         vector.setflags(write=False)
-        return cls(sender, recipient, seq, epoch, kind, tuple(g.blocks), upper, vector)
+        return cls(sender, recipient, seq, epoch, kind, tuple(g.blocks), upper, vector, stamp)
 
     @classmethod
     def from_full_matrix(
@@ -187,6 +191,8 @@ class FusionMessage:
             raise MessageDimensionError(
                 f"upper {np.shape(self.upper)} / vector {np.shape(self.vector)} do not match n={n}"
             )
+        if not np.isfinite(self.stamp):
+            raise MessageNonFiniteError(f"message stamp {self.stamp} is not finite")
         if not (np.all(np.isfinite(self.upper)) and np.all(np.isfinite(self.vector))):
             raise MessageNonFiniteError("message has non-finite entries")
         if variables is not None:

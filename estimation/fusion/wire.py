@@ -9,6 +9,7 @@ Little-endian, versioned, self-delimiting; pure (bytes in, values out)::
     seq     u32      per-link sequence number (for an ack: the seq acknowledged)
     sender, recipient: u8 length + UTF-8
     --- messages only ---
+    stamp   float64  time of the target states (the fusion round), seconds
     blocks  u16 count, then per block: u8 length + UTF-8 name, u8 dimension
     payload float64 × n(n+1)/2 (upper triangle of Λ, row-major) then float64 × n (η)
 
@@ -68,7 +69,7 @@ def encode(frame: FusionMessage | Ack) -> bytes:
     if isinstance(frame, Ack):
         return _head(_ACK, frame.epoch, frame.seq, frame.sender, frame.recipient)
     parts = [_head(_TYPES[frame.kind], frame.epoch, frame.seq, frame.sender, frame.recipient)]
-    parts.append(struct.pack("<H", len(frame.blocks)))
+    parts.append(struct.pack("<dH", frame.stamp, len(frame.blocks)))
     for name, dim in frame.blocks:
         if not 0 < dim < 256:
             raise WireFormatError(f"block {name!r} dimension {dim} must be 1-255")
@@ -117,7 +118,7 @@ def decode(data: bytes) -> FusionMessage | Ack:
     if kind == _ACK:
         frame: FusionMessage | Ack = Ack(sender, recipient, seq, epoch)
     else:
-        (count,) = struct.unpack("<H", reader.take(2))
+        stamp, count = struct.unpack("<dH", reader.take(10))
         blocks = []
         for _ in range(count):
             name = reader.name()
@@ -128,7 +129,7 @@ def decode(data: bytes) -> FusionMessage | Ack:
         upper.setflags(write=False)
         vector.setflags(write=False)
         frame = FusionMessage(
-            sender, recipient, seq, epoch, _KINDS[kind], tuple(blocks), upper, vector
+            sender, recipient, seq, epoch, _KINDS[kind], tuple(blocks), upper, vector, stamp
         )
     if reader.pos != len(reader.data):
         raise WireFormatError(f"{len(reader.data) - reader.pos} trailing bytes after the frame")

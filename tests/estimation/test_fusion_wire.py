@@ -46,7 +46,7 @@ def test_ack_matches_hand_built_bytes() -> None:
 def test_payload_size_is_upper_triangle_plus_vector() -> None:
     msg = _message()
     n = 8
-    header = 12 + (1 + 6) + (1 + 6) + 2 + (1 + 2 + 1) + (1 + 3 + 1)
+    header = 12 + (1 + 6) + (1 + 6) + 8 + 2 + (1 + 2 + 1) + (1 + 3 + 1)
     assert len(encode(msg)) == header + 8 * n * (n + 3) // 2
 
 
