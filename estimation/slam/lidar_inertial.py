@@ -134,7 +134,7 @@ class LidarInertialEngine(SlamEngine):
         wheel = WheelBuffer(cfg.wheel) if cfg.use_wheel else None
         self.states = InertialGraph(ImuBuffer(cfg.imu), wheel)
         self.map = LocalMap(cfg.registration)
-        self._ledger = PoseFactorLedger()
+        self._ledger = PoseFactorLedger(by_content=True)
         self._T_bl = np.asarray(cfg.T_body_lidar, dtype=float)
         self._last_keyframe: Node | None = None
         self._sweeps: dict[int, _Sweep] = {}
@@ -370,6 +370,11 @@ class LidarInertialEngine(SlamEngine):
         out["nodes"] = len(s.chain)
         out["factors"] = self.graph.active_factors
         out["isam_updates"] = self.graph.updates
+        reasons = [k for k in ("lidar", "imu") if out[k] != "ok"]
+        reasons += ["gps"] if str(out["gps"]).startswith("gated") else []
+        out["degradation"] = ",".join(reasons)
+        out["state"] = "uninitialised" if not s.chain.nodes else (
+            "degraded" if reasons else "ok")
         return out
 
 

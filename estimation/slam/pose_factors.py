@@ -12,6 +12,7 @@ factor that crosses the SLAM-tracking channel (paper steps 4 and 7).
 
 from __future__ import annotations
 
+import hashlib
 from collections.abc import Mapping, Sequence
 
 import numpy as np
@@ -108,12 +109,24 @@ class PoseFactorLedger:
 
     A factor counts as already added if it is the same object as an added one, or
     carries the same ``metadata["factor_id"]`` (the tracking module numbers its
-    factors). Re-adding raises :class:`DuplicatePoseFactorError`; it never double counts.
+    factors), or -- with ``by_content`` -- has the same stamps, Λ and η bytes (a
+    re-sent copy). Re-adding raises :class:`DuplicatePoseFactorError`; it never
+    double counts.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, by_content: bool = False) -> None:
         self._factors: list[PoseFactor] = []
         self._ids: set[str] = set()
+        self._by_content = by_content
+        self._digests: set[str] = set()
+
+    @staticmethod
+    def _digest(factor: PoseFactor) -> str:
+        return hashlib.sha256(
+            np.asarray(factor.stamps, dtype=np.float64).tobytes()
+            + np.ascontiguousarray(factor.information, dtype=np.float64).tobytes()
+            + np.ascontiguousarray(factor.information_vector, dtype=np.float64).tobytes()
+        ).hexdigest()
 
     def __len__(self) -> int:
         return len(self._factors)
@@ -126,9 +139,13 @@ class PoseFactorLedger:
             raise DuplicatePoseFactorError(
                 f"a pose factor with factor_id {fid!r} was already added"
             )
+        if self._by_content and self._digest(factor) in self._digests:
+            raise DuplicatePoseFactorError("a pose factor with this content was already added")
 
     def record(self, factor: PoseFactor) -> None:
         self._factors.append(factor)
+        if self._by_content:
+            self._digests.add(self._digest(factor))
         fid = factor.metadata.get("factor_id") if isinstance(factor.metadata, dict) else None
         if fid is not None:
             self._ids.add(fid)

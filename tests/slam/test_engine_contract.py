@@ -12,6 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 import pytest
+from lio_runs import planar_truth
+from lio_runs import run as lio_run
 from synthetic import DATUM, make_run
 
 from estimation.slam.base import SlamEngine, SlamError
@@ -36,7 +38,19 @@ def _wheel_gps() -> Scenario:
     return Scenario(engine, lambda t: run.truth_at(t)[:2], 0.0, 5.0, object())
 
 
-ENGINES: dict[str, Callable[[], Scenario]] = {"wheel_gps": _wheel_gps}
+def _lidar_inertial() -> Scenario:
+    engine = lio_run(4.0, seed=3)
+    return Scenario(engine, lambda t: planar_truth([t]), 0.0, 4.0, object())
+
+
+#: The linear reference engines (estimation/slam/linear.py) have their own contract test
+#: (tests/estimation/test_slam_linear_contract.py): they consume the linear testbed's
+#: measurement types, report no ``state``/``factors`` and the fixed-lag filter refuses
+#: stamps older than its lag, so they do not fit this parametrisation.
+ENGINES: dict[str, Callable[[], Scenario]] = {
+    "wheel_gps": _wheel_gps,
+    "lidar_inertial": _lidar_inertial,
+}
 
 
 @pytest.fixture(params=sorted(ENGINES), scope="module")
