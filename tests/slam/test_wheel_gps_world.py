@@ -9,15 +9,13 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import pytest
 
 from estimation.geodesy import LocalTangentPlane
 from estimation.slam.wheel_gps import WheelGpsConfig, WheelGpsEngine
 from estimation.slam.wheel_gps_motion import WheelNoise
 from estimation.types import GpsFix, ImuSample, WheelOdometry
-
-world_module = pytest.importorskip("sim_hw.world")
-geometry = pytest.importorskip("sim_hw.geometry")
+from sim_hw import geometry
+from sim_hw import world as world_module
 
 
 def test_engine_tracks_a_world_robot_through_a_gps_outage() -> None:
