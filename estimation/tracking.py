@@ -131,7 +131,8 @@ class TrackingModule:
             lambda belief, targets: predict_targets(belief, targets, self.model)
         )
         self._default_prior = default_prior
-        self._time = float(start_stamp)
+        self._start = float(start_stamp)
+        self._step = 0  # time = start + step · dt, kept exact (no accumulated rounding)
         self._belief = InfoGaussian.zeros([])
         self._cf = ChannelFilter.uninformed([])
         self._poses: list[tuple[float, str]] = []  # (stamp, variable name), oldest first
@@ -151,7 +152,7 @@ class TrackingModule:
 
     @property
     def time(self) -> float:
-        return self._time
+        return self._start + self._step * self.model.dt
 
     @property
     def targets(self) -> tuple[str, ...]:
@@ -186,10 +187,10 @@ class TrackingModule:
         self._targets.append(target_id)
 
     def _steps_to(self, stamp: float) -> int:
-        n = round((stamp - self._time) / self.model.dt)
-        if n < 0 or abs(stamp - self._time - n * self.model.dt) > GRID_TOLERANCE:
+        n = round((stamp - self.time) / self.model.dt)
+        if n < 0 or abs(stamp - self.time - n * self.model.dt) > GRID_TOLERANCE:
             raise OutOfOrderError(
-                f"stamp {stamp} s is before the current time {self._time} s or off the "
+                f"stamp {stamp} s is before the current time {self.time} s or off the "
                 f"{self.model.dt} s grid"
             )
         return n
@@ -206,7 +207,7 @@ class TrackingModule:
         for _ in range(steps):
             if self._targets:
                 self._belief = self._predictor(self._belief, list(self._targets))
-            self._time = self._time + self.model.dt
+            self._step += 1
 
     # ------------------------------------------------------------------ steps 3-5
     def _slam_marginal(self, poses: list[tuple[float, str]]) -> InfoGaussian:

@@ -1,0 +1,279 @@
+"""One robot's estimation pipeline as a deterministic event processor (paper steps 2-8).
+
+It composes, without math of its own: the robot's ``SlamEngine``, the
+``TrackingModule`` (with the SLAM-tracking channel filter) and the ``FusionAgent``
+(the links' rules and channel filters). It reads no clock, opens no socket and
+starts no thread: the robot node feeds it events in order, and the same events in
+the same order give bit-identical estimates, which is what ``field replay`` relies on.
+
+Events and the order they must come in:
+
+- ``ingest(measurement)``: SLAM measurements go to the engine (step 2) and move the
+  SLAM *watermark* (the newest stamp SLAM has data for). Detections are snapped to
+  the tracking grid (k·dt, paper eq. 8 is discrete) and held until the watermark
+  passes them, so the pose marginal is asked of a SLAM engine that has the data
+  around the stamp (steps 3-5); after each detection the tracking module sends its
+  pose information back to SLAM (steps 7-8).
+- ``open_round()``: once the watermark passes the next fusion stamp, the tracking
+  state is advanced to it and one message per link is returned (step 6).
+- ``receive(frame)``: neighbours' messages for the open round are fused
+  (messages for later rounds wait, for earlier ones are late and rejected);
+  acknowledgements update our CF copies.
+- ``close_round()``: neighbours that sent nothing for the round are marked missed
+  (their HS-CF link degrades to HS-CI, ddf-math §8) and held detections resume.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+from collections import Counter
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from estimation.fusion.agent import FusionAgent, PredictionMode
+from estimation.fusion.messages import FusionError, FusionMessage, MessageKind
+from estimation.fusion.wire import Ack
+from estimation.gaussian import FloatArray, GaussianError, InfoGaussian
+from estimation.models import TARGET_DIM, ConstantVelocityModel
+from estimation.slam.base import SlamEngine, SlamError
+from estimation.tracking import TrackingError, TrackingModule
+from estimation.types import TargetDetection
+
+#: Stamps this close are the same round (s).
+STAMP_EPS = 1e-9
+
+
+@dataclass(frozen=True)
+class LinkSpec:
+    peer: str
+    rule: MessageKind
+    common: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class EstimatorSpec:
+    """What the estimator needs from a launch config (``field.config.RobotConfig``)."""
+
+    robot: str
+    targets: tuple[str, ...]
+    links: tuple[LinkSpec, ...] = ()
+    dt: float = 0.5
+    process_noise: float = 0.08
+    prior_mean: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    prior_variance: float = 100.0
+    prediction: PredictionMode = "conservative"
+    fusion_period: float = 0.5
+    max_poses: int | None = 8
+    start: float = 0.0
+    epoch: int = 0
+
+
+@dataclass
+class TargetEstimate:
+    target_id: str
+    stamp: float
+    mean: FloatArray
+    covariance: FloatArray
+
+
+@dataclass
+class _Round:
+    stamp: float
+    peers: set[str] = field(default_factory=set)
+
+
+class RobotEstimator:
+    """SLAM + tracking + fusion of one robot, driven by ordered events."""
+
+    def __init__(self, spec: EstimatorSpec, slam: SlamEngine) -> None:
+        self.spec = spec
+        self.slam = slam
+        self.model = ConstantVelocityModel(dt=spec.dt, q=spec.process_noise)
+        self.agent = FusionAgent(
+            spec.robot, self.model, self._prior, prediction=spec.prediction, epoch=spec.epoch
+        )
+        for link in spec.links:
+            self.agent.add_link(link.peer, link.rule, link.common)
+        self.tracking = TrackingModule(
+            spec.robot,
+            slam,
+            model=self.model,
+            start_stamp=self._grid(spec.start),
+            max_poses=spec.max_poses,
+            predictor=self.agent.predict,
+        )
+        cov = spec.prior_variance * np.eye(TARGET_DIM)
+        for target in spec.targets:
+            self.tracking.add_target(target, spec.prior_mean, cov)
+        self.watermark = -math.inf
+        self.counts: Counter[str] = Counter()
+        self._held: list[tuple[float, int, TargetDetection]] = []
+        self._held_seq = 0
+        self._rounds = 0  # rounds closed; round r is at start + (r + 1) · fusion_period
+        self._round: _Round | None = None
+        self._early: list[FusionMessage] = []
+
+    # ------------------------------------------------------------------ helpers
+    def _prior(self, names: Sequence[str]) -> InfoGaussian:
+        g = InfoGaussian.zeros([])
+        cov = self.spec.prior_variance * np.eye(TARGET_DIM)
+        for n in names:
+            g = g.add(InfoGaussian.from_moments([(n, TARGET_DIM)], self.spec.prior_mean, cov))
+        return g
+
+    def _grid(self, stamp: float) -> float:
+        return round(stamp / self.spec.dt) * self.spec.dt
+
+    @property
+    def round_open(self) -> bool:
+        return self._round is not None
+
+    @property
+    def next_round_stamp(self) -> float:
+        return self._grid(self.spec.start) + (self._rounds + 1) * self.spec.fusion_period
+
+    # ------------------------------------------------------------------ steps 2-5, 7-8
+    def ingest(self, measurement: object) -> None:
+        """One measurement in arrival order (detections are held, see module docstring)."""
+        if isinstance(measurement, TargetDetection):
+            self._hold(measurement)
+        else:
+            try:
+                used = self.slam.ingest(measurement)
+            except SlamError:
+                self.counts["slam_rejected"] += 1
+                return
+            self.counts["slam_used" if used else "slam_ignored"] += 1
+            stamp = float(getattr(measurement, "stamp", -math.inf))
+            self.watermark = max(self.watermark, stamp)
+        self._release()
+
+    def _hold(self, det: TargetDetection) -> None:
+        snapped = self._grid(det.stamp)
+        if abs(snapped - det.stamp) > STAMP_EPS:
+            self.counts["detections_snapped"] += 1
+        if snapped < self.tracking.time - STAMP_EPS:
+            self.counts["detections_late"] += 1
+            return
+        det = TargetDetection(snapped, det.target_id, det.relative_position, det.covariance)
+        heapq.heappush(self._held, (snapped, self._held_seq, det))
+        self._held_seq += 1
+
+    def _release(self) -> None:
+        """Process held detections SLAM can answer for, oldest first.
+
+        None passes an open round (its messages are fused at the round stamp, before
+        tracking may move on), nor the next round's stamp (the round comes first).
+        """
+        limit = self._round.stamp if self._round else min(self.watermark, self.next_round_stamp)
+        while self._held and self._held[0][0] <= limit:
+            _, _, det = heapq.heappop(self._held)
+            try:
+                self.tracking.on_detection(det)
+                self.tracking.send_pose_information()
+            except (TrackingError, SlamError, GaussianError) as exc:
+                self.counts[f"detection_rejected:{type(exc).__name__}"] += 1
+                continue
+            self.counts["detections_used"] += 1
+
+    # ------------------------------------------------------------------ step 6
+    def round_due(self) -> bool:
+        """True when SLAM data reached the next fusion stamp and no round is open."""
+        return self._round is None and self.watermark >= self.next_round_stamp
+
+    def open_round(self) -> list[FusionMessage | Ack]:
+        """Advance tracking to the round stamp; the frames to send: one message per link,
+        plus acks for neighbours' messages that had arrived early for this round."""
+        if not self.round_due():
+            raise RuntimeError("no fusion round is due")
+        stamp = self.next_round_stamp
+        self._release()
+        self.tracking.advance_to(stamp)
+        self._round = _Round(stamp)
+        frames: list[FusionMessage | Ack] = [
+            self.agent.prepare(self.tracking.belief, link.peer, stamp) for link in self.spec.links
+        ]
+        early, self._early = self._early, []
+        for msg in early:
+            ack = self.receive(msg)
+            if ack is not None:
+                frames.append(ack)
+        return frames
+
+    def receive(self, frame: FusionMessage | Ack) -> Ack | None:
+        """A neighbour's frame; returns the ack to send, if any. Rejections are counted."""
+        if isinstance(frame, Ack):
+            self.counts["acks" if self.agent.acknowledged(frame) else "acks_ignored"] += 1
+            return None
+        current = self._round.stamp if self._round else None
+        if current is None or abs(frame.stamp - current) > STAMP_EPS:
+            horizon = (
+                current + STAMP_EPS if current is not None else self.next_round_stamp - STAMP_EPS
+            )
+            if frame.stamp > horizon:
+                self._early.append(frame)  # the neighbour is ahead: fuse it at its round
+            else:
+                self.counts["messages_late"] += 1
+            return None
+        assert self._round is not None
+        try:
+            belief, ack = self.agent.receive(self.tracking.belief, frame)
+            self.tracking.apply_fused_belief(belief)
+        except (FusionError, GaussianError, TrackingError) as exc:
+            self.counts[f"messages_rejected:{type(exc).__name__}"] += 1
+            return None
+        self._round.peers.add(frame.sender)
+        self.counts["messages_fused"] += 1
+        return ack
+
+    def round_complete(self) -> bool:
+        """Every neighbour's message for the open round has been fused."""
+        return self._round is not None and self._round.peers >= {
+            link.peer for link in self.spec.links
+        }
+
+    def close_round(self) -> None:
+        if self._round is None:
+            return
+        for link in self.spec.links:
+            if link.peer not in self._round.peers:
+                self.agent.missed(link.peer, self._round.stamp)
+                self.counts["rounds_missed"] += 1
+        self._round = None
+        self._rounds += 1
+        self._release()
+
+    def peer_restarted(self, peer: str, epoch: int) -> None:
+        self.agent.peer_restarted(peer, epoch)
+
+    # ------------------------------------------------------------------ outputs
+    def target_estimates(self) -> list[TargetEstimate]:
+        out = []
+        for target in self.tracking.targets:
+            mean, cov = self.tracking.target_estimate(target)
+            out.append(TargetEstimate(target, self.tracking.time, mean, cov))
+        return out
+
+    def health(self) -> dict[str, object]:
+        links = {
+            peer: {
+                "rule": link.rule.value,
+                "degraded": link.degraded or "",
+                "sent": link.sent,
+                "received": link.received,
+                "rejected": link.rejected,
+                "ok": link.degraded is None,
+            }
+            for peer, link in self.agent.links.items()
+        }
+        return {
+            "tracking_time": self.tracking.time,
+            "watermark": self.watermark,
+            "held_detections": len(self._held),
+            "counts": dict(self.counts),
+            "links": links,
+            "slam": self.slam.health(),
+        }
