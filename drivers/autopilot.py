@@ -9,32 +9,37 @@ in ``ImuSample.orientation_xyzw`` (latest ATTITUDE[_QUATERNION] no older than
 
 Policies (hardware-protocols.md 5.2-5.6):
 
-* rates: ``request_message_rates`` sends MAV_CMD_SET_MESSAGE_INTERVAL in COMMAND_LONG and
-  waits for COMMAND_ACK; a refusal or no ack falls back to REQUEST_DATA_STREAM for the
-  message's legacy stream group;
+* rates: ``request_message_rates`` sends MAV_CMD_SET_MESSAGE_INTERVAL (COMMAND_LONG) and
+  waits for COMMAND_ACK; a refusal or no ack falls back to REQUEST_DATA_STREAM groups;
 * BAD_DATA (CRC, garbage, signature, incompat flags), unknown message ids, foreign systems
   and sequence gaps are counted in ``health()``, never delivered;
-* stamps: ``mavlink_decode.TimeMapper`` (TIMESYNC, else SYSTEM_TIME, else receipt time);
-  the injected clock is read once per received message and quantized to 1 µs, the
-  resolution of a .tlog, so a capture written with ``tlog_path`` replays to identical
-  values (replay takes its clock from the tlog stamps);
+* stamps: ``mavlink_decode.TimeMapper`` (TIMESYNC, else SYSTEM_TIME, else receipt time).
+  The link is read in chunks (a UDP datagram, a TCP/serial read); the injected clock is
+  read once per chunk, quantized to 1 µs (a .tlog's resolution; ``tlog_path`` captures
+  replay to identical values), and is the receipt time of every message the chunk ends;
+* raw tap (``drivers.raw``): each chunk goes to ``raw_sink`` on channel ``mavlink`` before
+  parsing; ``from_recording(frames)`` (device ``replay:``) parses the same chunks at the
+  same stamps (identical values and counters) and sends nothing. The heartbeat watchdog
+  also runs at each chunk stamp, so ``heartbeat_losses`` agree (but for a loss after the
+  last chunk, which only a live link's idle polls see);
 * ``recv`` timeouts and the heartbeat watchdog run on the injected clock, never wall time;
-* signing (``SigningConfig``) uses pymavlink's MAVLink 2 signing; pymavlink seeds its
-  outgoing signing timestamp from wall time, as the protocol requires.
+  ``recv(timeout)`` also ends after ``timeout`` of idle link waits (``drivers.raw``);
+* signing (``SigningConfig``): pymavlink's MAVLink 2 signing, whose outgoing timestamp is
+  seeded from wall time, as the protocol requires.
 """
 
 from __future__ import annotations
 
 import struct
 from collections import Counter, deque
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 from typing import Any, BinaryIO
 
-from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from drivers import mavlink_decode as dec
+from drivers.autopilot_link import connect
 from drivers.autopilot_types import (
     STREAM_OF_MESSAGE,
     AutopilotClosedError,
@@ -48,6 +53,7 @@ from drivers.autopilot_types import (
     SigningConfig,
     classify_bad_data,
 )
+from drivers.raw import MAVLINK_CHANNEL, RawSink, Recording, RecvBudget
 from estimation.types import GpsFix, ImuSample
 
 __all__ = ["Autopilot", "AutopilotClosedError", "AutopilotConfigError", "AutopilotConnectionError",
@@ -57,36 +63,8 @@ __all__ = ["Autopilot", "AutopilotClosedError", "AutopilotConfigError", "Autopil
 AutopilotValue = GpsFix | ImuSample
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MAV_RESULT_ACCEPTED = 0
-_LINK_PREFIXES = ("udpin:", "udpout:", "udp:", "tcp:", "tcpin:")
-
-
-def _open_link(device: str, baud: int, source_system: int, source_component: int) -> Any:
-    if device.lower().endswith(".tlog"):
-        if not Path(device).is_file():
-            raise AutopilotConnectionError(f"no such capture: {device}")
-        target = device
-    elif device.startswith(_LINK_PREFIXES) or device.startswith("/dev/"):
-        target = device
-    elif device.startswith("serial:"):
-        target = device.removeprefix("serial:")
-    else:
-        raise AutopilotConfigError(f"unsupported autopilot device {device!r}")
-    try:
-        if target is device and device.lower().endswith(".tlog"):
-            conn = mavutil.mavlogfile(device, robust_parsing=True)
-        else:
-            conn = mavutil.mavlink_connection(
-                target, baud=baud, source_system=source_system,
-                source_component=source_component, retries=1, reconnect_delay=0.1,
-            )  # fmt: skip
-    except (OSError, ValueError) as exc:
-        raise AutopilotConnectionError(f"cannot open {device}: {exc}") from exc
-    # Always speak MAVLink 2 (it parses v1 frames too), without touching MAVLINK20.
-    conn.mav = mavlink2.MAVLink(conn, srcSystem=source_system, srcComponent=source_component)
-    conn.mav.robust_parsing = True
-    conn.WIRE_PROTOCOL_VERSION = "2.0"
-    conn.first_byte = False
-    return conn
+REPLAY_DEVICE = "replay:"
+_CHUNK_BYTES = 65536
 
 
 class Autopilot:
@@ -113,12 +91,22 @@ class Autopilot:
         timesync_period: float = 1.0,
         gcs_heartbeat_period: float = 1.0,
         tlog_path: str | Path | None = None,
+        raw_sink: RawSink | None = None,
+        recording: Iterable[tuple[str, float, bytes]] | None = None,
     ) -> None:
-        self._replay = device.lower().endswith(".tlog")
+        self._tlog_replay = device.lower().endswith(".tlog")
+        if (device == REPLAY_DEVICE) != (recording is not None):
+            raise AutopilotConfigError(f"device {REPLAY_DEVICE!r} goes with recording=frames")
+        self._recording = None if recording is None else Recording(recording, [MAVLINK_CHANNEL])
+        self._replay = self._tlog_replay or self._recording is not None
+        clock = clock if self._recording is None else self._recording.clock
         if clock is None and not self._replay:
             raise AutopilotConfigError("a live link needs an injected clock")
+        self._conn: Any = connect(device, self._recording, baud, source_system, source_component)
         self._clock = clock
-        self._conn = _open_link(device, baud, source_system, source_component)
+        self._raw_sink = raw_sink
+        self._parsed: deque[Any] = deque()
+        self._chunk_stamp = 0.0
         if signing is not None:
             allow = None if signing.require_signed else (lambda _mav, _msgid: True)
             self._conn.setup_signing(
@@ -153,8 +141,14 @@ class Autopilot:
         self._closed = False
         self.at_end = False
 
-    # -- python-can-like surface -------------------------------------------------
+    @classmethod
+    def from_recording(
+        cls, frames: Iterable[tuple[str, float, bytes]], **options: Any
+    ) -> Autopilot:
+        """Replay ``(channel, stamp, bytes)`` chunks a ``raw_sink`` recorded (same options)."""
+        return cls(REPLAY_DEVICE, None, recording=frames, **options)
 
+    # -- python-can-like surface -------------------------------------------------
     def __enter__(self) -> Autopilot:
         return self
 
@@ -180,21 +174,28 @@ class Autopilot:
         """Next measurement, or ``None`` after ``timeout`` s (injected clock) or at the
         end of a replayed capture (then ``at_end`` is set)."""
         self._check_open()
-        deadline = None if timeout is None or self._replay else self._now() + timeout
+        budget = None if self._replay else RecvBudget(self._now, timeout, slice_s=0.1)
         while not self._pending:
             self._service()
             msg = self._read()
             if msg is not None:
                 self._handle(msg)
                 continue
-            if self._replay:
+            if budget is None:
                 self.at_end = True
                 return None
-            remaining = 0.1 if deadline is None else deadline - self._now()
-            if remaining <= 0:
+            if not self._wait(budget):
                 return None
-            self._conn.select(min(remaining, 0.1))
         return self._pending.popleft()
+
+    def _wait(self, budget: RecvBudget) -> bool:
+        """One bounded wait for link bytes; False once the budget is spent."""
+        if budget.expired():
+            return False
+        wait = budget.wait()
+        if not self._conn.select(wait):
+            budget.idle(wait)
+        return True
 
     def health(self) -> AutopilotHealth:
         now = self._now()
@@ -210,7 +211,6 @@ class Autopilot:
         )
 
     # -- commands -------------------------------------------------------------------
-
     def wait_heartbeat(self, timeout: float) -> None:
         """Block until a heartbeat of the target system arrives (measurements are kept)."""
         self._check_live()
@@ -251,7 +251,6 @@ class Autopilot:
         return results
 
     # -- internals --------------------------------------------------------------------
-
     def _check_open(self) -> None:
         if self._closed:
             raise AutopilotClosedError("autopilot link is closed")
@@ -262,31 +261,45 @@ class Autopilot:
             raise AutopilotReadOnlyError("a replayed capture cannot be commanded")
 
     def _now(self) -> float:
-        return self._replay_now if self._clock is None or self._replay else self._clock()
+        return self._replay_now if self._clock is None or self._tlog_replay else self._clock()
 
     def _pump_until(self, done: Callable[[], bool], timeout: float) -> bool:
-        deadline = self._now() + timeout
+        budget = RecvBudget(self._now, timeout, slice_s=0.05)
         while not done():
             msg = self._read()
             if msg is not None:
                 self._handle(msg)
                 continue
-            remaining = deadline - self._now()
-            if remaining <= 0:
-                return False
             self._service()
-            self._conn.select(min(remaining, 0.05))
+            if not self._wait(budget):
+                return False
         return True
 
     def _read(self) -> Any:
         """Next parsed message, or ``None`` once nothing is buffered or waiting."""
         try:
-            while True:
-                msg = self._conn.recv_msg()
-                if msg is not None or self._replay or not self._conn.select(0):
-                    return msg
+            if self._tlog_replay:
+                return self._conn.recv_msg()
+            while not self._parsed:
+                if not self._read_chunk():
+                    return None
+            return self._parsed.popleft()
         except OSError as exc:
             raise AutopilotConnectionError(f"autopilot link failed: {exc}") from exc
+
+    def _read_chunk(self) -> bool:
+        """Read what the link has (one datagram or read), tap it, parse every message in it."""
+        data = self._conn.recv(_CHUNK_BYTES)
+        if not data:
+            return False
+        data = bytes(data)
+        stamp = self._now()
+        if self._raw_sink is not None:
+            self._raw_sink(MAVLINK_CHANNEL, stamp, data)
+        self._chunk_stamp = stamp
+        self._watch_heartbeat(stamp)
+        self._parsed.extend(self._conn.mav.parse_buffer(data) or ())
+        return True
 
     def _service(self) -> None:
         """Periodic GCS heartbeat and TIMESYNC request; heartbeat watchdog."""
@@ -309,10 +322,10 @@ class Autopilot:
         self._hb_ok = ok
 
     def _receipt_time(self, msg: Any) -> float:
-        if self._replay:
+        if self._tlog_replay:
             self._replay_now = round(msg._timestamp * 1e6) / 1e6
             return self._replay_now
-        return round(self._now() * 1e6) / 1e6
+        return round(self._chunk_stamp * 1e6) / 1e6
 
     def _handle(self, msg: Any) -> None:
         kind = msg.get_type()
@@ -365,20 +378,14 @@ class Autopilot:
         elif kind == "GPS_RAW_INT":
             self._deliver(dec.gps_fix(msg, self._stamp(msg, now), self._gps_uere))
         elif kind in dec.IMU_SOURCE_RANK:
-            self._imu_rank = self._outranks(dec.IMU_SOURCE_RANK[kind], self._imu_rank)
+            self._imu_rank = dec.outranks(dec.IMU_SOURCE_RANK[kind], self._imu_rank)
             attitude = self._attitude
             fresh = attitude is not None and now - attitude[1] <= self._att_max_age
             orientation = attitude[0] if fresh and attitude is not None else None
             self._deliver(dec.imu_sample(msg, self._stamp(msg, now), orientation, self._cov))
         elif kind in dec.ATTITUDE_SOURCE_RANK:
-            self._att_rank = self._outranks(dec.ATTITUDE_SOURCE_RANK[kind], self._att_rank)
+            self._att_rank = dec.outranks(dec.ATTITUDE_SOURCE_RANK[kind], self._att_rank)
             self._attitude = (dec.attitude_orientation(msg), now)
-
-    @staticmethod
-    def _outranks(rank: int, best: int) -> int:
-        if rank < best:
-            raise dec.DecodeError("superseded_source")
-        return rank
 
     def _stamp(self, msg: Any, now: float) -> float:
         stamp = self._mapper.to_local(dec.message_time_us(msg))

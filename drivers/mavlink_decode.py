@@ -54,6 +54,13 @@ class DecodeError(ValueError):
         self.reason = reason
 
 
+def outranks(rank: int, best: int) -> int:
+    """``rank`` if a source of that rank may be used after ``best`` (mavros precedence)."""
+    if rank < best:
+        raise DecodeError("superseded_source")
+    return rank
+
+
 def ned_to_enu(v: Any) -> FloatArray:
     """World vector NED -> ENU: ``(n, e, d) -> (e, n, -d)``."""
     n, e, d = (float(x) for x in v)
