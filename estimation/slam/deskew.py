@@ -23,6 +23,8 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from estimation.slam.lidar_registration import downsample
+
 FloatArray = npt.NDArray[np.float64]
 
 #: Largest in-interval rotation (rad) applied to first order.
@@ -130,3 +132,19 @@ def deskew(xyz: FloatArray, times: FloatArray, motion: SweepMotion) -> FloatArra
     if xyz.shape[0] == 0:
         return xyz.reshape(0, 3)
     return motion.rotate(tau, xyz) + motion.translation(tau)
+
+
+class Sweep:
+    """A scan's points (body frame, with relative times) and bias-corrected gyro,
+    kept for keyframes so they can be deskewed again with a better velocity."""
+
+    def __init__(self, stamp: float, pts: np.ndarray, st: np.ndarray, gyro: np.ndarray) -> None:
+        self.stamp, self.pts, self.st, self.gyro = stamp, pts, st, gyro
+        self.velocity = np.zeros(3)
+
+    def cloud(self, velocity_body: np.ndarray, resolution: float) -> np.ndarray:
+        self.velocity = np.asarray(velocity_body, dtype=float)
+        motion = SweepMotion.from_gyro(self.stamp, self.st, self.gyro, self.velocity)
+        return downsample(
+            deskew(self.pts[:, :3], self.pts[:, 3], motion), resolution, num_threads=1
+        )

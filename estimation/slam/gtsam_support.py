@@ -76,6 +76,7 @@ class IsamGraph:
     def __init__(self, params: gtsam.ISAM2Params | None = None) -> None:
         self.isam = gtsam.ISAM2(params if params is not None else default_isam2_params())
         self._index_of_tag: dict[Hashable, int] = {}
+        self._live: dict[int, gtsam.NonlinearFactor] = {}  # iSAM2 index -> the factor
         self.factors_added = 0
         self.factors_removed = 0
         self.updates = 0
@@ -89,7 +90,11 @@ class IsamGraph:
             graph.add(factor)
         remove = [self._index_of_tag.pop(tag) for tag in batch.remove_tags]
         result = self.isam.update(graph, batch.values, remove)
-        for tag, index in zip(batch.tags, result.getNewFactorsIndices(), strict=True):
+        for index in remove:
+            del self._live[index]
+        new_indices = result.getNewFactorsIndices()
+        for factor, tag, index in zip(batch.factors, batch.tags, new_indices, strict=True):
+            self._live[int(index)] = factor
             if tag is not None:
                 self._index_of_tag[tag] = int(index)
         self.factors_added += len(batch.factors)
@@ -99,6 +104,10 @@ class IsamGraph:
         batch.tags.clear()
         batch.remove_tags.clear()
         batch.values = gtsam.Values()
+
+    def live_factors(self) -> list[gtsam.NonlinearFactor]:
+        """The factors iSAM2 holds now (added and not removed), as they were added."""
+        return [self._live[i] for i in sorted(self._live)]
 
     def has_tag(self, tag: Hashable) -> bool:
         return tag in self._index_of_tag
@@ -119,3 +128,20 @@ class IsamGraph:
         if kind == "pose2":
             return self.isam.calculateEstimatePose2(key)
         return self.isam.calculateEstimatePose3(key)
+
+
+@dataclass(frozen=True)
+class SlamGraphExport:
+    """An engine's factor graph for the centralized reference (estimation/slam/reference.py).
+
+    ``factors`` are the live factors (GTSAM factors or ``RekeyableFactor`` s), ``values``
+    the current estimate of every key, ``pose_keys`` the pose key at each requested
+    stamp (nodes created where none existed), ``value_kinds`` the value type of each
+    symbol character (``"pose2"``, ``"pose3"``, ``"vector"``, ``"bias"``).
+    """
+
+    factors: list[gtsam.NonlinearFactor]
+    values: gtsam.Values
+    pose_keys: dict[float, int]
+    pose_kind: PoseKind
+    value_kinds: dict[str, str]

@@ -39,15 +39,10 @@ from estimation.geodesy import LocalTangentPlane
 from estimation.slam import gtsam_support as gs
 from estimation.slam import position_factors as pf
 from estimation.slam.base import SlamEngine, SlamError
-from estimation.slam.deskew import SweepMotion, deskew
+from estimation.slam.deskew import Sweep
 from estimation.slam.imu_chain import ImuBuffer, ImuConfig, Node, WheelBuffer, WheelConfig
 from estimation.slam.inertial_graph import Bias, InertialGraph
-from estimation.slam.lidar_registration import (
-    LocalMap,
-    RegistrationConfig,
-    RegistrationError,
-    downsample,
-)
+from estimation.slam.lidar_registration import LocalMap, RegistrationConfig, RegistrationError
 from estimation.slam.pose_factors import PoseFactorLedger, check_pose_factor
 from estimation.types import GpsFix, ImuSample, LidarScan, PoseEstimate, PoseFactor, WheelOdometry
 
@@ -89,22 +84,6 @@ class LioConfig:
     marginal_inflation: float = 1.0
 
 
-class _Sweep:
-    """A scan's points (body frame, with relative times) and bias-corrected gyro,
-    kept for keyframes so they can be deskewed again with a better velocity."""
-
-    def __init__(self, stamp: float, pts: np.ndarray, st: np.ndarray, gyro: np.ndarray) -> None:
-        self.stamp, self.pts, self.st, self.gyro = stamp, pts, st, gyro
-        self.velocity = np.zeros(3)
-
-    def cloud(self, velocity_body: np.ndarray, resolution: float) -> np.ndarray:
-        self.velocity = np.asarray(velocity_body, dtype=float)
-        motion = SweepMotion.from_gyro(self.stamp, self.st, self.gyro, self.velocity)
-        return downsample(
-            deskew(self.pts[:, :3], self.pts[:, 3], motion), resolution, num_threads=1
-        )
-
-
 _COUNTERS = (
     "scans",
     "keyframes",
@@ -137,7 +116,7 @@ class LidarInertialEngine(SlamEngine):
         self._ledger = PoseFactorLedger(by_content=True)
         self._T_bl = np.asarray(cfg.T_body_lidar, dtype=float)
         self._last_keyframe: Node | None = None
-        self._sweeps: dict[int, _Sweep] = {}
+        self._sweeps: dict[int, Sweep] = {}
         self._orientation: np.ndarray | None = None
         self._last_gps_stamp = -np.inf
         self._latest_stamp = -np.inf
@@ -202,7 +181,7 @@ class LidarInertialEngine(SlamEngine):
             return False
         nav, bias = states.predict(stamp) if started else (self._initial_state(stamp), Bias())
         st, gyro = states.imu.gyro_between(stamp, stamp + float(pts[:, 3].max()))
-        sweep = _Sweep(stamp, pts, st, gyro - bias.gyroscope())
+        sweep = Sweep(stamp, pts, st, gyro - bias.gyroscope())
         cloud = sweep.cloud(nav.attitude().unrotate(nav.velocity()), cfg.scan_resolution)
         if not started:
             self._start(stamp, nav, sweep, cloud)
@@ -251,7 +230,7 @@ class LidarInertialEngine(SlamEngine):
             R = gtsam.Rot3.Ypr(cfg.initial_yaw, pitch, roll)
         return gtsam.NavState(R, gtsam.Point3(*cfg.initial_position), np.zeros(3))
 
-    def _start(self, stamp: float, nav: gtsam.NavState, sweep: _Sweep, cloud: np.ndarray) -> None:
+    def _start(self, stamp: float, nav: gtsam.NavState, sweep: Sweep, cloud: np.ndarray) -> None:
         cfg = self.config
         pose_sigmas = [cfg.initial_tilt_sigma] * 2 + [cfg.initial_yaw_sigma]
         pose_sigmas += [cfg.initial_position_sigma] * 3
@@ -260,7 +239,7 @@ class LidarInertialEngine(SlamEngine):
         self._add_keyframe(node, sweep, cloud)
         self.states.commit()
 
-    def _add_keyframe(self, node: Node, sweep: _Sweep, cloud: np.ndarray) -> None:
+    def _add_keyframe(self, node: Node, sweep: Sweep, cloud: np.ndarray) -> None:
         self.map.add_keyframe(node.index, cloud)
         self._sweeps[node.index] = sweep
         for kid in [k for k in self._sweeps if k not in self.map.keyframe_ids]:
@@ -333,6 +312,16 @@ class LidarInertialEngine(SlamEngine):
         k = self.config.marginal_inflation
         meta = {"engine": self.name, "covariance_inflation": f"{k:g}"}
         return pf.pose_factor_from_moments(stamps, mean, k * cov, meta)
+
+    def export_graph(self, stamps: Sequence[float] = ()) -> gs.SlamGraphExport:
+        """The live factors and estimate, with pose nodes at ``stamps`` (reference.py)."""
+        self._check_stamps(stamps)
+        keys = {float(s): int(X(self._node_at(s).index)) for s in stamps}
+        self.states.commit()
+        kinds = {"x": "pose3", "v": "vector", "b": "bias"}
+        return gs.SlamGraphExport(
+            self.graph.live_factors(), self.graph.isam.calculateEstimate(), keys, "pose3", kinds
+        )
 
     def add_pose_factor(self, factor: PoseFactor) -> None:
         """Add the tracking module's information once, as one factor over its stamps."""

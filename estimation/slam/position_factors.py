@@ -16,7 +16,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import gtsam
 import numpy as np
@@ -31,6 +31,9 @@ from estimation.slam.gtsam_support import (
     PoseKind,
 )
 from estimation.types import POSITION_DIM, PoseFactor
+
+ErrorFn = Callable[[gtsam.CustomFactor, gtsam.Values, "list | None"], FloatArray]
+ErrorMaker = Callable[[list[int]], ErrorFn]
 
 
 def position_jacobian(pose: Pose) -> FloatArray:
@@ -51,7 +54,7 @@ def position_information_factor(
     information: npt.ArrayLike,
     information_vector: npt.ArrayLike,
     rank_rtol: float = 1e-10,
-) -> gtsam.CustomFactor:
+) -> RekeyableFactor:
     """A factor ∝ exp(−½ pᵀΛp + ηᵀp) over the stacked world XY positions p of ``keys``.
 
     With Λ = V S Vᵀ (eigenvalues below ``rank_rtol``·max dropped, so a PSD, rank
@@ -80,12 +83,35 @@ def position_information_factor(
     root = np.sqrt(s[keep])
     W = root[:, None] * v[:, keep].T
     c = (v[:, keep].T @ eta) / root
-    key_list = [int(k) for k in keys]
+    return RekeyableFactor(
+        [int(k) for k in keys], lambda ks: _position_error(ks, kind, W, c), int(keep.sum())
+    )
+
+
+class RekeyableFactor(gtsam.CustomFactor):
+    """A ``CustomFactor`` that can be rebuilt on other keys (GTSAM cannot clone a
+    CustomFactor, so ``rekey`` fails on it); the centralized reference
+    (estimation/slam/reference.py) moves every robot's factors into one graph with it.
+
+    ``make_error(keys)`` returns the error callback for a key list; the noise model is
+    unit (the callback returns whitened errors).
+    """
+
+    def __init__(self, keys: Sequence[int], make_error: ErrorMaker, dim: int) -> None:
+        self._make_error, self._dim = make_error, dim
+        super().__init__(gtsam.noiseModel.Unit.Create(dim), list(keys), make_error(list(keys)))
+
+    def rekeyed(self, keys: Sequence[int]) -> RekeyableFactor:
+        return RekeyableFactor(keys, self._make_error, self._dim)
+
+
+def _position_error(keys: list[int], kind: PoseKind, W: FloatArray, c: FloatArray) -> ErrorFn:
+    n = POSITION_DIM * len(keys)
 
     def error(this: gtsam.CustomFactor, values: gtsam.Values, H: list | None) -> FloatArray:
         p = np.empty(n)
         jac = []
-        for i, key in enumerate(key_list):
+        for i, key in enumerate(keys):
             p[2 * i : 2 * i + 2], J = _position(values, key, kind)
             jac.append(J)
         if H is not None:
@@ -93,12 +119,12 @@ def position_information_factor(
                 H[i] = W[:, 2 * i : 2 * i + 2] @ J
         return np.asarray(W @ p - c)
 
-    return gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(int(keep.sum())), key_list, error)
+    return error
 
 
 def position_measurement_factor(
     key: int, kind: PoseKind, position: npt.ArrayLike, covariance: npt.ArrayLike
-) -> gtsam.CustomFactor:
+) -> RekeyableFactor:
     """A world XY position measurement z ~ N(p, R) of one pose (GPS in ENU)."""
     R = np.asarray(covariance, dtype=np.float64)
     z = np.asarray(position, dtype=np.float64).reshape(-1)
@@ -110,18 +136,21 @@ def position_measurement_factor(
     return position_information_factor([key], kind, info, info @ z)
 
 
-def yaw_factor(key: int, yaw: float, sigma: float) -> gtsam.CustomFactor:
+def yaw_factor(key: int, yaw: float, sigma: float) -> RekeyableFactor:
     """An absolute heading measurement of a Pose2 key (error wrapped to (−π, π])."""
     if not sigma > 0:
         raise InvalidPoseFactorError(f"yaw sigma must be positive, got {sigma}")
 
-    def error(this: gtsam.CustomFactor, values: gtsam.Values, H: list | None) -> FloatArray:
-        theta = values.atPose2(this.keys()[0]).theta()
-        if H is not None:
-            H[0] = np.array([[0.0, 0.0, 1.0 / sigma]])
-        return np.array([np.arctan2(np.sin(theta - yaw), np.cos(theta - yaw)) / sigma])
+    def make_error(keys: list[int]) -> ErrorFn:
+        def error(this: gtsam.CustomFactor, values: gtsam.Values, H: list | None) -> FloatArray:
+            theta = values.atPose2(keys[0]).theta()
+            if H is not None:
+                H[0] = np.array([[0.0, 0.0, 1.0 / sigma]])
+            return np.array([np.arctan2(np.sin(theta - yaw), np.cos(theta - yaw)) / sigma])
 
-    return gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(1), [int(key)], error)
+        return error
+
+    return RekeyableFactor([int(key)], make_error, 1)
 
 
 def position_covariance(pose: Pose, tangent_covariance: npt.ArrayLike) -> FloatArray:

@@ -34,7 +34,7 @@ import numpy as np
 
 from estimation.geodesy import GeodesyError, LocalTangentPlane
 from estimation.slam.base import SlamEngine, SlamError
-from estimation.slam.gtsam_support import IsamGraph, UpdateBatch
+from estimation.slam.gtsam_support import IsamGraph, SlamGraphExport, UpdateBatch
 from estimation.slam.pose_chain import PoseChain
 from estimation.slam.position_factors import (
     joint_position_marginal,
@@ -295,6 +295,14 @@ class WheelGpsEngine(SlamEngine):
             stamps, mean, k * cov,
             {"engine": self.name, "method": "isam2 joint marginal, linearized at estimate",
              "covariance_inflation": f"{k:g}"},
+        )
+
+    def export_graph(self, stamps: Sequence[float] = ()) -> SlamGraphExport:
+        """The live factors and estimate, with pose nodes at ``stamps`` (reference.py)."""
+        keys = self._keys_for(stamps) if len(stamps) else []
+        return SlamGraphExport(
+            self.graph.live_factors(), self.graph.isam.calculateEstimate(),
+            dict(zip((float(s) for s in stamps), keys, strict=True)), "pose2", {"x": "pose2"},
         )
 
     def add_pose_factor(self, factor: PoseFactor) -> None:

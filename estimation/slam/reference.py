@@ -1,0 +1,227 @@
+"""The centralized nonlinear reference: one batch GTSAM problem over the whole fleet.
+
+The yardstick for the field runs (issue 4; DESIGN.md §4 names ``estimation/
+centralized.py`` as the linear yardstick, this is its nonlinear counterpart). One
+``NonlinearFactorGraph`` holds
+
+- every robot's SLAM factors as its engine holds them (``export_graph``: IMU,
+  registration, wheel, GPS, prior and pose factors), each robot's keys moved to its
+  own namespace (key + (robot index + 1)·2⁴⁸; GTSAM factors by ``rekey``, custom
+  ones by ``RekeyableFactor.rekeyed``);
+- targets as constant-velocity states [X, Ẋ, Y, Ẏ] on the tracking grid k·dt
+  (paper eq. 8): a prediction factor x_{k+1} = F x_k + w, w ~ N(0, q I₄) per step and a
+  weak prior on the first state (mean from the first detection);
+- every detection (paper eq. 9) z = p_r(t) − H F(τ) x_k + v, v ~ N(0, R), against the
+  robot's planar world position p_r at the detection stamp t (a pose node there,
+  created by the engine by splitting, not snapped) and the target state at the grid
+  point k ≤ t, propagated noise-free over τ = t − k·dt.
+
+It is solved by Levenberg-Marquardt from the engines' estimates, and
+``gtsam.Marginals`` gives target and robot-position covariances (world frame, via
+``position_factors.position_covariance``). Factors enter at face value: an engine's
+``marginal_inflation`` is not applied here.
+
+How field runs compare against it: after a run, each robot's engine state is exported
+at its detection stamps and solved here with all detections; the decentralized
+(DDF) target estimates of every robot are then scored against this solution (RMSE of
+position, NEES with this covariance as the reference spread) as well as against
+truth in emulation, where truth exists.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import gtsam
+import numpy as np
+
+from estimation.slam.base import SlamError
+from estimation.slam.gtsam_support import FloatArray, PoseKind, SlamGraphExport
+from estimation.slam.position_factors import (
+    RekeyableFactor,
+    position_covariance,
+    position_jacobian,
+)
+from estimation.types import TargetDetection
+
+ROBOT_KEY_SHIFT = 48
+H_POS = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])
+
+
+@dataclass(frozen=True)
+class TargetModel:
+    """Paper eq. 8 on a grid of ``dt`` with process noise ``q I₄``, and the first-state prior."""
+
+    dt: float = 1.0
+    q: float = 0.08
+    prior_position_sigma: float = 10.0
+    prior_velocity_sigma: float = 1.0
+
+    def transition(self, tau: float) -> FloatArray:
+        return np.array([[1, tau, 0, 0], [0, 1, 0, 0], [0, 0, 1, tau], [0, 0, 0, 1]], float)
+
+
+@dataclass(frozen=True)
+class RobotInput:
+    """One robot: its engine's exported graph (nodes at the detection stamps) and detections."""
+
+    robot_id: str
+    graph: SlamGraphExport
+    detections: Sequence[TargetDetection]
+
+
+@dataclass(frozen=True)
+class ReferenceSolution:
+    """Target states on the grid (mean, covariance) and robot positions at detection stamps."""
+
+    target_times: dict[str, FloatArray]
+    target_means: dict[str, FloatArray]  # (K, 4)
+    target_covariances: dict[str, FloatArray]  # (K, 4, 4)
+    robot_positions: dict[str, dict[float, tuple[FloatArray, FloatArray]]]
+    initial_error: float
+    final_error: float
+
+
+def _copy_value(src: gtsam.Values, key: int, kind: str, dst: gtsam.Values, new: int) -> None:
+    getter = {"pose2": src.atPose2, "pose3": src.atPose3, "vector": src.atVector,
+              "bias": src.atConstantBias}[kind]  # fmt: skip
+    dst.insert(new, getter(key))
+
+
+def _planar(values: gtsam.Values, key: int, kind: PoseKind) -> tuple[FloatArray, FloatArray]:
+    """World XY of a pose key and its Jacobian wrt the pose tangent."""
+    pose = values.atPose2(key) if kind == "pose2" else values.atPose3(key)
+    return np.asarray(pose.translation())[:2], position_jacobian(pose)
+
+
+def detection_factor(
+    pose_key: int, kind: PoseKind, target_key: int, detection: TargetDetection, F_tau: FloatArray
+) -> gtsam.CustomFactor:
+    """Paper eq. 9 against the robot pose and the target state at the grid point before."""
+    W = np.linalg.inv(np.linalg.cholesky(np.asarray(detection.covariance, float)))
+    z = np.asarray(detection.relative_position, float)
+    HF = H_POS @ F_tau
+
+    def error(this: gtsam.CustomFactor, values: gtsam.Values, H: list | None) -> FloatArray:
+        p, J = _planar(values, pose_key, kind)
+        x = values.atVector(target_key)
+        if H is not None:
+            H[0] = W @ J
+            H[1] = -W @ HF
+        return np.asarray(W @ (p - HF @ x - z))
+
+    return gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(2), [pose_key, target_key], error)
+
+
+def prediction_factor(k0: int, k1: int, model: TargetModel) -> gtsam.CustomFactor:
+    """Paper eq. 8 without input (absorbed by Q): x_{k+1} − F x_k ~ N(0, q I₄)."""
+    F = model.transition(model.dt)
+    s = 1.0 / math.sqrt(model.q)
+
+    def error(this: gtsam.CustomFactor, values: gtsam.Values, H: list | None) -> FloatArray:
+        if H is not None:
+            H[0] = -s * F
+            H[1] = s * np.eye(4)
+        return np.asarray(s * (values.atVector(k1) - F @ values.atVector(k0)))
+
+    return gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(4), [k0, k1], error)
+
+
+class CentralizedReference:
+    """Builds and solves the fleet-wide batch problem (module docstring)."""
+
+    def __init__(self, robots: Sequence[RobotInput], model: TargetModel) -> None:
+        if not robots:
+            raise SlamError("the reference needs at least one robot")
+        self.model = model
+        self.graph = gtsam.NonlinearFactorGraph()
+        self.initial = gtsam.Values()
+        self._robots = list(robots)
+        self._pose_kind: dict[str, PoseKind] = {}
+        self._pose_key: dict[str, dict[float, int]] = {}
+        for index, robot in enumerate(self._robots):
+            self._add_robot(index, robot)
+        self._grid: dict[str, tuple[int, int]] = {}
+        self._target_ids = sorted({d.target_id for r in robots for d in r.detections})
+        for t_index, tid in enumerate(self._target_ids):
+            self._add_target(t_index, tid)
+
+    def _add_robot(self, index: int, robot: RobotInput) -> None:
+        shift = (index + 1) << ROBOT_KEY_SHIFT
+        g = robot.graph
+        for factor in g.factors:
+            old = factor.keys()
+            keys = [int(k) + shift for k in old]
+            moved = factor.rekeyed(keys) if isinstance(factor, RekeyableFactor) else (
+                factor.rekey(keys))
+            self.graph.add(moved)
+        stored = g.values.keys()
+        for key in stored:
+            kind = g.value_kinds[chr(gtsam.Symbol(key).chr())]
+            _copy_value(g.values, key, kind, self.initial, int(key) + shift)
+        self._pose_kind[robot.robot_id] = g.pose_kind
+        self._pose_key[robot.robot_id] = {s: k + shift for s, k in g.pose_keys.items()}
+
+    def _target_key(self, t_index: int, k: int) -> int:
+        return int(gtsam.symbol("t", t_index * 1_000_000 + k))
+
+    def _add_target(self, t_index: int, tid: str) -> None:
+        m = self.model
+        seen = sorted(
+            ((d, r.robot_id) for r in self._robots for d in r.detections if d.target_id == tid),
+            key=lambda item: item[0].stamp,
+        )
+        grid = [math.floor(d.stamp / m.dt + 1e-9) for d, _ in seen]
+        k0, k1 = min(grid), max(grid)
+        self._grid[tid] = (k0, k1)
+        first, rid = seen[0]
+        p_robot, _ = _planar(self.initial, self._key_at(rid, first.stamp), self._pose_kind[rid])
+        guess = p_robot - np.asarray(first.relative_position)
+        x0 = np.array([guess[0], 0.0, guess[1], 0.0])
+        for k in range(k0, k1 + 1):
+            self.initial.insert(self._target_key(t_index, k), x0)
+            if k > k0:
+                self.graph.add(prediction_factor(
+                    self._target_key(t_index, k - 1), self._target_key(t_index, k), m))
+        sp, sv = m.prior_position_sigma, m.prior_velocity_sigma
+        self.graph.add(gtsam.PriorFactorVector(
+            self._target_key(t_index, k0), x0, gtsam.noiseModel.Diagonal.Sigmas([sp, sv, sp, sv])))
+        for (d, robot_id), k in zip(seen, grid, strict=True):
+            self.graph.add(detection_factor(
+                self._key_at(robot_id, d.stamp), self._pose_kind[robot_id],
+                self._target_key(t_index, k), d, m.transition(d.stamp - k * m.dt)))
+
+    def _key_at(self, robot_id: str, stamp: float) -> int:
+        try:
+            return self._pose_key[robot_id][float(stamp)]
+        except KeyError:
+            raise SlamError(f"{robot_id} exported no pose node at stamp {stamp}") from None
+
+    def solve(self, max_iterations: int = 50) -> ReferenceSolution:
+        """Levenberg-Marquardt from the engines' estimates, then marginals."""
+        params = gtsam.LevenbergMarquardtParams()
+        params.setMaxIterations(max_iterations)
+        optimizer = gtsam.LevenbergMarquardtOptimizer(self.graph, self.initial, params)
+        result = optimizer.optimize()
+        marginals = gtsam.Marginals(self.graph, result)
+        times, means, covs = {}, {}, {}
+        for t_index, tid in enumerate(self._target_ids):
+            k0, k1 = self._grid[tid]
+            keys = [self._target_key(t_index, k) for k in range(k0, k1 + 1)]
+            times[tid] = np.arange(k0, k1 + 1) * self.model.dt
+            means[tid] = np.array([result.atVector(k) for k in keys])
+            covs[tid] = np.array([marginals.marginalCovariance(k) for k in keys])
+        robots: dict[str, dict[float, tuple[FloatArray, FloatArray]]] = {}
+        for rid, by_stamp in self._pose_key.items():
+            kind = self._pose_kind[rid]
+            robots[rid] = {}
+            for stamp, key in by_stamp.items():
+                pose = result.atPose2(key) if kind == "pose2" else result.atPose3(key)
+                cov = position_covariance(pose, marginals.marginalCovariance(key))
+                robots[rid][stamp] = (np.asarray(pose.translation())[:2], cov)
+        return ReferenceSolution(
+            times, means, covs, robots, float(self.graph.error(self.initial)),
+            float(self.graph.error(result)),
+        )
