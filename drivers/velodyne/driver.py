@@ -8,7 +8,9 @@ Shaped like a python-can bus: ``recv(timeout)`` blocks for the next message,
 - ``udp://127.0.0.1:PORT`` against the emulator (port 0 binds a free port,
   see ``data_address``);
 - ``pcap:/path/file.pcap`` to replay a capture (``data_port``/``position_port``
-  select the datagrams, defaults 2368/8308).
+  select the datagrams, defaults 2368/8308);
+- ``replay:`` with ``VelodyneDriver.from_recording(frames)`` to replay what a
+  ``raw_sink`` recorded (``drivers.raw``).
 
 Other query keys: ``device_ip`` (skip datagrams from other sources, §6.4),
 ``stamp=packet|host`` (see ``stamps``), ``frame_id``.
@@ -16,6 +18,12 @@ Other query keys: ``device_ip`` (skip datagrams from other sources, §6.4),
 Malformed input (hardware-protocols.md §6.4) is counted in ``health().rejected``
 by reason and skipped, never delivered. Unlike upstream, oversize datagrams are
 detected (the receive buffer is larger than a packet) and rejected.
+
+Raw tap (``drivers.raw``): ``raw_sink(channel, stamp, payload)`` gets every datagram
+before it is decoded, with the clock reading the driver then uses as its receive time;
+channels ``data`` and ``position``, with ``/foreign`` appended for a datagram whose
+source is not ``device_ip``. A replay reproduces scans, positions and counters exactly.
+``recv(timeout)`` ends on the injected clock or after ``timeout`` of idle socket waits.
 """
 
 from __future__ import annotations
@@ -23,10 +31,18 @@ from __future__ import annotations
 import select
 import socket
 from collections import Counter, deque
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field, replace
 from urllib.parse import parse_qsl, urlsplit
 
+from drivers.raw import (
+    FOREIGN_SUFFIX,
+    VELODYNE_DATA_CHANNEL,
+    VELODYNE_POSITION_CHANNEL,
+    RawSink,
+    Recording,
+    RecvBudget,
+)
 from drivers.velodyne.assembler import ScanAssembler
 from drivers.velodyne.codec import PACKET_PERIOD_S, parse_packet
 from drivers.velodyne.errors import (
@@ -45,6 +61,8 @@ POSITION_PORT = 8308
 _RECV_BUFFER = 65536
 _SOCKET_RCVBUF = 4 * 1024 * 1024
 _QUERY_KEYS = {"position_port", "data_port", "device_ip", "stamp", "frame_id"}
+_CHANNEL_ROLES = {VELODYNE_DATA_CHANNEL: DATA_PORT, VELODYNE_POSITION_CHANNEL: POSITION_PORT}
+_ROLE_CHANNELS = {role: channel for channel, role in _CHANNEL_ROLES.items()}
 
 Message = LidarScan | PositionPacket
 
@@ -96,14 +114,20 @@ class DriverConfig:
                     raise ValueError("pcap URL needs a file path")
                 host, data_port = "", int(query.get("data_port", DATA_PORT))
                 position_port = int(query.get("position_port", POSITION_PORT))
+            elif parts.scheme == "replay":
+                host, data_port, position_port = "", DATA_PORT, POSITION_PORT
             else:
-                raise ValueError(f"scheme {parts.scheme!r} is not udp or pcap")
+                raise ValueError(f"scheme {parts.scheme!r} is not udp, pcap or replay")
         except ValueError as exc:
             raise VelodyneInitError(f"bad Velodyne driver URL {url!r}: {exc}") from exc
         return DriverConfig(
             parts.scheme, host, data_port, position_port, parts.path,
             query.get("device_ip"), stamp, query.get("frame_id", "velodyne"),
         )  # fmt: skip
+
+
+def _channels() -> list[str]:
+    return [c + suffix for c in _CHANNEL_ROLES for suffix in ("", FOREIGN_SUFFIX)]
 
 
 def _no_clock() -> float:
@@ -132,11 +156,21 @@ class VelodyneDriver:
     it resolves stamps against each datagram's capture time instead of ``clock``.
     """
 
-    def __init__(self, url: str, clock: Callable[[], float] | None = None) -> None:
+    def __init__(
+        self, url: str, clock: Callable[[], float] | None = None, *,
+        raw_sink: RawSink | None = None,
+        recording: Iterable[tuple[str, float, bytes]] | None = None,
+    ) -> None:
         self.config = DriverConfig.parse(url)
         if self.config.scheme == "udp" and clock is None:
             raise VelodyneInitError("a UDP Velodyne driver needs an injected clock")
+        if (self.config.scheme == "replay") != (recording is not None):
+            raise VelodyneInitError("a 'replay:' URL goes with recording=frames")
+        self._recording = None if recording is None else Recording(recording, _channels())
+        if self._recording is not None:
+            clock = self._recording.clock
         self._clock: Callable[[], float] = clock if clock is not None else _no_clock
+        self._raw_sink = raw_sink
         self._health = VelodyneHealth()
         self._assembler = ScanAssembler(frame_id=self.config.frame_id)
         self._pending: deque[Message] = deque()
@@ -152,8 +186,17 @@ class VelodyneDriver:
         if self.config.scheme == "pcap":
             self._reader = PcapReader(self.config.path)
             self._capture = iter(self._reader)
-        else:
+        elif self._recording is None:
             self._open_sockets()
+
+    @classmethod
+    def from_recording(
+        cls, frames: Iterable[tuple[str, float, bytes]], url: str = "replay:",
+        *, raw_sink: RawSink | None = None,
+    ) -> VelodyneDriver:
+        """Replay ``(channel, stamp, payload)`` datagrams a ``raw_sink`` recorded; ``url``
+        (``replay:?stamp=...&frame_id=...``) must carry the live driver's options."""
+        return cls(url, raw_sink=raw_sink, recording=frames)
 
     def _open_sockets(self) -> None:
         cfg = self.config
@@ -201,12 +244,26 @@ class VelodyneDriver:
             raise VelodyneClosedError("recv on a closed Velodyne driver")
         if self._capture is not None:
             return self._recv_capture()
-        deadline = None if timeout is None else self._clock() + timeout
+        if self._recording is not None:
+            return self._recv_recording()
+        budget = RecvBudget(self._clock, timeout)
         while not self._pending:
-            wait = None if deadline is None else max(deadline - self._clock(), 0.0)
-            self._receive_ready(wait)
-            if not self._pending and deadline is not None and self._clock() >= deadline:
+            if budget.expired():
                 return None
+            wait = budget.wait()
+            if not self._receive_ready(wait):
+                budget.idle(wait)
+        return self._pending.popleft()
+
+    def _recv_recording(self) -> Message | None:
+        assert self._recording is not None
+        while not self._pending:
+            frame = self._recording.take()
+            if frame is None:
+                self.at_end = True
+                return None
+            channel, foreign = frame.channel.removesuffix(FOREIGN_SUFFIX), frame.channel
+            self._deliver(_CHANNEL_ROLES[channel], frame.data, foreign != channel, frame.stamp)
         return self._pending.popleft()
 
     def _recv_capture(self) -> Message | None:
@@ -221,11 +278,12 @@ class VelodyneDriver:
                 self._health.datagrams += 1
                 self._health.by_port["other"] += 1
                 continue
-            self._handle(role, datagram.payload, datagram.source, datagram.time)
+            self._deliver(role, datagram.payload, self._foreign(datagram.source), datagram.time)
         return self._pending.popleft()
 
-    def _receive_ready(self, wait: float | None) -> None:
-        """Drain whatever datagrams are waiting, after waiting up to ``wait`` s for one."""
+    def _receive_ready(self, wait: float) -> bool:
+        """Drain whatever datagrams are waiting, after waiting up to ``wait`` s for one;
+        False if none came."""
         ready, _, _ = select.select(list(self._sockets), [], [], wait)
         for sock in ready:
             while True:
@@ -234,18 +292,26 @@ class VelodyneDriver:
                 except BlockingIOError:
                     break
                 payload = bytes(memoryview(self._buffer)[:size])
-                self._handle(self._sockets[sock], payload, address[0], self._clock())
+                role, foreign, stamp = self._sockets[sock], self._foreign(address[0]), self._clock()
+                if self._raw_sink is not None:
+                    channel = _ROLE_CHANNELS[role] + (FOREIGN_SUFFIX if foreign else "")
+                    self._raw_sink(channel, stamp, payload)
+                self._deliver(role, payload, foreign, stamp)
+        return bool(ready)
+
+    def _foreign(self, source: str) -> bool:
+        return self.config.device_ip is not None and source != self.config.device_ip
 
     def _stamp(self, timestamp_us: int, reference: float, duration: float) -> float:
         if self.config.stamp is StampPolicy.HOST:
             return reference - duration
         return resolve_hour(timestamp_us, reference)
 
-    def _handle(self, role: int, payload: bytes, source: str, reference: float) -> None:
+    def _deliver(self, role: int, payload: bytes, foreign: bool, reference: float) -> None:
         """Decode one datagram; queue what it completes; count and skip what is malformed."""
         self._health.datagrams += 1
         self._health.by_port["position" if role == POSITION_PORT else "data"] += 1
-        if self.config.device_ip is not None and source != self.config.device_ip:
+        if foreign:
             self._health.rejected["wrong_source"] += 1
             return
         try:
