@@ -18,6 +18,13 @@ delivered.
 ``zenoh:fleet/husky1/detections?connect=tcp/127.0.0.1:7447`` (repeat ``connect=``
 or add ``listen=`` as needed). Its emulated twin is ``sim_hw.detector``; the twin
 does not model perception failures such as false positives or wrong associations.
+
+Raw tap and replay (``drivers.raw``): each payload is stamped with ``clock`` when it
+arrives and handed to ``raw_sink("detections", stamp, payload)`` on the caller's thread
+in ``recv``, just before it is decoded (never on Zenoh's callback thread). Payloads
+dropped by queue overflow are never decoded, so they are counted but not recorded.
+``DetectionBus.from_recording(frames)`` decodes the recorded payloads with no Zenoh
+session and gives the same detections and rejection counters.
 """
 
 from __future__ import annotations
@@ -27,13 +34,14 @@ import math
 import queue
 import threading
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from types import TracebackType
 from typing import Any
 from urllib.parse import parse_qs
 
 import numpy as np
 
+from drivers.raw import DETECTIONS_CHANNEL, RawSink, Recording
 from drivers.zenoh_config import zenoh_config
 from estimation.types import TargetDetection
 
@@ -132,8 +140,10 @@ class DetectionBus:
 
     The Zenoh callback only copies bytes into a bounded queue (no Zenoh calls and no
     blocking there, ros-zenoh-integration.md section 6); when the queue is full the
-    oldest message is dropped and counted. ``clock`` stamps the last delivery for
-    watchdogs; detections keep the stamp they were sent with.
+    oldest message is dropped and counted. ``clock`` stamps each arrival;
+    ``last_delivery`` is the arrival stamp of the last delivered detection (for
+    watchdogs); detections keep the stamp they were sent with. ``recv(timeout)`` waits
+    on the queue (an OS-level wait), so it returns even if ``clock`` stopped.
     """
 
     def __init__(
@@ -143,19 +153,14 @@ class DetectionBus:
         clock: Callable[[], float] | None = None,
         queue_size: int = 1024,
         robot_id: str | None = None,
+        raw_sink: RawSink | None = None,
     ) -> None:
         import zenoh
 
-        self.url = url
+        if raw_sink is not None and clock is None:
+            raise ValueError("a raw_sink needs an injected clock to stamp arrivals")
         self.key, listen, connect = parse_url(url)
-        self._clock = clock
-        self._robot_id = robot_id
-        self._queue: queue.Queue[bytes] = queue.Queue(maxsize=queue_size)
-        self._lock = threading.Lock()
-        self.counts: Counter[str] = Counter()
-        self.rejected: Counter[str] = Counter()
-        self.last_delivery: float | None = None
-        self._closed = False
+        self._setup(url, clock, queue_size, robot_id, raw_sink, None)
         self._session = zenoh.open(zenoh_config(listen, connect))
         try:
             self._sub = self._session.declare_subscriber(self.key, self._on_sample)
@@ -163,13 +168,44 @@ class DetectionBus:
             self._session.close()
             raise
 
+    @classmethod
+    def from_recording(
+        cls, frames: Iterable[tuple[str, float, bytes]], *, robot_id: str | None = None,
+        raw_sink: RawSink | None = None,
+    ) -> DetectionBus:
+        """Replay ``(channel, stamp, payload)`` frames a ``raw_sink`` recorded."""
+        recording = Recording(frames, [DETECTIONS_CHANNEL])
+        bus = cls.__new__(cls)
+        bus.key = "replay"
+        bus._setup("replay:", recording.clock, 1, robot_id, raw_sink, recording)
+        return bus
+
+    def _setup(
+        self, url: str, clock: Callable[[], float] | None, queue_size: int,
+        robot_id: str | None, raw_sink: RawSink | None, recording: Recording | None,
+    ) -> None:
+        self.url = url
+        self._recording = recording
+        self._clock = clock
+        self._robot_id = robot_id
+        self._raw_sink = raw_sink
+        self._queue: queue.Queue[tuple[float, bytes]] = queue.Queue(maxsize=queue_size)
+        self._lock = threading.Lock()
+        self.counts: Counter[str] = Counter()
+        self.rejected: Counter[str] = Counter()
+        self.last_delivery: float | None = None
+        self._closed = False
+        self.at_end = False
+        self._session: Any = None
+
     def _on_sample(self, sample: Any) -> None:
         data = sample.payload.to_bytes()
+        stamp = math.nan if self._clock is None else self._clock()
         with self._lock:
             self.counts["received"] += 1
             while True:
                 try:
-                    self._queue.put_nowait(data)
+                    self._queue.put_nowait((stamp, data))
                     return
                 except queue.Full:
                     try:
@@ -188,10 +224,12 @@ class DetectionBus:
         if self._closed:
             raise RuntimeError("DetectionBus is closed")
         while True:
-            try:
-                data = self._queue.get(timeout=timeout)
-            except queue.Empty:
+            item = self._next(timeout)
+            if item is None:
                 return None
+            stamp, data = item
+            if self._raw_sink is not None:
+                self._raw_sink(DETECTIONS_CHANNEL, stamp, data)
             try:
                 robot, detection = decode(data)
                 if self._robot_id is not None and robot != self._robot_id:
@@ -202,9 +240,23 @@ class DetectionBus:
                 continue
             with self._lock:
                 self.counts["delivered"] += 1
-            if self._clock is not None:
-                self.last_delivery = self._clock()
+            self.last_delivery = None if math.isnan(stamp) else stamp
             return detection
+
+    def _next(self, timeout: float | None) -> tuple[float, bytes] | None:
+        """The next (arrival stamp, payload): from the recording, or the queue."""
+        if self._recording is not None:
+            frame = self._recording.take()
+            if frame is None:
+                self.at_end = True
+                return None
+            with self._lock:
+                self.counts["received"] += 1
+            return frame.stamp, frame.data
+        try:
+            return self._queue.get(timeout=timeout)
+        except queue.Empty:
+            return None
 
     def health(self) -> dict[str, Any]:
         """Counters for the health log: received, delivered, dropped, rejected by reason."""
@@ -222,6 +274,8 @@ class DetectionBus:
         if self._closed:
             return
         self._closed = True
+        if self._session is None:  # a replay
+            return
         try:
             self._sub.undeclare()
         finally:
