@@ -9,6 +9,13 @@ intersected with all rays at once as (rays x primitives) numpy arrays. Primitive
 - axis-aligned boxes (slab method);
 - vertical cylinders with flat caps.
 
+Speed (benchmarks/drivers.py, "VLP-16 emulator" rows): before the exact tests, each
+primitive's bounding circle in the ground plane is checked against every ray's 2D
+line (a few multiplies per ray and primitive); primitives that no ray of the batch can
+reach within ``max_range`` are left out, so a packet's narrow azimuth sector is cast
+against the one or two primitives it can see. The cull is conservative (the circles
+enclose the primitives, with a margin), so distances are the same as without it.
+
 What it does not model: surface reflectivity, beam divergence, multiple returns and
 moving objects (targets and robots are not seen by the lidar).
 """
@@ -20,6 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 _EPS = 1e-12
+_CULL_MARGIN_M = 1e-6
 
 
 @dataclass(frozen=True)
@@ -41,6 +49,26 @@ class Scene:
             array = np.asarray(getattr(self, name), dtype=np.float64).reshape(-1, width)
             array.setflags(write=False)
             object.__setattr__(self, name, array)
+        w, b, c = self.walls, self.boxes, self.cylinders
+        centers = np.concatenate([
+            (w[:, 0:2] + w[:, 2:4]) / 2, (b[:, 0:2] + b[:, 3:5]) / 2, c[:, 0:2]])
+        radii = np.concatenate([
+            np.hypot(*(w[:, 2:4] - w[:, 0:2]).T) / 2, np.hypot(*(b[:, 3:5] - b[:, 0:2]).T) / 2,
+            c[:, 2]]) + _CULL_MARGIN_M  # fmt: skip
+        object.__setattr__(self, "_centers", centers)
+        object.__setattr__(self, "_radii", radii)
+
+    def _reachable(self, o: np.ndarray, d: np.ndarray, max_range: float) -> np.ndarray:
+        """Per primitive (walls, boxes, cylinders in order): can any ray reach its circle?"""
+        centers, radii = self._centers, self._radii  # type: ignore[attr-defined]
+        dx, dy = d[:, 0:1], d[:, 1:2]
+        rx, ry = centers[None, :, 0] - o[:, 0:1], centers[None, :, 1] - o[:, 1:2]
+        norm = np.sqrt(dx * dx + dy * dy)  # |d_xy|: 2D distance per unit of ray parameter
+        along = rx * dx + ry * dy  # = |d_xy| x (projection of the centre on the 2D ray)
+        cross = np.abs(rx * dy - ry * dx)  # = |d_xy| x (distance of the centre to the line)
+        reach = radii[None, :] * norm
+        ok = (cross <= reach) & (along >= -reach) & (along <= (max_range * norm + radii) * norm)
+        return ok.any(axis=0)
 
     def raycast(self, origins: np.ndarray, directions: np.ndarray, max_range: float) -> np.ndarray:
         """Nearest hit distance along each unit direction, ``nan`` beyond ``max_range``."""
@@ -51,12 +79,16 @@ class Scene:
         best = np.full(len(o), np.inf)
         if self.ground:
             np.minimum(best, _ground(o, d), out=best)
-        if len(self.walls):
-            np.minimum(best, _walls(o, d, self.walls).min(axis=1), out=best)
-        if len(self.boxes):
-            np.minimum(best, _boxes(o, d, self.boxes).min(axis=1), out=best)
-        if len(self.cylinders):
-            np.minimum(best, _cylinders(o, d, self.cylinders).min(axis=1), out=best)
+        keep = self._reachable(o, d, max_range)
+        nw, nb = len(self.walls), len(self.boxes)
+        walls, boxes = self.walls[keep[:nw]], self.boxes[keep[nw : nw + nb]]
+        cylinders = self.cylinders[keep[nw + nb :]]
+        if len(walls):
+            np.minimum(best, _walls(o, d, walls).min(axis=1), out=best)
+        if len(boxes):
+            np.minimum(best, _boxes(o, d, boxes).min(axis=1), out=best)
+        if len(cylinders):
+            np.minimum(best, _cylinders(o, d, cylinders).min(axis=1), out=best)
         best[best > max_range] = np.nan
         return best
 
@@ -95,9 +127,11 @@ def _boxes(o: np.ndarray, d: np.ndarray, boxes: np.ndarray) -> np.ndarray:
         inv = 1.0 / d  # +-inf for axis-parallel rays, handled by the slab comparisons
         t1 = (boxes[None, :, 0:3] - o[:, None, :]) * inv[:, None, :]
         t2 = (boxes[None, :, 3:6] - o[:, None, :]) * inv[:, None, :]
-        # 0 * inf = nan where a parallel ray lies on a slab plane: that axis does not bound.
-        t_near = np.nanmax(np.minimum(t1, t2), axis=2)
-        t_far = np.nanmin(np.maximum(t1, t2), axis=2)
+        # 0 * inf = nan where a parallel ray lies on a slab plane: that axis does not bound
+        # (fmax/fmin skip nan, as nanmax/nanmin would, without their copies).
+        lo, hi = np.minimum(t1, t2), np.maximum(t1, t2)
+        t_near = np.fmax(np.fmax(lo[..., 0], lo[..., 1]), lo[..., 2])
+        t_far = np.fmin(np.fmin(hi[..., 0], hi[..., 1]), hi[..., 2])
     hit = t_far >= np.maximum(t_near, 0.0)
     t = np.where(t_near > _EPS, t_near, t_far)
     return _positive(np.where(hit, t, np.inf))
