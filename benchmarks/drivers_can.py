@@ -57,14 +57,11 @@ def rate(fn: Callable[[], int], repeats: int) -> float:
     return statistics.median(rates)
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--frames", type=int, default=200_000)
-    parser.add_argument("--repeats", type=int, default=5)
-    args = parser.parse_args()
-    frames = mixed_frames(args.frames)
+def measure(n_frames: int = 200_000, repeats: int = 5) -> dict[str, float]:
+    """Frames/s of the Lynx codec (also used by benchmarks/drivers.py)."""
+    frames = mixed_frames(n_frames)
     known = frozenset(j.can_id for j in lynx.A300_JOINTS)
-    speeds = [0.001 * i for i in range(args.frames)]
+    speeds = [0.001 * i for i in range(n_frames)]
 
     def decode() -> int:
         for arb, data in frames:
@@ -83,11 +80,19 @@ def main() -> None:
             lynx.encode_feedback(FeedbackIndex.TRAVEL, v)
         return len(speeds)
 
-    results = {
-        "decode_mixed_feedback_status": rate(decode, args.repeats),
-        "encode_velocity_demand_with_id": rate(encode_demand, args.repeats),
-        "encode_feedback": rate(encode_feedback, args.repeats),
+    return {
+        "decode_mixed_feedback_status": rate(decode, repeats),
+        "encode_velocity_demand_with_id": rate(encode_demand, repeats),
+        "encode_feedback": rate(encode_feedback, repeats),
     }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--frames", type=int, default=200_000)
+    parser.add_argument("--repeats", type=int, default=5)
+    args = parser.parse_args()
+    results = measure(args.frames, args.repeats)
     report = {"benchmark": "drivers_can codec", "frames_per_run": args.frames,
               "repeats": args.repeats, "frames_per_s": results, "machine": machine()}
     RESULTS.mkdir(parents=True, exist_ok=True)

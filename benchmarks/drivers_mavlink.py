@@ -63,6 +63,20 @@ def time_driver(path: Path) -> tuple[float, int]:
     return time.perf_counter() - start, decoded
 
 
+def time_raw_replay(path: Path) -> tuple[float, int]:
+    """The live parse path: each tlog frame as one recorded link chunk (drivers.raw)."""
+    data, frames, offset = path.read_bytes(), [], 0
+    while offset < len(data):
+        stamp_us = struct.unpack_from(">Q", data, offset)[0]
+        length = data[offset + 9] + 12
+        frames.append(("mavlink", stamp_us * 1e-6, data[offset + 8 : offset + 8 + length]))
+        offset += 8 + length
+    start = time.perf_counter()
+    with Autopilot.from_recording(frames) as link:
+        decoded = sum(1 for _ in iter(link.recv, None))
+    return time.perf_counter() - start, decoded
+
+
 def time_pymavlink(path: Path) -> float:
     data = path.read_bytes()
     parser = mavlink2.MAVLink(None)
@@ -85,24 +99,33 @@ def cpu_model() -> str:
     return platform.processor() or "unknown"
 
 
+def measure(seconds: int = 120, repeats: int = 3) -> dict[str, object]:
+    """Messages/s of the driver and of bare pymavlink (also used by benchmarks/drivers.py)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "bench.tlog"
+        n = build_tlog(path, seconds)
+        driver = [time_driver(path) for _ in range(repeats)]
+        baseline = [time_pymavlink(path) for _ in range(repeats)]
+        raw = [time_raw_replay(path) for _ in range(repeats)]
+    return {
+        "messages": n,
+        "decoded_values": driver[0][1],
+        "driver_msgs_per_s": n / min(t for t, _ in driver),
+        "driver_runs_s": [t for t, _ in driver],
+        "pymavlink_parse_only_msgs_per_s": n / min(baseline),
+        "raw_replay_msgs_per_s": n / min(t for t, _ in raw),
+        "raw_replay_decoded_values": raw[0][1],
+    }
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--seconds", type=int, default=120)
     parser.add_argument("--repeats", type=int, default=3)
     args = parser.parse_args()
-    with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "bench.tlog"
-        n = build_tlog(path, args.seconds)
-        driver = [time_driver(path) for _ in range(args.repeats)]
-        baseline = [time_pymavlink(path) for _ in range(args.repeats)]
-    best_driver = min(t for t, _ in driver)
     result = {
         "benchmark": "drivers_mavlink",
-        "messages": n,
-        "decoded_values": driver[0][1],
-        "driver_msgs_per_s": n / best_driver,
-        "driver_runs_s": [t for t, _ in driver],
-        "pymavlink_parse_only_msgs_per_s": n / min(baseline),
+        **measure(args.seconds, args.repeats),
         "machine": {
             "cpu": cpu_model(),
             "cores": os.cpu_count(),
@@ -113,13 +136,15 @@ def main() -> None:
     }
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / "drivers_mavlink.json").write_text(json.dumps(result, indent=2) + "\n")
-    m = result["machine"]
+    m, n = result["machine"], result["messages"]
     table = "\n".join([
         "# MAVLink driver throughput (tlog replay)", "",
         f"Machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}, "
         f"load {m['load_avg_1m']:.2f}", "",
         f"| path | messages | msgs/s (best of {args.repeats}) |", "|---|---|---|",
         f"| Autopilot.recv (parse + decode + stamp) | {n} | {result['driver_msgs_per_s']:.0f} |",
+        f"| Autopilot raw replay (chunk parse, live path) | {n} | "
+        f"{result['raw_replay_msgs_per_s']:.0f} |",
         f"| pymavlink parse_char only | {n} | {result['pymavlink_parse_only_msgs_per_s']:.0f} |",
         "",
     ])  # fmt: skip

@@ -85,7 +85,8 @@ def machine() -> dict[str, object]:
     }
 
 
-def main() -> None:
+def measure() -> dict[str, float]:
+    """Every number of this benchmark (also used by benchmarks/drivers.py)."""
     world = RoomWorld()
     packets, emulate_cpu = emulate(world, 2.0)
     emulator_rate = len(packets) / emulate_cpu
@@ -114,6 +115,11 @@ def main() -> None:
         "receive_cpu_fraction_at_754": SENSOR_RATE * receive_cpu / len(packets),
         "packets": len(packets),
     }
+    return results
+
+
+def main() -> None:
+    results = measure()
     out = {"benchmark": "drivers_velodyne", "machine": machine(), "results": results}
     results_dir = ROOT / "benchmarks" / "results"
     results_dir.mkdir(parents=True, exist_ok=True)

@@ -61,6 +61,8 @@ class Scene:
     def _reachable(self, o: np.ndarray, d: np.ndarray, max_range: float) -> np.ndarray:
         """Per primitive (walls, boxes, cylinders in order): can any ray reach its circle?"""
         centers, radii = self._centers, self._radii  # type: ignore[attr-defined]
+        if len(o) and np.all(o == o[0]):
+            return _reachable_from(o[0], d, max_range, centers, radii)
         dx, dy = d[:, 0:1], d[:, 1:2]
         rx, ry = centers[None, :, 0] - o[:, 0:1], centers[None, :, 1] - o[:, 1:2]
         norm = np.sqrt(dx * dx + dy * dy)  # |d_xy|: 2D distance per unit of ray parameter
@@ -91,6 +93,26 @@ class Scene:
             np.minimum(best, _cylinders(o, d, cylinders).min(axis=1), out=best)
         best[best > max_range] = np.nan
         return best
+
+
+def _reachable_from(
+    origin: np.ndarray, d: np.ndarray, max_range: float, centers: np.ndarray, radii: np.ndarray
+) -> np.ndarray:
+    """``Scene._reachable`` for rays sharing one origin (a lidar batch): a ray can reach
+    a circle of radius r at distance D if the angle between its 2D direction and the
+    centre is at most asin(r / D), i.e. ``cos >= sqrt(1 - (r / D)^2)``."""
+    rel = centers - origin[:2]
+    dist = np.hypot(rel[:, 0], rel[:, 1])
+    inside = dist <= radii
+    with np.errstate(divide="ignore", invalid="ignore"):
+        unit_c = rel / dist[:, None]
+        limit = np.sqrt(np.maximum(0.0, 1.0 - (radii / dist) ** 2)) - 1e-9
+    norm = np.hypot(d[:, 0], d[:, 1])
+    if np.any(norm < 1e-9):  # a (near) vertical ray: keep everything, conservatively
+        return dist - radii <= max_range
+    cos = (d[:, :2] / norm[:, None]) @ np.where(inside[:, None], 0.0, unit_c).T
+    seen = inside | (cos >= np.where(inside, -np.inf, limit)).any(axis=0)
+    return seen & (dist - radii <= max_range)
 
 
 def _positive(t: np.ndarray) -> np.ndarray:
