@@ -76,7 +76,7 @@ class ImuSample:
 
 @dataclass(frozen=True, slots=True, eq=False)
 class GpsFix:
-    """A GNSS fix: WGS-84 geodetic position and its ENU covariance (m^2, 3x3)."""
+    """A GNSS fix: WGS-84 geodetic position and its ENU covariance (m^2, 3x3; all NaN = unknown)."""
 
     stamp: float
     latitude_deg: float
