@@ -36,6 +36,8 @@ from dataclasses import dataclass
 
 import gtsam
 import numpy as np
+import scipy.sparse
+import scipy.sparse.linalg
 
 from estimation.slam.base import SlamError
 from estimation.slam.gtsam_support import FloatArray, PoseKind, SlamGraphExport
@@ -129,6 +131,52 @@ def prediction_factor(k0: int, k1: int, model: TargetModel) -> gtsam.CustomFacto
     return gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(4), [k0, k1], error)
 
 
+class SparseMarginals:
+    """Marginal covariances of chosen keys from the sparse information at a solution.
+
+    ``gtsam.Marginals`` factorizes with Cholesky, which reports an indeterminate system
+    for lidar-inertial graphs (a split node held by IMU factors only; the engine's
+    iSAM2 runs QR for the same reason, inertial_graph.py). Here the whitened Jacobian A
+    of the linearized graph gives the sparse information Λ = AᵀA, factorized once by
+    sparse LU (SuperLU with partial pivoting) and solved for the columns of the wanted
+    keys only: exact, and cheap for the ~10³ variables of a short fleet run.
+    """
+
+    def __init__(
+        self, graph: gtsam.NonlinearFactorGraph, solution: gtsam.Values, wanted: Sequence[int]
+    ) -> None:
+        zero = solution.zeroVectors()
+        ordering = gtsam.Ordering()
+        cols: dict[int, slice] = {}
+        start = 0
+        all_keys = solution.keys()
+        for key in all_keys:
+            ordering.push_back(key)
+            dim = int(zero.at(key).shape[0])
+            cols[int(key)] = slice(start, start + dim)
+            start += dim
+        A, _ = graph.linearize(solution).jacobian(ordering)
+        As = scipy.sparse.csc_matrix(A)
+        try:
+            lu = scipy.sparse.linalg.splu((As.T @ As).tocsc())
+        except RuntimeError as exc:
+            raise SlamError(f"the reference problem is rank deficient: {exc}") from exc
+        index = np.concatenate([np.arange(start, dtype=int)[cols[int(k)]] for k in wanted])
+        rhs = np.zeros((start, index.size))
+        rhs[index, np.arange(index.size)] = 1.0
+        sol = lu.solve(rhs)
+        self._blocks: dict[int, FloatArray] = {}
+        offset = 0
+        for key in wanted:
+            dim = cols[int(key)].stop - cols[int(key)].start
+            block = sol[cols[int(key)], offset : offset + dim]
+            self._blocks[int(key)] = 0.5 * (block + block.T)
+            offset += dim
+
+    def covariance(self, key: int) -> FloatArray:
+        return self._blocks[int(key)]
+
+
 class CentralizedReference:
     """Builds and solves the fleet-wide batch problem (module docstring)."""
 
@@ -203,23 +251,27 @@ class CentralizedReference:
         """Levenberg-Marquardt from the engines' estimates, then marginals."""
         params = gtsam.LevenbergMarquardtParams()
         params.setMaxIterations(max_iterations)
+        params.setLinearSolverType("MULTIFRONTAL_QR")  # see SparseMarginals on Cholesky
         optimizer = gtsam.LevenbergMarquardtOptimizer(self.graph, self.initial, params)
         result = optimizer.optimize()
-        marginals = gtsam.Marginals(self.graph, result)
+        wanted = [self._target_key(i, k) for i, tid in enumerate(self._target_ids)
+                  for k in range(self._grid[tid][0], self._grid[tid][1] + 1)]
+        wanted += [key for by_stamp in self._pose_key.values() for key in by_stamp.values()]
+        marginals = SparseMarginals(self.graph, result, wanted)
         times, means, covs = {}, {}, {}
         for t_index, tid in enumerate(self._target_ids):
             k0, k1 = self._grid[tid]
             keys = [self._target_key(t_index, k) for k in range(k0, k1 + 1)]
             times[tid] = np.arange(k0, k1 + 1) * self.model.dt
             means[tid] = np.array([result.atVector(k) for k in keys])
-            covs[tid] = np.array([marginals.marginalCovariance(k) for k in keys])
+            covs[tid] = np.array([marginals.covariance(k) for k in keys])
         robots: dict[str, dict[float, tuple[FloatArray, FloatArray]]] = {}
         for rid, by_stamp in self._pose_key.items():
             kind = self._pose_kind[rid]
             robots[rid] = {}
             for stamp, key in by_stamp.items():
                 pose = result.atPose2(key) if kind == "pose2" else result.atPose3(key)
-                cov = position_covariance(pose, marginals.marginalCovariance(key))
+                cov = position_covariance(pose, marginals.covariance(key))
                 robots[rid][stamp] = (np.asarray(pose.translation())[:2], cov)
         return ReferenceSolution(
             times, means, covs, robots, float(self.graph.error(self.initial)),
