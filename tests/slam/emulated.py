@@ -238,7 +238,7 @@ def emulate(
     )
 
 
-def _perturbed_start(streams: RobotStreams, seed: int, sxy: float, syaw: float):
+def perturbed_start(streams: RobotStreams, seed: int, sxy: float, syaw: float):
     """Truth at t = 0 plus a draw from the engine's own prior (so NEES can be checked)."""
     rng = np.random.default_rng(10_000 + seed)
     x, y, yaw = streams.truth_at(0.0)
@@ -248,7 +248,7 @@ def _perturbed_start(streams: RobotStreams, seed: int, sxy: float, syaw: float):
 def wheel_gps_engine(run: EmulatedRun, rid: str, inflation: float = 1.0) -> WheelGpsEngine:
     """A wheel-GPS engine that has ingested robot ``rid``'s streams."""
     base = WheelGpsConfig(datum=run.datum, marginal_inflation=inflation)
-    start = _perturbed_start(run.robots[rid], run.seed, *base.initial_sigma)
+    start = perturbed_start(run.robots[rid], run.seed, *base.initial_sigma)
     engine = WheelGpsEngine(WheelGpsConfig(datum=run.datum, initial_pose=start,
                                            marginal_inflation=inflation))
     for m in run.robots[rid].measurements:
@@ -262,7 +262,7 @@ def lio_config(run: EmulatedRun, rid: str, inflation: float = 1.0) -> LioConfig:
     T[2, 3] = LIDAR_HEIGHT
     base = LioConfig(T_body_lidar=tuple(map(tuple, T)), datum=run.datum,
                      marginal_inflation=inflation)
-    x, y, yaw = _perturbed_start(run.robots[rid], run.seed, base.initial_position_sigma,
+    x, y, yaw = perturbed_start(run.robots[rid], run.seed, base.initial_position_sigma,
                                  base.initial_yaw_sigma)
     return LioConfig(T_body_lidar=base.T_body_lidar, datum=run.datum, initial_yaw=float(yaw),
                      initial_position=(float(x), float(y), 0.0), marginal_inflation=inflation)
