@@ -19,6 +19,11 @@ robot, the devices the scenario gives it:
   (the driver binds them).
 - clock: ``sim_hw.clock.SimClock`` publishing on ``sim/clock`` through the session.
 
+Faults: a scenario's optional ``faults:`` section (``sim_hw.scenario_faults``) gives
+the lidar, autopilot and detector a seeded ``FaultInjector`` (drop, corrupt, truncate,
+delay), and wraps the base (CAN power resets, error frames, silent controllers at
+given times) and the autopilot (garbage bytes at a rate) in ``ScheduledFaults``.
+
 One runner thread advances the ``SimClock`` in fixed ticks and, at each tick,
 steps the world and then every emulator to the new sim time, in a fixed order.
 An emulator that raises stops the run (the error is kept in ``Runner.error``)
@@ -35,7 +40,9 @@ from typing import Any, Protocol
 
 from drivers.zenoh_config import zenoh_config
 from sim_hw.clock import CLOCK_KEY, SimClock
+from sim_hw.faults import FaultInjector
 from sim_hw.scenario import AutopilotSpec, DetectorSpec, LidarSpec, RobotSpec, Scenario
+from sim_hw.scenario_faults import ScheduledFaults, can_actions
 from sim_hw.sensors import RelativePositionNoise
 from sim_hw.world import World
 
@@ -151,7 +158,11 @@ class Runner:
         server = RemoteCanServer(channel_name=f"{robot_id}_can").start()
         self._closers.append(server.stop)
         emulator = LynxEmulator.connect(server.channel, self.world, robot_id)
-        self._add(robot_id, "base", emulator, server.url)
+        faults = self.scenario.faults_for(robot_id, "base")
+        device: Device = emulator
+        if faults is not None and faults.events:
+            device = ScheduledFaults(emulator, can_actions(emulator, faults.events))
+        self._add(robot_id, "base", device, server.url)
 
     def _start_autopilot(self, robot_id: str, spec: AutopilotSpec) -> None:
         from sim_hw.autopilot_emulator import AutopilotEmulator, GpsNoise, ImuNoise
@@ -168,8 +179,15 @@ class Runner:
                 horizontal_sigma_m=spec.gps.horizontal_std_m,
                 vertical_sigma_m=spec.gps.vertical_std_m,
             ),
+            faults=self._injector(robot_id, "autopilot", 4),
         )
-        self._add(robot_id, "autopilot", emulator, f"tcp:127.0.0.1:{emulator.tcp_port}")
+        faults = self.scenario.faults_for(robot_id, "autopilot")
+        device: Device = emulator
+        if faults is not None and faults.garbage_bytes_per_s > 0:
+            device = ScheduledFaults(
+                emulator, garbage=(faults.garbage_bytes_per_s, emulator.inject_garbage)
+            )
+        self._add(robot_id, "autopilot", device, f"tcp:127.0.0.1:{emulator.tcp_port}")
 
     def _start_lidar(self, robot_id: str, spec: LidarSpec) -> None:
         from sim_hw.vlp16_emulator import Vlp16Config, Vlp16Emulator
@@ -185,8 +203,14 @@ class Runner:
             range_noise_m=spec.range_std_m,
             seed=self._seed(robot_id, 2),
         )
-        emulator = Vlp16Emulator(self.world, config)
+        emulator = Vlp16Emulator(self.world, config, self._injector(robot_id, "lidar", 5))
         self._add(robot_id, "lidar", emulator, f"udp://{host}:{data}?position_port={position}")
+
+    def _injector(self, robot_id: str, device: str, seed: int) -> FaultInjector | None:
+        """The seeded packet-fault injector the scenario asks for, if any."""
+        faults = self.scenario.faults_for(robot_id, device)
+        packet = None if faults is None else faults.packet_faults()
+        return None if packet is None else FaultInjector(packet, self._seed(robot_id, seed))
 
     def _seed(self, robot_id: str, device: int) -> int:
         """A distinct, reproducible seed per robot and device."""
@@ -211,6 +235,7 @@ class Runner:
             noise=noise,
             rate_hz=spec.rate_hz,
             seed=self._seed(robot_id, 3),
+            faults=self._injector(robot_id, "detector", 6),
         )
         self._add(robot_id, "detector", detector, self._zenoh_url(detections_key(robot_id)))
 

@@ -18,6 +18,8 @@ from typing import Annotated, Any
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from sim_hw.scenario_faults import DeviceFaults
+
 #: Husky A300 kinematics from the Lynx control config (hardware-protocols.md section 2.3):
 #: wheel_separation 0.562 m x wheel_separation_multiplier 1.75.
 NOMINAL_WHEEL_RADIUS_M = 0.1625
@@ -226,6 +228,8 @@ class Scenario(_Model):
     targets: list[TargetSpec] = []
     target_model: TargetModel = TargetModel()
     gps_outages: list[Outage] = []
+    #: Optional device faults per robot and device (``sim_hw.scenario_faults``).
+    faults: list[DeviceFaults] = []
     zenoh: ZenohSpec = ZenohSpec()
 
     @model_validator(mode="after")
@@ -241,7 +245,28 @@ class Scenario(_Model):
                     f"gps_outages names unknown robot '{outage.robot}'; "
                     f"fix: use one of {robot_ids}"
                 )
+        self._check_faults()
         return self
+
+    def _check_faults(self) -> None:
+        robots = {r.id: r for r in self.robots}
+        seen: set[tuple[str, str]] = set()
+        for f in self.faults:
+            robot = robots.get(f.robot)
+            if robot is None:
+                raise ValueError(f"faults names unknown robot '{f.robot}'; "
+                                 f"fix: use one of {sorted(robots)}")  # fmt: skip
+            if getattr(robot.devices, f.device) is None:
+                raise ValueError(f"faults for {f.robot}'s {f.device}, which it does not have; "
+                                 f"fix: add devices.{f.device} or remove the entry")  # fmt: skip
+            if (f.robot, f.device) in seen:
+                raise ValueError(f"two faults entries for {f.robot}'s {f.device}; "
+                                 "fix: merge them into one")  # fmt: skip
+            seen.add((f.robot, f.device))
+
+    def faults_for(self, robot_id: str, device: str) -> DeviceFaults | None:
+        """The ``faults`` entry of one robot's device, if any."""
+        return next((f for f in self.faults if (f.robot, f.device) == (robot_id, device)), None)
 
 
 _FIXES = {
