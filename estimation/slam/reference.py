@@ -31,8 +31,9 @@ truth in emulation, where truth exists.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import gtsam
 import numpy as np
@@ -87,8 +88,10 @@ class ReferenceSolution:
 
 
 def _copy_value(src: gtsam.Values, key: int, kind: str, dst: gtsam.Values, new: int) -> None:
-    getter = {"pose2": src.atPose2, "pose3": src.atPose3, "vector": src.atVector,
-              "bias": src.atConstantBias}[kind]  # fmt: skip
+    getter: Callable[[int], Any] = {
+        "pose2": src.atPose2, "pose3": src.atPose3, "vector": src.atVector,
+        "bias": src.atConstantBias,
+    }[kind]  # fmt: skip
     dst.insert(new, getter(key))
 
 
@@ -258,11 +261,13 @@ class CentralizedReference:
                   for k in range(self._grid[tid][0], self._grid[tid][1] + 1)]
         wanted += [key for by_stamp in self._pose_key.values() for key in by_stamp.values()]
         marginals = SparseMarginals(self.graph, result, wanted)
-        times, means, covs = {}, {}, {}
+        times: dict[str, FloatArray] = {}
+        means: dict[str, FloatArray] = {}
+        covs: dict[str, FloatArray] = {}
         for t_index, tid in enumerate(self._target_ids):
             k0, k1 = self._grid[tid]
             keys = [self._target_key(t_index, k) for k in range(k0, k1 + 1)]
-            times[tid] = np.arange(k0, k1 + 1) * self.model.dt
+            times[tid] = np.arange(k0, k1 + 1, dtype=np.float64) * float(self.model.dt)
             means[tid] = np.array([result.atVector(k) for k in keys])
             covs[tid] = np.array([marginals.covariance(k) for k in keys])
         robots: dict[str, dict[float, tuple[FloatArray, FloatArray]]] = {}
