@@ -79,6 +79,7 @@ class ReplayLink:
     """The connection surface ``Autopilot`` uses, served from a recording."""
 
     fd = None
+    mav: Any
 
     def __init__(self, recording: Recording, source_system: int, source_component: int) -> None:
         self.recording = recording

@@ -146,6 +146,8 @@ class DetectionBus:
     on the queue (an OS-level wait), so it returns even if ``clock`` stopped.
     """
 
+    _session: Any
+
     def __init__(
         self,
         url: str,
@@ -196,7 +198,7 @@ class DetectionBus:
         self.last_delivery: float | None = None
         self._closed = False
         self.at_end = False
-        self._session: Any = None
+        self._session = None  # a replay has no Zenoh session
 
     def _on_sample(self, sample: Any) -> None:
         data = sample.payload.to_bytes()
