@@ -30,7 +30,7 @@ from estimation.scenarios.definitions import (
     team,
     two_targets_two_robots,
 )
-from estimation.scenarios.fleet import MODES
+from estimation.scenarios.fleet import AUGMENTED_MODES, CI_MODES, MODES
 from estimation.scenarios.montecarlo import McResult, run_monte_carlo
 
 RESULTS = Path(__file__).resolve().parent / "results"
@@ -70,8 +70,9 @@ def rows_for(sc: Scenario, res: McResult) -> list[dict[str, object]]:
                 "nees_above_pct": 100.0 * above, "nees_below_pct": 100.0 * below,
                 "bytes_per_message": res.bytes_per_message,
                 "bytes_homogeneous": hom,
+                "bytes_saved_pct": 100.0 * (1.0 - res.bytes_per_message / hom),
                 "max_info_error_vs_centralized": (
-                    res.max_info_error if res.mode == "hs_cf_augmented" else None),
+                    res.max_info_error if res.mode in AUGMENTED_MODES else None),
                 "time_per_fusion_step_s": res.seconds_per_step,
             })
     return rows
@@ -85,16 +86,16 @@ def run(runs: int, quick: bool) -> tuple[list[dict[str, object]], list[str]]:
     with threadpool_limits(1):
         for sc in scenarios:
             for mode in MODES:
-                if mode.startswith("hs_cf") and not sc.is_tree():
+                if mode not in CI_MODES and not sc.is_tree():
                     hazards.append(f"{sc.name}/{mode}: cycle, HS-CF double counts (check 11)")
                     continue
                 m, k = runs, steps
                 if sc.name.startswith("100T"):
-                    if mode == "hs_cf_augmented":
+                    if mode in AUGMENTED_MODES:
                         hazards.append(f"{sc.name}/{mode}: skipped, state too large")
                         continue
                     m, k = (1, 8) if quick else (max(1, min(runs, 5)), min(steps, 50))
-                if mode == "hs_cf_augmented":
+                if mode in AUGMENTED_MODES:
                     m, k = max(1, min(runs, 5)), min(steps, 20)
                 t0 = time.perf_counter()
                 res = run_monte_carlo(sc, mode, runs=m, steps=k, seed=0,
@@ -107,16 +108,33 @@ def run(runs: int, quick: bool) -> tuple[list[dict[str, object]], list[str]]:
 
 
 def markdown(rows: list[dict[str, object]], hazards: list[str], info: dict[str, object]) -> str:
-    head = ("| scenario | mode | robot | var | RMSE vs cent | RMSE vs truth | tr ratio | NEES "
-            "| >UB % | <LB % | bytes/msg | bytes hom. |\n|" + "---|" * 12)
-    lines = [f"# Fusion accuracy\n\nMachine: {info}\n", head]
+    head = ("| scenario | mode | robot | var | M | N | RMSE vs cent | RMSE vs truth "
+            "| tr ratio | NEES (var) | robot NEES | >UB % | <LB % | bytes/msg | bytes hom. "
+            "| saved % | max info err | s/step |\n|" + "---|" * 18)
+    lines = [
+        "# Fusion accuracy (ddf-math §12 check 16)\n",
+        f"Machine: {info['cpu']}, {info['cores']} cores, Python {info['python']}, "
+        f"numpy {info['numpy']} ({info['platform']}); one BLAS thread.\n",
+        "M = Monte Carlo runs, N = steps per run (per row). `tr ratio` = tr P_ddf / tr P_cent "
+        "of the variable at the last step; `NEES (var)` the run- and step-averaged NEES of "
+        "the variable's marginal; `robot NEES`, `>UB %`, `<LB %` are for the robot's whole "
+        "state against the two-sided 95 % χ² bounds for M runs (ddf-math §11). "
+        "`max info err` = max |Λ_ddf − Λ_cent| over steps (exact modes, run 0). "
+        "`s/step` = wall time of one fleet step (all robots, all replicas) from the "
+        "benchmark's timer.\n",
+        head,
+    ]
     for r in rows:
+        err = r["max_info_error_vs_centralized"]
         lines.append(
             f"| {r['scenario']} | {r['mode']} | {r['robot']} | {r['variable']} "
+            f"| {r['runs']} | {r['steps']} "
             f"| {r['rmse_vs_centralized']:.3g} | {r['rmse_vs_truth']:.3g} "
-            f"| {r['trace_ratio']:.3f} | {r['nees_mean']:.2f} | {r['nees_above_pct']:.0f} "
-            f"| {r['nees_below_pct']:.0f} | {r['bytes_per_message']:.0f} "
-            f"| {r['bytes_homogeneous']} |")
+            f"| {r['trace_ratio']:.3f} | {r['nees_mean']:.2f} | {r['robot_nees_mean']:.2f} "
+            f"| {r['nees_above_pct']:.0f} | {r['nees_below_pct']:.0f} "
+            f"| {r['bytes_per_message']:.0f} | {r['bytes_homogeneous']} "
+            f"| {r['bytes_saved_pct']:.2f} | {'' if err is None else f'{err:.1e}'} "
+            f"| {r['time_per_fusion_step_s']:.3g} |")
     lines.append("\nHazards / skipped:\n" + "\n".join(f"- {h}" for h in hazards))
     return "\n".join(lines) + "\n"
 

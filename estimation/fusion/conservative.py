@@ -35,7 +35,7 @@ from typing import Literal
 
 import numpy as np
 import scipy.linalg
-from scipy.optimize import minimize_scalar
+from scipy.optimize import brentq, minimize_scalar
 
 from estimation.fusion.prediction import add_prediction_factors
 from estimation.gaussian import FloatArray, InfoGaussian
@@ -109,15 +109,17 @@ def _split_factors(
         schur = L_LL - L_LC @ np.linalg.solve(D, L_LC.T)
         return min(1.0, min_generalized_eigenvalue(0.5 * (schur + schur.T), S_L))
 
+    # a_max(0) = 1 and a_max decreases in b: search only where a_max(b) > 0, so that every
+    # cost evaluation is finite (an infinite cost breaks the bounded search's parabola step)
+    b_hi = b_max * (1 - 1e-9)
+    if a_max(b_hi) <= 0.0:
+        b_hi = float(brentq(a_max, 0.0, b_hi, xtol=1e-12 * b_max)) * (1 - 1e-6)
+
     def cost(b: float) -> float:
-        a = a_max(b)
-        if a <= 0:
-            return float("inf")
-        return -(common_weight * ci.size * np.log(b) + li.size * np.log(a))
+        return -(common_weight * ci.size * np.log(b) + li.size * np.log(a_max(b)))
 
     res = minimize_scalar(
-        cost, bounds=(1e-3 * b_max, b_max * (1 - 1e-9)), method="bounded",
-        options={"xatol": 1e-6},
+        cost, bounds=(1e-3 * b_hi, b_hi), method="bounded", options={"xatol": 1e-6},
     )
     b = float(res.x)
     # stay strictly inside the feasible set despite the search's rounding

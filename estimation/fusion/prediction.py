@@ -2,13 +2,16 @@
 
 Equivalent to calling :func:`estimation.models.predict` once per target, but one
 prediction factor over all (past, current) pairs is added and all past states are
-removed by a single Schur complement, so a robot with many targets pays one
-factorisation per step instead of one per target.
+removed by a single Schur complement (the factor is built once as a block-diagonal
+arrangement of :meth:`ConstantVelocityModel.prediction_factor`), so a robot with many
+targets pays one factorisation per step instead of one per target.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+
+import numpy as np
 
 from estimation.gaussian import InfoGaussian
 from estimation.models import ConstantVelocityModel
@@ -25,9 +28,21 @@ def add_prediction_factors(
     and the mapping target → scratch name.
     """
     scratch = {t: t + _SCRATCH for t in targets}
-    out = joint
-    for t in targets:
-        out = out.add(model.prediction_factor(t, scratch[t]))
+    if not targets:
+        return joint, scratch
+    # one factor over [past₁ … past_m, next₁ … next_m]: the pair factor of every target
+    # placed on the block diagonal of the (past, past), (past, next), (next, next) blocks
+    pair = model.prediction_factor("past", "next")
+    d = pair.dim // 2
+    eye = np.eye(len(targets))
+    lam = np.block([
+        [np.kron(eye, pair.information[:d, :d]), np.kron(eye, pair.information[:d, d:])],
+        [np.kron(eye, pair.information[d:, :d]), np.kron(eye, pair.information[d:, d:])],
+    ])
+    eta = np.concatenate([np.tile(pair.information_vector[:d], len(targets)),
+                          np.tile(pair.information_vector[d:], len(targets))])
+    blocks = [(t, d) for t in targets] + [(scratch[t], d) for t in targets]
+    out = joint.add(InfoGaussian(blocks, lam, eta))
     return out, scratch
 
 

@@ -119,6 +119,24 @@ class Scenario:
                     frontier.append(n)
         return len(reached) == len(names)
 
+    def diameter(self) -> int:
+        """The longest shortest path (in links) between two robots of the graph."""
+        best = 0
+        for start in (r.name for r in self.robots):
+            dist, frontier = {start: 0}, [start]
+            while frontier:
+                nxt = []
+                for a in frontier:
+                    for b in self.neighbours(a):
+                        if b not in dist:
+                            dist[b] = dist[a] + 1
+                            nxt.append(b)
+                frontier = nxt
+            if len(dist) != len(self.robots):
+                raise ValueError(f"{self.name}: communication graph is not connected")
+            best = max(best, max(dist.values()))
+        return best
+
     def static(self) -> Scenario:
         return Scenario(self.name + "_static", self.robots, self.edges, False, self.model)
 

@@ -12,6 +12,14 @@ Per 0-based step k (k = 0 starts from the priors and has no prediction):
    delivered with probability ``delivery`` (a Bernoulli draw from the run's RNG);
    receivers fuse what arrived; with HS-CF the receiver's CF absorbs the message on
    receipt and the sender's on acknowledgement (acks are modelled as reliable).
+   ``hs_cf_augmented_diameter`` repeats step 3 ``diameter`` times per step (each round
+   from that round's pre-fusion states), which makes the augmented state exact on any
+   tree (a static-tree argument, check 4, applied to the smoothing joint).
+
+Modes: ``hs_cf`` (plain filtering, overconfident, check 8), ``hs_cf_conservative``
+(§6, one λ), ``hs_cf_split`` (§6 with a local and a common factor), ``hs_cf_augmented``
+(one round per step), ``hs_cf_augmented_diameter``, ``hs_ci`` (the paper's §7 rule)
+and ``ci_full`` (full-joint CI, :mod:`estimation.fusion.ci_full`, provably consistent).
 """
 
 from __future__ import annotations
@@ -36,7 +44,8 @@ from estimation.fusion import (
     prepare_cf_message,
     prepare_ci_message,
 )
-from estimation.gaussian import InfoGaussian
+from estimation.fusion.ci_full import fuse_ci_full_message
+from estimation.gaussian import FloatArray, InfoGaussian
 from estimation.models import (
     TARGET_DIM,
     TARGET_POSITION,
@@ -54,10 +63,18 @@ from estimation.scenarios.definitions import (
 )
 from estimation.scenarios.truth import Truth, bias_measurement, target_measurement
 
-Mode = Literal["hs_cf", "hs_cf_conservative", "hs_cf_split", "hs_cf_augmented", "hs_ci"]
+Mode = Literal[
+    "hs_cf", "hs_cf_conservative", "hs_cf_split", "hs_cf_augmented",
+    "hs_cf_augmented_diameter", "hs_ci", "ci_full",
+]
 MODES: tuple[Mode, ...] = (
-    "hs_cf", "hs_cf_conservative", "hs_cf_split", "hs_cf_augmented", "hs_ci"
+    "hs_cf", "hs_cf_conservative", "hs_cf_split", "hs_cf_augmented",
+    "hs_cf_augmented_diameter", "hs_ci", "ci_full",
 )
+#: modes whose messages are plain marginals (no channel filter)
+CI_MODES = ("hs_ci", "ci_full")
+#: modes that keep the past common target states (the state grows every step)
+AUGMENTED_MODES = ("hs_cf_augmented", "hs_cf_augmented_diameter")
 
 
 def prior(blocks: Sequence[tuple[str, int]]) -> InfoGaussian:
@@ -73,22 +90,61 @@ def prior(blocks: Sequence[tuple[str, int]]) -> InfoGaussian:
     return g
 
 
+def measurement_factor(spec: RobotSpec, name: str, z: FloatArray) -> InfoGaussian:
+    """The factor of one measurement z of target or bias ``name`` by robot ``spec``."""
+    if name in spec.biases:
+        return position_fix_factor(name, z, spec.bias_R)
+    bias = spec.bias_of(name)
+    if spec.measurement == "biased" and bias:
+        return target_position_factor(name, bias, z, spec.target_R)
+    return linear_measurement_factor([(name, TARGET_POSITION)], z, spec.target_R)
+
+
+def measurements(
+    scenario: Scenario, spec: RobotSpec, truth: Truth, k: int, rng: np.random.Generator
+) -> list[FloatArray]:
+    """One robot's measurement values at step k: its targets, then its biases."""
+    out = [target_measurement(scenario, spec.name, t, truth, k, rng) for t in spec.targets]
+    out += [bias_measurement(scenario, spec.name, b, truth, rng) for b in spec.biases]
+    return out
+
+
 def measurement_factors(
     scenario: Scenario, spec: RobotSpec, truth: Truth, k: int, rng: np.random.Generator
 ) -> list[InfoGaussian]:
     """One robot's measurements at step k as factors (targets, then its bias)."""
-    out = []
-    for t in spec.targets:
-        z = target_measurement(scenario, spec.name, t, truth, k, rng)
-        bias = spec.bias_of(t)
-        if spec.measurement == "biased" and bias:
-            out.append(target_position_factor(t, bias, z, spec.target_R))
-        else:
-            out.append(linear_measurement_factor([(t, TARGET_POSITION)], z, spec.target_R))
-    for b in spec.biases:
-        z = bias_measurement(scenario, spec.name, b, truth, rng)
-        out.append(position_fix_factor(b, z, spec.bias_R))
-    return out
+    values = measurements(scenario, spec, truth, k, rng)
+    return [measurement_factor(spec, n, z)
+            for n, z in zip((*spec.targets, *spec.biases), values, strict=True)]
+
+
+@dataclass(frozen=True)
+class SensorModel:
+    """All of a robot's measurements at one step as one factor: Λ is fixed, η = M z.
+
+    Linear measurements have Λ_m = H_mᵀR_m⁻¹H_m and η_m = H_mᵀR_m⁻¹z_m; both are read off
+    :func:`measurement_factor` once (at z = 0 and the unit vectors), so a step costs one
+    matrix-vector product instead of building one factor per measurement.
+    """
+
+    blocks: tuple[tuple[str, int], ...]
+    information: FloatArray
+    gain: FloatArray  #: M, (robot dim) × (2 · number of measurements)
+
+    @classmethod
+    def of(cls, spec: RobotSpec) -> SensorModel:
+        names = (*spec.targets, *spec.biases)
+        zero, unit = np.zeros(2), np.eye(2)
+        factors = [measurement_factor(spec, n, zero) for n in names]
+        columns = [
+            sum_factors(spec.blocks, [measurement_factor(spec, n, unit[c])]).information_vector
+            for n in names for c in range(2)
+        ]
+        lam = sum_factors(spec.blocks, factors).information
+        return cls(tuple(spec.blocks), lam, np.column_stack(columns))
+
+    def factor(self, values: Sequence[FloatArray]) -> InfoGaussian:
+        return InfoGaussian(self.blocks, self.information, self.gain @ np.concatenate(values))
 
 
 def sum_factors(blocks: Sequence[tuple[str, int]], factors: Sequence[InfoGaussian]) -> InfoGaussian:
@@ -141,9 +197,10 @@ class Fleet:
         self.central = CentralizedEstimator()
         self.central.add_factor(prior(scenario.team_blocks))
         self.nodes: dict[str, RobotNode] = {}
+        self.sensors = {spec.name: SensorModel.of(spec) for spec in scenario.robots}
         for spec in scenario.robots:
             node = RobotNode(spec, prior(spec.blocks))
-            if mode != "hs_ci":
+            if mode not in CI_MODES:
                 for j in scenario.neighbours(spec.name):
                     common = scenario.common(spec.name, j)
                     start = prior([(c, node.joint.dim_of(c)) for c in common])
@@ -157,7 +214,7 @@ class Fleet:
 
     def predict(self) -> None:
         model = self.scenario.model
-        aug = self.mode == "hs_cf_augmented"
+        aug = self.mode in AUGMENTED_MODES
         past = {t: f"{t}@{self.k - 1}" for t in self.scenario.targets}
         for name, node in self.nodes.items():
             targets = list(node.spec.targets)
@@ -198,11 +255,12 @@ class Fleet:
         return sum(target in r.targets for r in self.scenario.robots) > 1
 
     def measure(self, truth: Truth, rng: np.random.Generator) -> None:
+        """Every robot's measurements into its joint and into the centralized estimator."""
         for node in self.nodes.values():
-            factors = measurement_factors(self.scenario, node.spec, truth, self.k, rng)
-            node.joint = node.joint.add(sum_factors(node.spec.blocks, factors))
-            for f in factors:
-                self.central.add_factor(f)
+            values = measurements(self.scenario, node.spec, truth, self.k, rng)
+            factor = self.sensors[node.spec.name].factor(values)
+            node.joint = node.joint.add(factor)
+            self.central.add_factor(factor)
 
     def prepare(self) -> list[FusionMessage]:
         """Every robot's messages, all from the pre-fusion states (check 15)."""
@@ -210,7 +268,7 @@ class Fleet:
         for name in sorted(self.nodes):
             node = self.nodes[name]
             for j in self.scenario.neighbours(name):
-                if self.mode == "hs_ci":
+                if self.mode in CI_MODES:
                     common = self.scenario.common(name, j)
                     msg = prepare_ci_message(node.joint, common, sender=name, recipient=j,
                                              seq=node.seq, epoch=self.k)
@@ -226,9 +284,10 @@ class Fleet:
         for msg in messages:
             receiver = self.nodes[msg.recipient]
             self.bytes_sent.append(message_bytes(msg))
-            if self.mode == "hs_ci":
+            if self.mode in CI_MODES:
                 common = self.scenario.common(msg.recipient, msg.sender)
-                receiver.joint, omega = fuse_ci_message(
+                fuse = fuse_ci_message if self.mode == "hs_ci" else fuse_ci_full_message
+                receiver.joint, omega = fuse(
                     receiver.joint, msg, common, receiver=msg.recipient, sender=msg.sender
                 )
                 receiver.omegas.append(omega)
@@ -239,15 +298,24 @@ class Fleet:
             cf_update_on_receipt(cf, msg)
             cf_update_on_ack(self.nodes[msg.sender].cfs[msg.recipient], msg)
 
+    @property
+    def rounds(self) -> int:
+        """Exchange rounds per step: the tree's diameter for ``hs_cf_augmented_diameter``."""
+        return self.scenario.diameter() if self.mode == "hs_cf_augmented_diameter" else 1
+
     def exchange(self, rng: np.random.Generator | None = None) -> list[FusionMessage]:
-        messages = self.prepare()
-        if self.delivery < 1.0:
-            if rng is None:
-                raise ValueError("dropouts need an RNG")
-            messages = [m for m in messages if rng.random() < self.delivery]
-        self.deliver(messages)
-        self.messages = messages
-        return messages
+        """``rounds`` rounds of prepare → (drop) → deliver; returns every delivered message."""
+        delivered: list[FusionMessage] = []
+        for _ in range(self.rounds):
+            messages = self.prepare()
+            if self.delivery < 1.0:
+                if rng is None:
+                    raise ValueError("dropouts need an RNG")
+                messages = [m for m in messages if rng.random() < self.delivery]
+            self.deliver(messages)
+            delivered.extend(messages)
+        self.messages = delivered
+        return delivered
 
     def step(self, truth: Truth, rng: np.random.Generator) -> None:
         """One full step k (predict if k ≥ 1, measure, exchange), then k += 1."""

@@ -18,7 +18,7 @@ from estimation.fusion.accounting import DOUBLE_BYTES, header_bytes, upper_trian
 from estimation.gaussian import FloatArray
 from estimation.metrics import chi2_bounds, fraction_outside, nees, rmse
 from estimation.scenarios.definitions import RobotSpec, Scenario
-from estimation.scenarios.fleet import Fleet, Mode
+from estimation.scenarios.fleet import AUGMENTED_MODES, Fleet, Mode
 from estimation.scenarios.truth import Truth, generate_truth
 
 
@@ -123,7 +123,7 @@ def run_monte_carlo(
             res.lambdas = {r: np.asarray(n.lambdas) for r, n in fleet.nodes.items()}
         first += copies
     # bytes of one run's message: measured without replicas, else from the base link sets
-    if replicas == 1 or mode == "hs_cf_augmented":
+    if replicas == 1 or mode in AUGMENTED_MODES:
         per_copy = float(np.mean(nbytes)) / (1 if replicas == 1 else min(replicas, runs))
     else:
         sizes = [message_bytes_for(scenario.robot(a).blocks, scenario.common(a, b))
@@ -155,32 +155,36 @@ def _record(
     c_cov: FloatArray,
     where: dict[str, np.ndarray],
 ) -> None:
-    """Per-replica errors, NEES and traces of one robot at step k."""
+    """Per-replica errors, NEES and traces of one robot at step k (batched over replicas).
+
+    The replicas never share a factor, so each replica's block of the robot's joint is
+    its own joint: its information is the diagonal block of Λ and needs no inverse.
+    """
     joint = fleet.nodes[spec.name].joint.marginal(list(spec.variables))
-    P_all, mu_all = joint.covariance(), joint.mean()
-    for c in range(copies):
-        names = [f"{n}#{c}" for n in base.variables]
-        idx = joint.indices(names)
-        mu, P = mu_all[idx], P_all[np.ix_(idx, idx)]
-        lam = np.linalg.inv(P)
-        cidx = np.concatenate([where[n] for n in names])
-        cmu, cP = c_mean[cidx], c_cov[np.ix_(cidx, cidx)]
-        x = np.concatenate([truth.value(n, k) for n in names])
-        m = first + c
-        res.nees_robot[base.name][m, k] = float(nees(mu - x, lam))
-        res.nees_central[base.name][m, k] = float(nees(cmu - x, np.linalg.inv(cP)))
-        if m == 0 and res.mode == "hs_cf_augmented":
-            err = float(np.max(np.abs(lam - np.linalg.inv(cP))))
-            res.max_info_error = max(res.max_info_error, err)
-        off = 0
-        for name, d in base.blocks:
-            s = slice(off, off + d)
-            off += d
-            key = (base.name, name)
-            res.err_truth[key][m, k] = mu[s] - x[s]
-            res.err_central[key][m, k] = mu[s] - cmu[s]
-            res.err_central_truth[key][m, k] = cmu[s] - x[s]
-            res.nees_var[key][m, k] = float(nees(mu[s] - x[s], np.linalg.inv(P[s, s])))
-            if m == 0:
-                res.trace[key][k] = np.trace(P[s, s])
-                res.trace_central[key][k] = np.trace(cP[s, s])
+    mu_all, lam_all = joint.mean(), joint.information
+    P_all = joint.covariance()
+    idx = np.stack([joint.indices([f"{n}#{c}" for n in base.variables]) for c in range(copies)])
+    names = [[f"{n}#{c}" for n in base.variables] for c in range(copies)]
+    cidx = np.stack([np.concatenate([where[n] for n in row]) for row in names])
+    mu, lam, P = mu_all[idx], lam_all[idx[:, :, None], idx[:, None, :]], P_all[
+        idx[:, :, None], idx[:, None, :]]
+    cmu, cP = c_mean[cidx], c_cov[cidx[:, :, None], cidx[:, None, :]]
+    x = np.stack([np.concatenate([truth.value(n, k) for n in row]) for row in names])
+    rows = slice(first, first + copies)
+    res.nees_robot[base.name][rows, k] = nees(mu - x, lam)
+    res.nees_central[base.name][rows, k] = nees(cmu - x, np.linalg.inv(cP))
+    if first == 0 and res.mode in AUGMENTED_MODES:
+        err = float(np.max(np.abs(lam[0] - np.linalg.inv(cP[0]))))
+        res.max_info_error = max(res.max_info_error, err)
+    off = 0
+    for name, d in base.blocks:
+        s = slice(off, off + d)
+        off += d
+        key = (base.name, name)
+        res.err_truth[key][rows, k] = mu[:, s] - x[:, s]
+        res.err_central[key][rows, k] = mu[:, s] - cmu[:, s]
+        res.err_central_truth[key][rows, k] = cmu[:, s] - x[:, s]
+        res.nees_var[key][rows, k] = nees(mu[:, s] - x[:, s], np.linalg.inv(P[:, s, s]))
+        if first == 0:
+            res.trace[key][k] = np.trace(P[0, s, s])
+            res.trace_central[key][k] = np.trace(cP[0, s, s])

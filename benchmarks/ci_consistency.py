@@ -1,0 +1,125 @@
+"""HS-CI vs full-joint CI consistency study (issue 2 finding 1; ddf-math §7, §11).
+
+For each scenario (anchor tree, 3-robot cycle, 5T_3A chain, 2T_2A) and seed, runs
+M = 50 Monte Carlo runs of N = 100 steps of ``hs_ci`` (the paper's rule) and
+``ci_full`` (:mod:`estimation.fusion.ci_full`) and reports per robot the mean NEES,
+the % of steps whose run-averaged NEES is above / below the 95 % χ² bounds, the same
+for the centralized estimator on the same runs, and the worst min eig(P_ddf − P_cent)
+of the deterministic covariances: a negative value proves overconfidence, since no
+estimator built from a subset of the data has an error covariance below the
+centralized (MMSE) one.
+
+    .venv/bin/python benchmarks/ci_consistency.py [--runs 50] [--steps 100] [--seeds 0 1 2 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+from estimation.scenarios.definitions import (
+    anchor,
+    cycle3,
+    five_targets_chain,
+    two_targets_two_robots,
+)
+from estimation.scenarios.fleet import Fleet
+from estimation.scenarios.montecarlo import run_monte_carlo
+from estimation.scenarios.truth import generate_truth
+
+RESULTS = Path(__file__).resolve().parent / "results"
+SCENARIOS = (anchor, cycle3, five_targets_chain, two_targets_two_robots)
+MODES = ("hs_ci", "ci_full")
+
+
+def min_eig_gap(scenario, mode: str, steps: int) -> dict[str, tuple[float, int]]:
+    """Per robot: (min over steps of λ_min(P_ddf − P_cent), the step where it occurs)."""
+    rng = np.random.default_rng(0)
+    truth = generate_truth(scenario, steps, rng)
+    fleet = Fleet(scenario, mode)
+    worst: dict[str, tuple[float, int]] = {}
+    for k in range(steps):
+        fleet.step(truth, rng)
+        for name, node in fleet.nodes.items():
+            names = list(node.joint.names)
+            gap = float(np.linalg.eigvalsh(
+                node.joint.covariance() - fleet.central.moments(names)[1]).min())
+            if gap < worst.get(name, (np.inf, 0))[0]:
+                worst[name] = (gap, k)
+    return worst
+
+
+def study(runs: int, steps: int, seeds: list[int]) -> list[dict[str, object]]:
+    rows: list[dict[str, object]] = []
+    for make in SCENARIOS:
+        sc = make()
+        for mode in MODES:
+            gaps = min_eig_gap(sc, mode, steps)
+            for seed in seeds:
+                res = run_monte_carlo(sc, mode, runs=runs, steps=steps, seed=seed)
+                for spec in sc.robots:
+                    mean, above, below = res.nees_summary(spec.name)
+                    lo, hi = res.bounds(spec.name)
+                    avg = res.nees_robot[spec.name].mean(axis=0)
+                    cavg = res.nees_central[spec.name].mean(axis=0)
+                    rows.append({
+                        "scenario": sc.name, "mode": mode, "seed": seed, "robot": spec.name,
+                        "runs": runs, "steps": steps, "dim": res.dims[spec.name],
+                        "bounds": [lo, hi], "nees_mean": mean,
+                        "above_pct": 100 * above, "below_pct": 100 * below,
+                        "steps_above": [int(k) for k in np.flatnonzero(avg > hi)],
+                        "central_nees_mean": float(cavg.mean()),
+                        "central_above_pct": 100 * float(np.mean(cavg > hi)),
+                        "min_eig_P_minus_Pcent": gaps[spec.name][0],
+                        "min_eig_step": gaps[spec.name][1],
+                        "trace_ratio_final": float(np.mean([
+                            res.trace_ratio(spec.name, t) for t in spec.targets])),
+                    })
+                    r = rows[-1]
+                    print(f"{sc.name:7s} {mode:8s} seed {seed} {spec.name}: NEES "
+                          f"{mean:6.2f} above {r['above_pct']:4.0f}% {r['steps_above']} "
+                          f"central above {r['central_above_pct']:3.0f}% gap "
+                          f"{r['min_eig_P_minus_Pcent']:+.4f}@{r['min_eig_step']} "
+                          f"tr {r['trace_ratio_final']:.2f}", file=sys.stderr, flush=True)
+    return rows
+
+
+def markdown(rows: list[dict[str, object]]) -> str:
+    lines = [
+        "# HS-CI vs full-joint CI consistency (M runs × N steps per row)\n",
+        "| scenario | mode | seed | robot | M | N | NEES mean | bounds | >UB % | steps >UB "
+        "| <LB % | central >UB % | min eig(P−P_cent) | tr ratio (targets, k=N−1) |",
+        "|" + "---|" * 14,
+    ]
+    for r in rows:
+        lo, hi = r["bounds"]  # type: ignore[misc]
+        lines.append(
+            f"| {r['scenario']} | {r['mode']} | {r['seed']} | {r['robot']} | {r['runs']} "
+            f"| {r['steps']} | {r['nees_mean']:.2f} | [{lo:.3f}, {hi:.3f}] "
+            f"| {r['above_pct']:.0f} | {r['steps_above']} | {r['below_pct']:.0f} "
+            f"| {r['central_above_pct']:.0f} | {r['min_eig_P_minus_Pcent']:+.4f} "
+            f"(k={r['min_eig_step']}) | {r['trace_ratio_final']:.2f} |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--runs", type=int, default=50)
+    p.add_argument("--steps", type=int, default=100)
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3])
+    args = p.parse_args(argv)
+    with threadpool_limits(1):
+        rows = study(args.runs, args.steps, args.seeds)
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    (RESULTS / "ci_consistency.json").write_text(json.dumps(rows, indent=1))
+    (RESULTS / "ci_consistency.md").write_text(markdown(rows))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

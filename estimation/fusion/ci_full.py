@@ -1,0 +1,118 @@
+"""Full-joint covariance intersection with a neighbour's common marginal ("ci_full").
+
+A provably consistent variant of HS-CI (ddf-math §7). The message is the same plain
+marginal (Λ̄_C^j, η̄_C^j) that HS-CI sends (:func:`~estimation.fusion.hs_ci.prepare_ci_message`,
+wire kind ``HS_CI``); only the receiver's rule differs. Robot i treats the message as an
+estimate of its *whole* state χ^i that is uninformative about the local variables L,
+i.e. the zero-padded information (E_C Λ̄_C^j E_Cᵀ, E_C η̄_C^j), and fuses it with its
+full joint by covariance intersection:
+
+    Λ_f = ω Λ_i + (1 − ω) E_C Λ̄_C^j E_Cᵀ,      η_f = ω η_i + (1 − ω) E_C η̄_C^j.
+
+**Consistency.** Let e_i be robot i's error with E[e_i e_iᵀ] ⪯ Λ_i⁻¹, and e_j the
+neighbour's error on C with E[e_j e_jᵀ] ⪯ (Λ̄_C^j)⁻¹, *with any cross-correlation*.
+Write A = ωΛ_i, B = (1 − ω)E_C Λ̄_C^j E_Cᵀ. The fused error is Λ_f⁻¹(A e_i + B̃ e_j)
+with B̃ = (1 − ω)E_C Λ̄_C^j, and for every ω ∈ (0, 1]
+
+    E[(A e_i + B̃ e_j)(·)ᵀ] ⪯ A Λ_i⁻¹ A / ω + B̃ (Λ̄_C^j)⁻¹ B̃ᵀ / (1 − ω) = A + B = Λ_f
+
+(the cross terms are bounded by Young's inequality XYᵀ + YXᵀ ⪯ XXᵀ/t + tYYᵀ with
+t = (1 − ω)/ω), so E[e_f e_fᵀ] ⪯ Λ_f⁻¹: the fused estimate is consistent whatever the
+hidden dependency between the neighbour's common marginal and robot i's local
+variables. HS-CI (``p_i(L|C)·p_CI(C)``) lacks exactly this: it keeps Λ_LL and Λ_LC as
+if the message were independent of L given C. Linear predictions and measurements
+with fresh independent noise keep a consistent estimate consistent, so by induction
+every robot stays consistent at every step, on trees, cycles and with dropouts.
+
+**Structure.** With Λ̄_C^i the receiver's own Schur marginal,
+
+    Λ_f,LL = ωΛ_LL,  Λ_f,LC = ωΛ_LC,  marginal_C(Λ_f) = ωΛ̄_C^i + (1 − ω)Λ̄_C^j,
+
+i.e. the HS-CI common marginal, with the local conditional p_i(L|C) kept in its mean
+and deflated by ω in its information: p_f = p_i(L|C)^ω · p_CI(C).
+
+**Weight.** ω* maximises log det Λ_f (the determinant criterion of §7 on the fused
+joint). Since log det Λ_f = n_L log ω + log det Λ_LL + log det(ωΛ̄_C^i + (1 − ω)Λ̄_C^j),
+it is found on the n_C-dimensional marginals; the n_L log ω term is the price of
+deflating the local variables. The search is bounded on [0, 1] with the §7 tolerance
+and the end point ω = 1 (ignore the message) is compared explicitly.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from scipy.optimize import minimize_scalar
+
+from estimation.fusion.hs_ci import OMEGA_XATOL
+from estimation.fusion.messages import (
+    FusionMessage,
+    MessageKind,
+    MessageNotPsdError,
+    MessageRoutingError,
+    MessageVariableError,
+)
+from estimation.gaussian import FloatArray, InfoGaussian, NotPositiveDefiniteError
+
+
+def _joint_logdet(omega: float, lam_i: FloatArray, lam_j: FloatArray, n_local: int) -> float:
+    """log det Λ_f − log det Λ_LL as a function of ω (finite for ω ∈ (0, 1])."""
+    sign, logdet = np.linalg.slogdet(omega * lam_i + (1.0 - omega) * lam_j)
+    if sign <= 0:
+        return -np.inf
+    return float(n_local * np.log(omega) + logdet)
+
+
+def ci_full_weight(lam_i: FloatArray, lam_j: FloatArray, n_local: int) -> float:
+    """ω* ∈ (0, 1] maximising log det of the fused joint (see the module docstring).
+
+    ``lam_i``, ``lam_j`` are the two common marginals, ``n_local`` the number of the
+    receiver's local dimensions. The search runs on [ε, 1] with ε = 1e-6 so that every
+    evaluation is finite (ω = 0 would discard the receiver's local variables).
+    """
+    lower = 1e-6
+    result = minimize_scalar(
+        lambda w: -_joint_logdet(w, lam_i, lam_j, n_local),
+        bounds=(lower, 1.0),
+        method="bounded",
+        options={"xatol": OMEGA_XATOL},
+    )
+    omega = float(np.clip(result.x, lower, 1.0))
+    if _joint_logdet(1.0, lam_i, lam_j, n_local) >= _joint_logdet(omega, lam_i, lam_j, n_local):
+        return 1.0
+    return omega
+
+
+def fuse_ci_full_message(
+    joint: InfoGaussian,
+    message: FusionMessage,
+    common: Sequence[str],
+    *,
+    receiver: str,
+    sender: str | None = None,
+) -> tuple[InfoGaussian, float]:
+    """Full-joint CI of ``joint`` with the zero-padded marginal ``message``: (new joint, ω*).
+
+    Validates the message exactly as HS-CI does (kind ``HS_CI``, routing, the link's
+    common variables, PSD); ``joint`` is untouched and nothing changes on error.
+    """
+    if message.kind is not MessageKind.HS_CI:
+        raise MessageRoutingError(f"expected an HS-CI (marginal) message, got {message.kind}")
+    names = sorted(common)
+    for name in names:
+        if name not in joint:
+            raise MessageVariableError(f"receiver joint does not hold {name!r}")
+    message.validate(
+        recipient=receiver, sender=sender, variables={n: joint.dim_of(n) for n in names}
+    )
+    theirs = message.to_gaussian().reorder(names)
+    mine = joint.marginal(names)
+    n_local = joint.dim - mine.dim
+    omega = ci_full_weight(mine.information, theirs.information, n_local)
+    fused = joint.scaled(omega).add(theirs.scaled(1.0 - omega))
+    try:
+        fused.require_pd("full-joint CI fused joint")
+    except NotPositiveDefiniteError as exc:
+        raise MessageNotPsdError(str(exc)) from exc
+    return fused, omega
