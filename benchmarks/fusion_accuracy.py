@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from estimation.fusion.accounting import homogeneous_bytes
+from estimation.fusion.accounting import homogeneous_bytes, payload_saved
 from estimation.scenarios.definitions import (
     Scenario,
     cycle3,
@@ -49,9 +49,15 @@ def machine() -> dict[str, object]:
             "numpy": np.__version__, "platform": platform.platform()}
 
 
+def _link_dim(sc: Scenario) -> int:
+    """Dimension of the largest common set over the scenario's links."""
+    return max(sum(dict(sc.robot(a).blocks)[c] for c in sc.common(a, b)) for a, b in sc.edges)
+
+
 def rows_for(sc: Scenario, res: McResult) -> list[dict[str, object]]:
     rows = []
     hom = homogeneous_bytes(sc.team_blocks)
+    team_dim = sum(d for _, d in sc.team_blocks)
     for spec in sc.robots:
         mean, above, below = res.nees_summary(spec.name)
         for var, _ in spec.blocks:
@@ -71,6 +77,7 @@ def rows_for(sc: Scenario, res: McResult) -> list[dict[str, object]]:
                 "bytes_per_message": res.bytes_per_message,
                 "bytes_homogeneous": hom,
                 "bytes_saved_pct": 100.0 * (1.0 - res.bytes_per_message / hom),
+                "payload_saved_pct": 100.0 * payload_saved(_link_dim(sc), team_dim),
                 "max_info_error_vs_centralized": (
                     res.max_info_error if res.mode in AUGMENTED_MODES else None),
                 "time_per_fusion_step_s": res.seconds_per_step,
@@ -79,7 +86,7 @@ def rows_for(sc: Scenario, res: McResult) -> list[dict[str, object]]:
 
 
 def run(runs: int, quick: bool) -> tuple[list[dict[str, object]], list[str]]:
-    steps = 30 if quick else 100
+    steps = 12 if quick else 100
     scenarios = [two_targets_two_robots(), five_targets_chain(), cycle3(), team()]
     rows: list[dict[str, object]] = []
     hazards: list[str] = []
@@ -94,7 +101,7 @@ def run(runs: int, quick: bool) -> tuple[list[dict[str, object]], list[str]]:
                     if mode in AUGMENTED_MODES:
                         hazards.append(f"{sc.name}/{mode}: skipped, state too large")
                         continue
-                    m, k = (1, 8) if quick else (max(1, min(runs, 5)), min(steps, 50))
+                    m, k = (1, 4) if quick else (max(1, min(runs, 10)), min(steps, 50))
                 if mode in AUGMENTED_MODES:
                     m, k = max(1, min(runs, 5)), min(steps, 20)
                 t0 = time.perf_counter()
@@ -107,10 +114,37 @@ def run(runs: int, quick: bool) -> tuple[list[dict[str, object]], list[str]]:
     return rows, hazards
 
 
+def summary(rows: list[dict[str, object]]) -> list[str]:
+    """One line per (scenario, mode): target trace ratios, worst NEES exceedance, bytes."""
+    out = [
+        "| scenario | mode | M | N | tr ratio targets (mean / max) | tr ratio biases (mean) "
+        "| robot NEES mean (min-max) | max >UB % | max <LB % | bytes/msg | saved % bytes "
+        "| saved % payload | max info err |",
+        "|" + "---|" * 13,
+    ]
+    keys = dict.fromkeys((r["scenario"], r["mode"]) for r in rows)
+    for sc, mode in keys:
+        group = [r for r in rows if (r["scenario"], r["mode"]) == (sc, mode)]
+        tt = [float(r["trace_ratio"]) for r in group if str(r["variable"]).startswith("T")]
+        tb = [float(r["trace_ratio"]) for r in group if str(r["variable"]).startswith("S")]
+        nees_r = [float(r["robot_nees_mean"]) for r in group]
+        errs = [r["max_info_error_vs_centralized"] for r in group
+                if r["max_info_error_vs_centralized"] is not None]
+        g = group[0]
+        out.append(
+            f"| {sc} | {mode} | {g['runs']} | {g['steps']} | {np.mean(tt):.3f} / {max(tt):.3f} "
+            f"| {np.mean(tb):.2f} | {np.mean(nees_r):.2f} ({min(nees_r):.2f}-{max(nees_r):.2f}) "
+            f"| {max(float(r['nees_above_pct']) for r in group):.0f} "
+            f"| {max(float(r['nees_below_pct']) for r in group):.0f} "
+            f"| {g['bytes_per_message']:.0f} | {g['bytes_saved_pct']:.2f} "
+            f"| {g['payload_saved_pct']:.2f} | {f'{max(errs):.1e}' if errs else ''} |")
+    return out
+
+
 def markdown(rows: list[dict[str, object]], hazards: list[str], info: dict[str, object]) -> str:
     head = ("| scenario | mode | robot | var | M | N | RMSE vs cent | RMSE vs truth "
             "| tr ratio | NEES (var) | robot NEES | >UB % | <LB % | bytes/msg | bytes hom. "
-            "| saved % | max info err | s/step |\n|" + "---|" * 18)
+            "| saved % (bytes / payload) | max info err | s/step |\n|" + "---|" * 18)
     lines = [
         "# Fusion accuracy (ddf-math §12 check 16)\n",
         f"Machine: {info['cpu']}, {info['cores']} cores, Python {info['python']}, "
@@ -122,6 +156,9 @@ def markdown(rows: list[dict[str, object]], hazards: list[str], info: dict[str, 
         "`max info err` = max |Λ_ddf − Λ_cent| over steps (exact modes, run 0). "
         "`s/step` = wall time of one fleet step (all robots, all replicas) from the "
         "benchmark's timer.\n",
+        "## Summary per scenario and mode\n",
+        *summary(rows),
+        "\n## Per robot and variable\n",
         head,
     ]
     for r in rows:
@@ -133,7 +170,8 @@ def markdown(rows: list[dict[str, object]], hazards: list[str], info: dict[str, 
             f"| {r['trace_ratio']:.3f} | {r['nees_mean']:.2f} | {r['robot_nees_mean']:.2f} "
             f"| {r['nees_above_pct']:.0f} | {r['nees_below_pct']:.0f} "
             f"| {r['bytes_per_message']:.0f} | {r['bytes_homogeneous']} "
-            f"| {r['bytes_saved_pct']:.2f} | {'' if err is None else f'{err:.1e}'} "
+            f"| {r['bytes_saved_pct']:.2f} / {r['payload_saved_pct']:.2f} "
+            f"| {'' if err is None else f'{err:.1e}'} "
             f"| {r['time_per_fusion_step_s']:.3g} |")
     lines.append("\nHazards / skipped:\n" + "\n".join(f"- {h}" for h in hazards))
     return "\n".join(lines) + "\n"
@@ -149,7 +187,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def bench(runs: int, quick: bool, json_path: Path | None) -> int:
-    runs = min(runs, 3) if quick else runs
+    runs = min(runs, 2) if quick else runs
     info = machine()
     rows, hazards = run(runs, quick)
     RESULTS.mkdir(parents=True, exist_ok=True)

@@ -110,8 +110,10 @@ class CentralizedEstimator:
             return
         d = self._index(variables)
         m = d.size
-        F = scipy.linalg.block_diag(*[model.F] * len(variables))
-        Qi = np.linalg.inv(scipy.linalg.block_diag(*[model.Q] * len(variables)))
+        # block-diagonal F and Q⁻¹ over the stacked states (Kronecker form, one 4×4 inverse)
+        eye = np.eye(len(variables))
+        F = np.kron(eye, model.F)
+        Qi = np.kron(eye, np.linalg.inv(model.Q))
         if keep_past_as is not None:
             self._predict_augmented(variables, keep_past_as, F, Qi)
             return
@@ -168,6 +170,33 @@ class CentralizedEstimator:
         cols = scipy.linalg.cho_solve(chol, np.column_stack([rhs, self._eta]))
         cov = cols[idx, :-1]
         return cols[idx, -1], 0.5 * (cov + cov.T)
+
+    def component_moments(
+        self, component: Sequence[str], names: Sequence[str]
+    ) -> tuple[FloatArray, FloatArray]:
+        """Mean and covariance of ``names`` from the block of an independent ``component``.
+
+        ``component`` (which holds ``names``) must share no information with the other
+        variables (e.g. one Monte Carlo replica of a replicated scenario); then its
+        marginal is its own block and costs a factorisation of that block only.
+        Raises :class:`UnknownVariableError` for unknown names and ``ValueError`` if the
+        component is coupled to the rest.
+        """
+        comp = self._index(component)
+        rest = np.setdiff1d(np.arange(self.dim), comp)
+        if rest.size and np.any(self._lam[np.ix_(comp, rest)] != 0.0):
+            raise ValueError("component shares information with other variables")
+        try:
+            chol = scipy.linalg.cho_factor(self._lam[np.ix_(comp, comp)])
+        except np.linalg.LinAlgError as exc:
+            raise NotPositiveDefiniteError("component block is not positive definite") from exc
+        position = {int(g): i for i, g in enumerate(comp)}
+        local = np.array([position[int(g)] for g in self._index(names)], dtype=np.intp)
+        rhs = np.zeros((comp.size, local.size))
+        rhs[local, np.arange(local.size)] = 1.0
+        cols = scipy.linalg.cho_solve(chol, np.column_stack([rhs, self._eta[comp]]))
+        cov = cols[local, :-1]
+        return cols[local, -1], 0.5 * (cov + cov.T)
 
     def marginal(self, names: Sequence[str]) -> InfoGaussian:
         """The centralized marginal over ``names`` in information form (inverse covariance)."""

@@ -5,9 +5,13 @@ upper-triangle encoding (n(n+1)/2 for Λ, n for η) and n² + n in the full-matr
 encoding that the public ROS message uses. Homogeneous fusion of the full
 N-dimensional team state would cost N(N+3)/2 (resp. N² + N).
 
-Header (our definition, counted once per message): sender id u16, recipient id u16,
-seq u32, epoch u32, kind u8, block count u16 (15 bytes), plus per block a name length
-u8, the UTF-8 name and a dimension u8.
+Bytes are those of the wire frame (:mod:`estimation.fusion.wire`, DESIGN.md §6), so
+``message_bytes(m) == len(wire.encode(m))``: a 12-byte fixed head (magic, version, type,
+epoch, seq), sender and recipient as u8 length + UTF-8, the float64 stamp, a u16 block
+count, per block u8 length + UTF-8 name + u8 dimension, then the payload doubles. For
+5T_3A that is a 32-byte header + 112 payload bytes = 144 bytes against 60 + 3016 = 3076
+bytes for the homogeneous message: 95.32 % of the bytes saved, 96.29 % of the payload
+doubles (§10's "96.3 %").
 """
 
 from __future__ import annotations
@@ -17,7 +21,10 @@ from collections.abc import Sequence
 from estimation.fusion.messages import FusionMessage
 
 DOUBLE_BYTES = 8
-HEADER_FIXED_BYTES = 15
+#: magic (2) + version (1) + type (1) + epoch (4) + seq (4)
+HEADER_FIXED_BYTES = 12
+#: the message's float64 stamp
+STAMP_BYTES = 8
 
 
 def upper_triangle_floats(n: int) -> int:
@@ -30,24 +37,39 @@ def full_matrix_floats(n: int) -> int:
     return n * n + n
 
 
-def header_bytes(blocks: Sequence[tuple[str, int]]) -> int:
-    return HEADER_FIXED_BYTES + sum(2 + len(name.encode()) for name, _ in blocks)
+def header_bytes(
+    blocks: Sequence[tuple[str, int]], *, sender: str = "r0", recipient: str = "r1"
+) -> int:
+    """The wire header of a message over ``blocks`` between two named robots."""
+    names = 2 + len(sender.encode()) + len(recipient.encode())
+    per_block = sum(2 + len(name.encode()) for name, _ in blocks)
+    return HEADER_FIXED_BYTES + names + STAMP_BYTES + 2 + per_block
 
 
 def message_bytes(message: FusionMessage, *, full_matrix: bool = False) -> int:
-    """Bytes of one message: payload doubles × 8 + header."""
+    """Bytes of one message: header + payload doubles × 8 (= ``len(wire.encode(m))``)."""
     n = message.dim
     floats = full_matrix_floats(n) if full_matrix else upper_triangle_floats(n)
-    return floats * DOUBLE_BYTES + header_bytes(message.blocks)
+    head = header_bytes(message.blocks, sender=message.sender, recipient=message.recipient)
+    return floats * DOUBLE_BYTES + head
 
 
 def homogeneous_bytes(
-    blocks: Sequence[tuple[str, int]], *, full_matrix: bool = False
+    blocks: Sequence[tuple[str, int]],
+    *,
+    full_matrix: bool = False,
+    sender: str = "r0",
+    recipient: str = "r1",
 ) -> int:
     """Bytes of one homogeneous message over the whole team state ``blocks``."""
     n = sum(d for _, d in blocks)
     floats = full_matrix_floats(n) if full_matrix else upper_triangle_floats(n)
-    return floats * DOUBLE_BYTES + header_bytes(blocks)
+    return floats * DOUBLE_BYTES + header_bytes(blocks, sender=sender, recipient=recipient)
+
+
+def payload_saved(hs_dim: int, homogeneous_dim: int) -> float:
+    """Fraction of payload doubles saved (upper-triangle form): 0.9629 for n = 4 vs N = 26."""
+    return 1.0 - upper_triangle_floats(hs_dim) / upper_triangle_floats(homogeneous_dim)
 
 
 def reduction(hs_floats: int, homogeneous_floats: int) -> float:

@@ -10,6 +10,20 @@ No channel filter: the message j→i is the plain marginal (Λ̄_C^j, η̄_C^j).
 So p_f = p^i(χ_L | χ_C) · p_CI(χ_C): the local conditional is kept (Λ_LL and Λ_LC do not
 change) and the common marginal becomes the CI combination, which is consistent for
 any unknown correlation between the two inputs; it needs no tree (cycles, dropouts).
+
+**Known limitation: the whole state is not provably consistent.** Keeping p^i(χ_L | χ_C)
+assumes the neighbour's marginal is independent of the receiver's local variables
+given χ_C. After a few rounds it is not: the receiver's own bias measurements reached
+the neighbour's common marginal through earlier messages (a hidden dependency). For
+some cross-correlations the claimed covariance is then smaller than the true error
+covariance (tests/estimation/test_fusion_ci_full.py), and on 2T_2A it is even smaller
+than the centralized (MMSE) covariance: min eig(P_ddf − P_cent) = −0.0037 (r0, k = 20),
+a deterministic proof of overconfidence. Monte Carlo, M = 50, N = 100, seeds 0-3
+(benchmarks/results/ci_consistency.md): anchor and cycle stay conservative on average
+(mean NEES 4.5-5.3 for n = 6) with 0-3 % of steps above the 95 % bound, but on the 5T_3A
+chain the end robots are above the bound at up to 12 % of the steps (r2, seed 0; r0 at
+10 %, seed 2) while the centralized estimator is at 1-4 %. Use
+:mod:`estimation.fusion.ci_full` when the whole state must be consistent.
 """
 
 from __future__ import annotations

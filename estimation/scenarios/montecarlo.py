@@ -79,7 +79,9 @@ def run_monte_carlo(
     """M = ``runs`` independent runs of ``steps`` steps each (k = 0 … steps − 1).
 
     Runs are evaluated ``replicas`` at a time as independent replicas of every variable
-    (:meth:`Scenario.replicated`). With ``delivery`` < 1 each batch shares its dropout
+    (:meth:`Scenario.replicated`). The batch layout is part of the random stream: run m
+    of a given seed is the same only for the same ``replicas``. With ``delivery`` < 1
+    each batch shares its dropout
     draws (one Bernoulli draw per link message), so use ``replicas=1`` when the dropout
     pattern itself must vary from run to run.
 
@@ -114,7 +116,7 @@ def run_monte_carlo(
             t0 = timer() if timer else 0.0
             fleet.step(truth, rng)
             fusion_time += (timer() - t0) if timer else 0.0
-            c_mean, c_cov = fleet.central.moments(team)
+            c_mean, c_cov = _central_moments(fleet, team, offsets, copies)
             for spec, base in zip(batch.robots, scenario.robots, strict=True):
                 _record(res, fleet, spec, base, truth, k, first, copies, c_mean, c_cov, where)
             nbytes.extend(fleet.bytes_sent)
@@ -126,7 +128,7 @@ def run_monte_carlo(
     if replicas == 1 or mode in AUGMENTED_MODES:
         per_copy = float(np.mean(nbytes)) / (1 if replicas == 1 else min(replicas, runs))
     else:
-        sizes = [message_bytes_for(scenario.robot(a).blocks, scenario.common(a, b))
+        sizes = [message_bytes_for(scenario.robot(a).blocks, scenario.common(a, b), a, b)
                  for a, b in scenario.edges]
         per_copy = float(np.mean(sizes))
     res.bytes_per_message = per_copy if nbytes else 0.0
@@ -135,11 +137,42 @@ def run_monte_carlo(
     return res
 
 
-def message_bytes_for(blocks: list[tuple[str, int]], common: tuple[str, ...]) -> int:
-    """Bytes of a message over ``common`` (upper triangle + vector + header, §10)."""
+def _replica(name: str) -> str:
+    """The replica tag of a replicated variable: "T1#3" and its past "T1#3@7" → "3"."""
+    return name.split("#", 1)[1].split("@", 1)[0]
+
+
+def _central_moments(
+    fleet: Fleet, team: list[str], offsets: np.ndarray, copies: int
+) -> tuple[FloatArray, FloatArray]:
+    """The centralized mean and covariance over ``team``, one replica block at a time.
+
+    Replicas share no factor, so the team covariance is block-diagonal over them and
+    each block comes from that replica's own (much smaller) information block.
+    """
+    mean = np.zeros(int(offsets[-1]))
+    cov = np.zeros((mean.size, mean.size))
+    groups: dict[str, list[str]] = {}
+    for name in fleet.central.names:
+        groups.setdefault(_replica(name), []).append(name)
+    for c in range(copies):
+        names = [n for n in team if _replica(n) == str(c)]
+        mu, P = fleet.central.component_moments(groups[str(c)], names)
+        idx = np.concatenate([np.arange(offsets[team.index(n)], offsets[team.index(n) + 1])
+                              for n in names])
+        mean[idx] = mu
+        cov[np.ix_(idx, idx)] = P
+    return mean, cov
+
+
+def message_bytes_for(
+    blocks: list[tuple[str, int]], common: tuple[str, ...], sender: str, recipient: str
+) -> int:
+    """Wire bytes of a message over ``common`` (upper triangle + vector + header, §10)."""
     dims = dict(blocks)
     n = sum(dims[c] for c in common)
-    return upper_triangle_floats(n) * DOUBLE_BYTES + header_bytes([(c, dims[c]) for c in common])
+    head = header_bytes([(c, dims[c]) for c in common], sender=sender, recipient=recipient)
+    return upper_triangle_floats(n) * DOUBLE_BYTES + head
 
 
 def _record(

@@ -45,18 +45,18 @@ def _demo(args: argparse.Namespace) -> int:
     runs = args.runs or (QUICK_RUNS if args.quick else DEFAULT_RUNS)
     steps = args.steps or (QUICK_STEPS if args.quick else DEFAULT_STEPS)
     sc = five_targets_chain()
-    console = Console(width=max(Console().width, 120))
+    console = Console(width=max(Console().width, 140))
     table = Table(title=f"{sc.name} chain r0-r1-r2: DDF vs centralized (seed 0)")
     table.add_column("mode", justify="left", no_wrap=True)
     for col in (
         "M×N",
         "robot",
-        "RMSE vs cent",
-        "RMSE vs truth",
-        "tr ratio (T)",
+        "RMSE/cent",
+        "RMSE/truth",
+        "trP/trPc (T)",
         "NEES",
         "95% bounds",
-        "> UB %",
+        ">UB %",
         "bytes/msg",
         "saved",
     ):
@@ -89,7 +89,9 @@ def _demo(args: argparse.Namespace) -> int:
             table.add_section()
     console.print(table)
     console.print(
-        f"homogeneous message over the team state (N = 26): {hom} bytes; "
-        "NEES of each robot's whole state, bounds for M runs (ddf-math §11)"
+        "RMSE/cent, RMSE/truth: mean over the robot's variables; trP/trPc (T): trace ratio of "
+        "its targets at the last step; NEES of the robot's whole state with two-sided 95 % "
+        "bounds for M runs (ddf-math §11); saved: bytes against one homogeneous message over "
+        f"the team state (N = 26, {hom} bytes)."
     )
     return 0

@@ -23,8 +23,18 @@ def test_bench_fusion_quick_json(tmp_path: Path) -> None:
     assert {r["scenario"] for r in rows} == {"2T_2A", "5T_3A", "cycle3", "100T_5A"}
     for row in rows:
         assert set(row) >= KEYS
-    # exact in one round per step only where the diameter is 1 (2T_2A; 5T_3A lags a step)
-    exact = [r for r in rows if r["mode"] == "hs_cf_augmented" and r["scenario"] == "2T_2A"]
-    assert exact and max(r["max_info_error_vs_centralized"] for r in exact) <= 1e-9
+    # exact in one round per step only where the diameter is 1 (2T_2A; 5T_3A lags a step);
+    # with ``diameter`` rounds per step exact on every tree
+    exact = [r for r in rows if (r["mode"] == "hs_cf_augmented" and r["scenario"] == "2T_2A")
+             or r["mode"] == "hs_cf_augmented_diameter"]
+    assert {r["scenario"] for r in exact} == {"2T_2A", "5T_3A"}
+    assert max(r["max_info_error_vs_centralized"] for r in exact) <= 1e-9
+    lag = [r for r in rows if r["mode"] == "hs_cf_augmented" and r["scenario"] == "5T_3A"]
+    assert max(r["max_info_error_vs_centralized"] for r in lag) > 1e-2
+    # wire bytes (32-byte header included) and payload doubles (§10: 96.3 % for 5T_3A)
+    saved = {r["scenario"]: r["bytes_saved_pct"] for r in rows if r["mode"] == "hs_cf"}
+    payload = {r["scenario"]: r["payload_saved_pct"] for r in rows if r["mode"] == "hs_cf"}
+    assert round(payload["5T_3A"], 1) == 96.3 and saved["5T_3A"] > 95.3
+    assert saved["100T_5A"] >= 99.5 and payload["100T_5A"] >= 99.5
     assert any("cycle3/hs_cf" in h for h in data["hazards"])
     assert out.with_suffix(".md").exists()

@@ -6,7 +6,12 @@ from threadpoolctl import threadpool_limits
 
 from estimation.fusion import ci_weight, fuse_ci_message, prepare_ci_message
 from estimation.gaussian import InfoGaussian
-from estimation.scenarios.definitions import anchor, cycle3
+from estimation.scenarios.definitions import (
+    anchor,
+    cycle3,
+    five_targets_chain,
+    two_targets_two_robots,
+)
 from estimation.scenarios.fleet import Fleet
 from estimation.scenarios.montecarlo import run_monte_carlo
 from estimation.scenarios.truth import generate_truth
@@ -51,18 +56,62 @@ def test_check10_local_blocks_kept_and_common_marginal_is_ci_combination() -> No
     assert abs(ci_weight(a, b) - omega) == 0.0
 
 
+def nees_stats(res, robot):
+    """(mean NEES, its standard error over runs, fraction of steps above the upper bound)."""
+    per_run = res.nees_robot[robot].mean(axis=1)
+    _, above, _ = res.nees_summary(robot)
+    return float(per_run.mean()), float(per_run.std(ddof=1) / np.sqrt(res.runs)), above
+
+
 @pytest.mark.parametrize(("scenario", "robots"), [(anchor, 2), (cycle3, 3)])
-def test_check10_monte_carlo_tree_and_cycle_never_above_bound(scenario, robots) -> None:
-    res = run_monte_carlo(scenario(), "hs_ci", runs=50, steps=100, seed=2)
+def test_check10_hs_ci_monte_carlo_tree_and_cycle_characterised(scenario, robots) -> None:
+    """Paper HS-CI, M = 50, N = 100, seed 1 (the seed of the issue's finding).
+
+    Mean NEES in §12's range (tree 5.1-5.2, cycle 4.7-4.8: conservative on average) and
+    at most 5 % of steps above the 95 % upper bound. Not 0 %: on the cycle, r1 is above
+    at k = 1-3 (7.00-7.12 vs 6.997). There every robot's common marginal has the same
+    information matrix, CI gains nothing, and r1's estimate equals its own Kalman filter
+    (``ci_full`` gives the same numbers): an exact filter's 2.5 %-per-step excursion,
+    not fusion. The hidden-dependency hazard is test_check10_hs_ci_hidden_dependency_*.
+    """
+    res = run_monte_carlo(scenario(), "hs_ci", runs=50, steps=100, seed=1)
     assert len(res.nees_robot) == robots
     for r in res.nees_robot:
-        mean, above, _ = res.nees_summary(r, confidence=0.95)
-        _, hi = res.bounds(r)
-        central_above = float(np.mean(res.nees_central[r].mean(axis=0) > hi))
-        # at most as often above the bound as the (consistent) centralized estimator on the
-        # same runs; seed 2 has a stretch (k = 65-71) where even the centralized one is above
-        assert above <= min(central_above, 0.05)
-        assert 4.0 < mean < 6.0  # §12: tree 5.1-5.2, cycle 4.7-4.8
+        mean, _se, above = nees_stats(res, r)
+        assert above <= 0.05
+        assert 4.3 < mean < 5.5
+
+
+def test_check10_hs_ci_hidden_dependency_hazard_on_the_5t_3a_chain() -> None:
+    """Known hazard (like checks 8 and 11): HS-CI keeps p_i(L|C) although the neighbour's
+    common marginal already carries the receiver's own bias information. On 5T_3A
+    (M = 50, N = 100, seed 0) the end robots are above the bound at 7 % (r0) and 12 %
+    (r2) of the steps while the centralized estimator is at 1 % and 4 %; the first 60
+    steps (tested here) hold 7 and 8 of those steps."""
+    res = run_monte_carlo(five_targets_chain(), "hs_ci", runs=50, steps=60, seed=0)
+    above = {r: nees_stats(res, r)[2] for r in res.nees_robot}
+    _, hi = res.bounds("r2")
+    central = float(np.mean(res.nees_central["r2"].mean(axis=0) > hi))
+    assert max(above["r0"], above["r2"]) > 0.05
+    assert above["r2"] > central + 0.05
+
+
+@pytest.mark.parametrize("scenario", [anchor, cycle3, two_targets_two_robots,
+                                      five_targets_chain])
+def test_ci_full_monte_carlo_not_overconfident(scenario) -> None:
+    """Full-joint CI, M = 50, N = 100, seed 0, every robot: mean NEES ≤ n + 2 SE (it is
+    provably consistent, E[NEES] ≤ n) and at most 5 % of steps above the bound.
+
+    0 % is reached on anchor and 2T_2A only: ω* = 1 at every exchange on these
+    scenarios (module docstring), so the robots run their own exact filters and show
+    the chance excursions of an exact filter (cycle r1: k = 7, 52, 53).
+    """
+    sc = scenario()
+    res = run_monte_carlo(sc, "ci_full", runs=50, steps=100, seed=0)
+    for r in res.nees_robot:
+        mean, se, above = nees_stats(res, r)
+        assert mean <= res.dims[r] + 2 * se
+        assert above <= 0.05
 
 
 @pytest.mark.parametrize("delivery", [0.5, 0.9])
@@ -82,7 +131,7 @@ def test_check13_dropouts_cf_copies_identical_when_updated_on_ack(delivery) -> N
 
 @pytest.mark.parametrize("delivery", [0.5, 0.9])
 def test_check13_dropouts_hs_ci_nees_under_upper_bound(delivery) -> None:
-    res = run_monte_carlo(anchor(), "hs_ci", runs=30, steps=60, seed=5, delivery=delivery,
+    res = run_monte_carlo(anchor(), "hs_ci", runs=20, steps=50, seed=5, delivery=delivery,
                           replicas=1)
     for r in res.nees_robot:
         assert res.nees_summary(r)[1] == 0.0

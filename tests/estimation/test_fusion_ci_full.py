@@ -161,3 +161,15 @@ def test_ci_full_never_claims_less_than_centralized_hs_ci_does_on_2t_2a() -> Non
         gaps[mode] = worst
     assert gaps["ci_full"] >= -1e-9
     assert gaps["hs_ci"] < -1e-3  # -0.0037 (r0, k = 20): provably overconfident
+
+
+@pytest.mark.parametrize("scale", [0.5, 1.0, 1.5, 2.0, 4.0, 10.0])
+def test_fuses_exactly_when_the_neighbour_trace_test_passes(scale) -> None:
+    """ω* < 1 ⇔ tr((Λ̄_C^i)⁻¹ Λ̄_C^j) > n (concavity; module docstring)."""
+    mine = random_joint(4)
+    a = mine.marginal(["T1"]).information
+    b = scale * random_joint(5).marginal(["T1"]).information
+    omega = ci_full_weight(a, b, mine.dim - 4)
+    gain = float(np.trace(np.linalg.solve(a, b)))
+    if abs(gain - mine.dim) > 0.05 * mine.dim:  # away from the boundary case
+        assert (omega < 1.0) == (gain > mine.dim)

@@ -1,5 +1,7 @@
 """Dynamic fusion against the centralized estimator (ddf-math §12 checks 6, 7, 8, 9, 12)."""
 
+import warnings
+
 import numpy as np
 import pytest
 import scipy.linalg
@@ -9,7 +11,11 @@ from estimation.channel import ChannelFilter
 from estimation.fusion import conservative_predict, fuse_cf_message, prepare_cf_message
 from estimation.gaussian import InfoGaussian
 from estimation.models import ConstantVelocityModel, target_position_factor
-from estimation.scenarios.definitions import anchor, homogeneous_pair
+from estimation.scenarios.definitions import (
+    anchor,
+    five_targets_chain,
+    homogeneous_pair,
+)
 from estimation.scenarios.fleet import Fleet
 from estimation.scenarios.montecarlo import run_monte_carlo
 from estimation.scenarios.truth import generate_truth
@@ -149,3 +155,29 @@ def test_check12_scalar_intermittent_exchange_hazard() -> None:
     fused = fuse_cf_message(robots[0], msg, cf, receiver="r0")
     assert central.information[0, 0] == pytest.approx(2.7143, abs=1e-4)
     assert fused.information[0, 0] == pytest.approx(2.8667, abs=1e-4)  # overconfident
+
+
+def test_augmented_with_diameter_rounds_is_exact_on_the_5t_3a_chain() -> None:
+    """One round per step lags a step on the chain (diameter 2); ``diameter`` rounds do not."""
+    sc = five_targets_chain()
+    assert sc.diameter() == 2
+    errors: dict[str, list[float]] = {"hs_cf_augmented": [], "hs_cf_augmented_diameter": []}
+    for mode, out in errors.items():
+        def check(fleet, out=out):
+            for node in fleet.nodes.values():
+                names = list(node.joint.names)
+                out.append(node.joint.max_abs_difference(fleet.central.marginal(names)))
+
+        fleet = run_fleet(sc, mode, 12, each=check)
+        assert fleet.rounds == (2 if mode.endswith("diameter") else 1)
+    assert max(errors["hs_cf_augmented_diameter"]) <= 1e-9
+    assert max(errors["hs_cf_augmented"]) > 1e-2
+
+
+def test_split_policy_search_emits_no_warning() -> None:
+    """The split search stays where its cost is finite (it hit inf on 5T_3A at k = 1)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        fleet = run_fleet(five_targets_chain(), "hs_cf_split", 10)
+    for node in fleet.nodes.values():
+        assert all(0.0 < v <= 1.0 for v in node.lambdas)

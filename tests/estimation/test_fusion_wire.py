@@ -65,3 +65,19 @@ def test_payload_size_is_upper_triangle_plus_vector() -> None:
 def test_malformed_frames_raise_typed_error(corrupt) -> None:
     with pytest.raises(WireFormatError):
         decode(corrupt(encode(_message())))
+
+
+def test_accounting_counts_exactly_the_wire_bytes() -> None:
+    from estimation.fusion.accounting import homogeneous_bytes, message_bytes
+    from estimation.scenarios.definitions import five_targets_chain
+
+    rng = np.random.default_rng(9)
+    for blocks in ([("T2", 4)], [("T1", 4), ("S10", 2)], [("ziel-ä", 3)]):
+        n = sum(d for _, d in blocks)
+        a = rng.normal(size=(n, n))
+        g = InfoGaussian(blocks, a @ a.T + np.eye(n), rng.normal(size=n))
+        msg = FusionMessage.from_gaussian(g, sender="husky1", recipient="r2", seq=3, epoch=1,
+                                          kind=MessageKind.HS_CF)
+        assert message_bytes(msg) == len(encode(msg))
+    sc = five_targets_chain()
+    assert homogeneous_bytes(sc.team_blocks) == 60 + 8 * 377  # N = 26
