@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import signal
 import sys
+import threading
 from types import FrameType
 
 from sim_hw.runner import Runner
@@ -22,6 +23,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("scenario", nargs="?", default=str(DEFAULT_SCENARIO), help="scenario YAML")
     parser.add_argument("--speed", type=float, help="sim seconds per wall second (0: max)")
     parser.add_argument("--duration", type=float, help="sim seconds to run (default: scenario)")
+    parser.add_argument(
+        "--hold",
+        action="store_true",
+        help="hold sim time at 0 until every robot's fleet/<id>/alive token is up",
+    )
+    parser.add_argument("--truth", help="write ground truth as JSON lines to this file")
+    parser.add_argument(
+        "--linger",
+        action="store_true",
+        help="at the end keep the devices up (time stopped) until SIGTERM, so "
+        "clients can shut down first",
+    )
     args = parser.parse_args(argv)
     try:
         scenario = load_scenario(args.scenario)
@@ -30,10 +43,15 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     if args.speed is not None and args.speed < 0:
         parser.error("--speed must be >= 0")
-    runner = Runner(scenario, speed=args.speed, duration_s=args.duration)
+    runner = Runner(
+        scenario, speed=args.speed, duration_s=args.duration, hold=args.hold, truth_path=args.truth
+    )
+
+    signalled = threading.Event()
 
     def _on_signal(signum: int, _frame: FrameType | None) -> None:
         print(f"sim_hw: {signal.Signals(signum).name}, stopping", flush=True)
+        signalled.set()
         runner.stop()
 
     signal.signal(signal.SIGINT, _on_signal)
@@ -44,17 +62,25 @@ def main(argv: list[str] | None = None) -> int:
         print(f"sim_hw: scenario {scenario.name!r}, {runner.duration_s:g} s at {speed}", flush=True)
         for e in endpoints:
             print(f"sim_hw: {e.robot:<8} {e.device:<10} {e.url}", flush=True)
-        print("sim_hw: running", flush=True)
+        print("sim_hw: holding" if args.hold else "sim_hw: running", flush=True)
         while not runner.wait(0.2):
             pass
+        if args.linger and not signalled.is_set() and runner.error is None:
+            print(
+                f"sim_hw: finished at sim time {runner.world.now():.3f} s; devices stay up "
+                "until SIGTERM",
+                flush=True,
+            )
+            signalled.wait()
     finally:
         runner.close()
     if runner.error is not None:
         print(f"sim_hw: emulator failed: {runner.error!r}", file=sys.stderr)
         return 1
     lag = runner.clock.max_lag_s if runner.clock is not None else 0.0
-    print(f"sim_hw: stopped at sim time {runner.world.now():.3f} s (max lag {lag:.3f} s)",
-          flush=True)
+    print(
+        f"sim_hw: stopped at sim time {runner.world.now():.3f} s (max lag {lag:.3f} s)", flush=True
+    )
     return 0
 
 

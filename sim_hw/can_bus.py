@@ -60,10 +60,20 @@ class RemoteCanServer:
             raise CanServerError("server already started")
         # stderr goes to a file, never a pipe that could fill up; closed by stop().
         self._stderr = tempfile.TemporaryFile(mode="w+")  # noqa: SIM115
-        cmd = [sys.executable, "-m", "sim_hw.can_bus", "--channel", self.channel_name,
-               "--host", self.host]
+        cmd = [
+            sys.executable,
+            "-m",
+            "sim_hw.can_bus",
+            "--channel",
+            self.channel_name,
+            "--host",
+            self.host,
+        ]
         self._proc = subprocess.Popen(
-            cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=self._stderr,
+            cmd,
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.PIPE,
+            stderr=self._stderr,
             text=True,
         )
         assert self._proc.stdout is not None
@@ -72,7 +82,7 @@ class RemoteCanServer:
             detail = self.stderr_text()
             self.stop()
             raise CanServerError(f"CAN server failed to start: {line!r} {detail}")
-        self.port = int(line[len(_READY):])
+        self.port = int(line[len(_READY) :])
         return self
 
     def stop(self, timeout: float = 5.0) -> None:

@@ -50,8 +50,9 @@ class Scene:
             array.setflags(write=False)
             object.__setattr__(self, name, array)
         w, b, c = self.walls, self.boxes, self.cylinders
-        centers = np.concatenate([
-            (w[:, 0:2] + w[:, 2:4]) / 2, (b[:, 0:2] + b[:, 3:5]) / 2, c[:, 0:2]])
+        centers = np.concatenate(
+            [(w[:, 0:2] + w[:, 2:4]) / 2, (b[:, 0:2] + b[:, 3:5]) / 2, c[:, 0:2]]
+        )
         radii = np.concatenate([
             np.hypot(*(w[:, 2:4] - w[:, 0:2]).T) / 2, np.hypot(*(b[:, 3:5] - b[:, 0:2]).T) / 2,
             c[:, 2]]) + _CULL_MARGIN_M  # fmt: skip

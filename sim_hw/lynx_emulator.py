@@ -33,7 +33,10 @@ from sim_hw.interfaces import WorldView
 _DEMAND_MSG, _FEEDBACK_MSG, _STATUS_MSG = 0x606B, 0x7000, 0x7001
 #: (can_id, direction, side) as in section 2.1.
 CONTROLLERS: tuple[tuple[int, int, str], ...] = (
-    (101, +1, "left"), (102, +1, "left"), (103, -1, "right"), (104, -1, "right"),
+    (101, +1, "left"),
+    (102, +1, "left"),
+    (103, -1, "right"),
+    (104, -1, "right"),
 )
 FIRMWARE_VERSION = (1, 4, 2)
 
@@ -72,7 +75,10 @@ class LynxEmulator:
     """The A300's four Lynx controllers, stepped by the sim runner with ``step(now)``."""
 
     def __init__(
-        self, world: WorldView, robot_id: str, bus: can.BusABC,
+        self,
+        world: WorldView,
+        robot_id: str,
+        bus: can.BusABC,
         config: EmulatorConfig | None = None,
     ) -> None:
         self.world = world
@@ -81,10 +87,18 @@ class LynxEmulator:
         self.config = config or EmulatorConfig()
         self.motors = {cid: _Motor(cid, d, side) for cid, d, side in CONTROLLERS}
         self.counters: dict[str, int] = {
-            "demands_received": 0, "demands_rejected": 0, "frames_ignored": 0,
-            "feedback_sent": 0, "status_sent": 0, "command_timeouts": 0,
-            "wrong_dlc_injected": 0, "bad_index_injected": 0, "unknown_id_injected": 0,
-            "error_frames_injected": 0, "silences": 0, "power_resets": 0,
+            "demands_received": 0,
+            "demands_rejected": 0,
+            "frames_ignored": 0,
+            "feedback_sent": 0,
+            "status_sent": 0,
+            "command_timeouts": 0,
+            "wrong_dlc_injected": 0,
+            "bad_index_injected": 0,
+            "unknown_id_injected": 0,
+            "error_frames_injected": 0,
+            "silences": 0,
+            "power_resets": 0,
         }
         self._pending: list[can.Message] = []
         self._lock = threading.Lock()
@@ -94,7 +108,10 @@ class LynxEmulator:
 
     @classmethod
     def connect(
-        cls, channel: str, world: WorldView, robot_id: str,
+        cls,
+        channel: str,
+        world: WorldView,
+        robot_id: str,
         config: EmulatorConfig | None = None,
     ) -> LynxEmulator:
         """Join a python-can-remote server at ``host:port`` as a client."""
@@ -206,13 +223,18 @@ class LynxEmulator:
 
     def inject_unknown_id(self, arbitration_id: int = 0x1ABCDE) -> None:
         """A frame whose id is neither Lynx demand, feedback nor status."""
-        self._queue(_indexed(arbitration_id >> 7, arbitration_id & 0x7F, bytes(5)),
-                    "unknown_id_injected")
+        self._queue(
+            _indexed(arbitration_id >> 7, arbitration_id & 0x7F, bytes(5)), "unknown_id_injected"
+        )
 
     def inject_error_frame(self, error_class: int = 0x20) -> None:
         """A SocketCAN error frame (section 9.2; 0x20 no-ACK, 0x40 bus-off)."""
-        msg = can.Message(arbitration_id=0x20000000 | error_class, data=bytes(8),
-                          is_error_frame=True, is_extended_id=False)
+        msg = can.Message(
+            arbitration_id=0x20000000 | error_class,
+            data=bytes(8),
+            is_error_frame=True,
+            is_extended_id=False,
+        )
         self._queue(msg, "error_frames_injected")
 
     def silence(self, can_id: int, duration_s: float, now: float) -> None:
@@ -247,8 +269,9 @@ def _indexed(msg_id: int, can_id: int, data: bytes) -> can.Message:
 
 def _version_frame(can_id: int) -> can.Message:
     major, minor, patch = FIRMWARE_VERSION
-    return _indexed(_STATUS_MSG, can_id,
-                    struct.pack("<BI", 0, (major << 24) | (minor << 16) | (patch << 8)))
+    return _indexed(
+        _STATUS_MSG, can_id, struct.pack("<BI", 0, (major << 24) | (minor << 16) | (patch << 8))
+    )
 
 
 def _next_tick(previous: float, now: float, hz: float) -> float:

@@ -39,11 +39,12 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 from drivers.zenoh_config import zenoh_config
-from sim_hw.clock import CLOCK_KEY, SimClock
+from sim_hw.clock import CLOCK_KEY, SimClock, encode_clock
 from sim_hw.faults import FaultInjector
 from sim_hw.scenario import AutopilotSpec, DetectorSpec, LidarSpec, RobotSpec, Scenario
 from sim_hw.scenario_faults import ScheduledFaults, can_actions
 from sim_hw.sensors import RelativePositionNoise
+from sim_hw.truth import TruthWriter
 from sim_hw.world import World
 
 DEFAULT_TICK_S = 0.005
@@ -90,6 +91,8 @@ class Runner:
         speed: float | None = None,
         duration_s: float | None = None,
         tick_s: float = DEFAULT_TICK_S,
+        hold: bool = False,
+        truth_path: str | None = None,
     ) -> None:
         self.scenario = scenario
         self.speed = scenario.speed if speed is None else speed
@@ -105,6 +108,13 @@ class Runner:
         self._session: Any = None
         self.clock: SimClock | None = None
         self.zenoh_listen = ""
+        #: with ``hold``, sim time stays at 0 (still published) until every scenario
+        #: robot's liveliness token ``fleet/<id>/alive`` is up, or ``release()``
+        self._release = threading.Event()
+        if not hold:
+            self._release.set()
+        self._alive: set[str] = set()
+        self._truth_path = truth_path
 
     # --- set-up ----------------------------------------------------------------------
 
@@ -130,7 +140,26 @@ class Runner:
         pub = self._session.declare_publisher(CLOCK_KEY)
         self._closers.append(pub.undeclare)
         self.clock = SimClock(self.speed, publish=pub.put, stop_event=self._stop)
+        self._publish_clock = pub.put
         self.endpoints.append(Endpoint("*", "clock", self._zenoh_url(CLOCK_KEY)))
+        if not self._release.is_set():
+            sub = self._session.liveliness().declare_subscriber(
+                "fleet/*/alive", self._on_alive, history=True
+            )
+            self._closers.append(sub.undeclare)
+
+    def _on_alive(self, sample: Any) -> None:
+        import zenoh
+
+        robot = str(sample.key_expr).split("/")[1]
+        if sample.kind == zenoh.SampleKind.PUT:
+            self._alive.add(robot)
+        if {r.id for r in self.scenario.robots} <= self._alive:
+            self._release.set()
+
+    def release(self) -> None:
+        """Let sim time run (for a run started with ``hold``)."""
+        self._release.set()
 
     def _zenoh_url(self, key: str) -> str:
         return f"zenoh:{key}?connect={self.zenoh_listen}"
@@ -241,9 +270,18 @@ class Runner:
 
     # --- running ---------------------------------------------------------------------
 
+    def _hold(self) -> None:
+        """Publish sim time 0 until released, so robots can start on the sim clock."""
+        while not self._release.wait(0.1) and not self._stop.is_set():
+            self._publish_clock(encode_clock(0.0, self.speed))
+
     def _loop(self) -> None:
         assert self.clock is not None
+        truth = TruthWriter(self._truth_path, self.world) if self._truth_path else None
+        if truth is not None:
+            self._devices.append(("truth", truth))
         try:
+            self._hold()
             while not self._stop.is_set() and self.clock.now() < self.duration_s - 1e-9:
                 t = self.clock.advance(min(self.tick_s, self.duration_s - self.clock.now()))
                 self.world.step(t)
@@ -252,6 +290,8 @@ class Runner:
         except BaseException as err:  # an emulator failed: stop the run and report it
             self.error = err
         finally:
+            if truth is not None:
+                truth.close()
             self._stop.set()
 
     def stop(self) -> None:

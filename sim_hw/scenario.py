@@ -242,8 +242,7 @@ class Scenario(_Model):
         for outage in self.gps_outages:
             if outage.robot not in robot_ids:
                 raise ValueError(
-                    f"gps_outages names unknown robot '{outage.robot}'; "
-                    f"fix: use one of {robot_ids}"
+                    f"gps_outages names unknown robot '{outage.robot}'; fix: use one of {robot_ids}"
                 )
         self._check_faults()
         return self

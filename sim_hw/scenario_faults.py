@@ -106,7 +106,9 @@ class ScheduledFaults:
     """
 
     def __init__(
-        self, device: Any, actions: list[Action] = (),  # type: ignore[assignment]
+        self,
+        device: Any,
+        actions: list[Action] = (),  # type: ignore[assignment]
         garbage: tuple[float, Callable[[int], None]] | None = None,
     ) -> None:
         self.device = device
@@ -137,6 +139,7 @@ class ScheduledFaults:
 
 def can_actions(emulator: Any, events: list[CanEvent]) -> list[Action]:
     """``ScheduledFaults`` actions for a ``LynxEmulator``'s fault hooks."""
+
     def action(e: CanEvent) -> Callable[[float], None]:
         if e.kind == "power_reset":
             return lambda now: emulator.power_reset(e.joint)

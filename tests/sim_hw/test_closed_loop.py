@@ -50,8 +50,13 @@ def test_cmd_vel_moves_the_robot_and_odometry_and_gps_agree_with_truth() -> None
                 Autopilot(endpoints["autopilot"], world.now) as autopilot:  # fmt: skip
             autopilot.wait_heartbeat(timeout=5.0)
             autopilot.request_message_rates({"GPS_RAW_INT": 5.0})
-            start = world.robot_truth("husky1")
+            # the reference: one odometry sample and the truth while still at rest
+            # (taking them apart, under load, would count motion as an odometry error)
             odometry: list[WheelOdometry] = []
+            while not odometry:
+                if isinstance(value := base.recv(0.1), WheelOdometry):
+                    odometry.append(value)
+            start = world.robot_truth("husky1")
             t_end = world.now() + 6.0
             while world.now() < t_end:
                 base.command_velocity(0.5, 0.2)
