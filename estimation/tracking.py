@@ -69,8 +69,9 @@ from estimation.types import PoseFactor, TargetDetection
 #: Stamps closer than this to the k·dt grid count as on it (seconds).
 GRID_TOLERANCE = 1e-6
 
-#: One prediction step of the named targets in a belief (see ``TrackingModule``).
-Predictor = Callable[[InfoGaussian, Sequence[str]], InfoGaussian]
+#: One prediction step of the named targets in a belief: the predicted belief and the
+#: factor its non-target (pose) information was deflated by (1: none; see ``TrackingModule``).
+Predictor = Callable[[InfoGaussian, Sequence[str]], tuple[InfoGaussian, float]]
 
 
 class TrackingError(ValueError):
@@ -128,7 +129,7 @@ class TrackingModule:
         self.max_poses = max_poses
         self.use_channel_filter = use_channel_filter
         self._predictor: Predictor = predictor or (
-            lambda belief, targets: predict_targets(belief, targets, self.model)
+            lambda belief, targets: (predict_targets(belief, targets, self.model), 1.0)
         )
         self._default_prior = default_prior
         self._start = float(start_stamp)
@@ -206,7 +207,9 @@ class TrackingModule:
         steps = self._steps_to(stamp)
         for _ in range(steps):
             if self._targets:
-                self._belief = self._predictor(self._belief, list(self._targets))
+                self._belief, local = self._predictor(self._belief, list(self._targets))
+                if local != 1.0 and self.use_channel_filter:
+                    self._cf.deflate(local)  # keeps belief − CF = tracking's own information
             self._step += 1
 
     # ------------------------------------------------------------------ steps 3-5
@@ -310,6 +313,10 @@ class TrackingModule:
         """Refresh from SLAM, then send back: both sides hold the joint posterior after it."""
         self.refresh_poses()
         return self.send_pose_information()
+
+    def forget_old_poses(self) -> None:
+        """Marginalize the oldest poses beyond ``max_poses`` (an approximation, see above)."""
+        self._forget_old_poses()
 
     def _forget_old_poses(self) -> None:
         if self.max_poses is None or len(self._poses) <= self.max_poses:

@@ -14,6 +14,8 @@ from collections.abc import Sequence
 
 #: subcommand name -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
+    "run": ("field.commands.run", "run one robot from its launch config"),
+    "sim": ("field.commands.sim", "emulated fleet run: sim_hw plus one process per robot"),
     "inspect": ("field.commands.inspect", "summarize a capture (pcap, .tlog, candump log)"),
     "review": ("field.commands.review", "HTML report of a run directory (RUN/report.html)"),
     "demo": ("field.commands.demo", "fusion Monte Carlo demo: DDF modes vs centralized"),

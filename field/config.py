@@ -70,8 +70,21 @@ class Devices(_Section):
     detections: str | None = None
 
 
+class Datum(_Section):
+    """WGS-84 origin of the fleet's shared ENU world frame (every robot must use the same)."""
+
+    latitude_deg: Annotated[float, Field(ge=-90.0, le=90.0)]
+    longitude_deg: Annotated[float, Field(ge=-180.0, le=180.0)]
+    altitude_m: float = 0.0
+
+
 class SlamConfig(_Section):
     engine: SlamEngineName
+    #: the shared world frame; needed by every engine that uses GPS
+    datum: Datum | None = None
+    #: start pose [x, y, yaw] in the world frame (m, m, rad), when known at deployment
+    initial_pose: tuple[float, float, float] | None = None
+    #: engine parameters by name (the fields of the engine's config dataclass)
     params: dict[str, Any] = {}
 
 
@@ -119,6 +132,14 @@ class BridgeConfig(_Section):
     ros1_master_uri: str | None = None
 
 
+class DriveSegment(_Section):
+    """From sim time (or seconds since start) ``t`` on, command (v, omega) to the base."""
+
+    t: Annotated[float, Field(ge=0.0)]
+    v: Annotated[float, Field(ge=-2.0, le=2.0)]
+    omega: Annotated[float, Field(ge=-3.0, le=3.0)]
+
+
 class RobotConfig(_Section):
     id: Identifier
     clock: ClockSource = ClockSource.SYSTEM
@@ -130,9 +151,17 @@ class RobotConfig(_Section):
     fusion: FusionSchedule = FusionSchedule()
     logging: LoggingConfig = LoggingConfig()
     bridge: BridgeConfig = BridgeConfig()
+    #: a scripted drive (piecewise-constant cmd_vel), e.g. for emulated soak runs; on a
+    #: robot, cmd_vel usually comes from the ROS bridge instead
+    drive: list[DriveSegment] = []
 
     @model_validator(mode="after")
     def _consistent(self) -> RobotConfig:
+        starts = [seg.t for seg in self.drive]
+        if starts != sorted(starts):
+            raise ValueError("drive segments must be in time order; fix: sort them by t")
+        if self.drive and not self.devices.base:
+            raise ValueError("a drive script needs a base; fix: set devices.base or drop drive")
         ids = [n.id for n in self.neighbours]
         if self.id in ids:
             raise ValueError(f"robot '{self.id}' lists itself as a neighbour; fix: remove it")
@@ -146,6 +175,16 @@ class RobotConfig(_Section):
                     f"neighbour '{n.id}' shares targets {unknown} this robot does not track; "
                     f"fix: add them to tracking.targets or remove them"
                 )
+        if (
+            self.clock is ClockSource.SYSTEM
+            and self.slam.datum is None
+            and self.slam.engine is SlamEngineName.WHEEL_GPS
+        ):
+            raise ValueError(
+                "the wheel_gps engine needs the fleet's datum; fix: add slam.datum with "
+                "latitude_deg, longitude_deg, altitude_m (in emulation it comes from the "
+                "scenario)"
+            )
         if self.clock is ClockSource.SYSTEM:
             autos = [k for k, v in self.devices.model_dump().items() if v == "auto"]
             if autos:

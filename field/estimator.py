@@ -173,11 +173,15 @@ class RobotEstimator:
             _, _, det = heapq.heappop(self._held)
             try:
                 self.tracking.on_detection(det)
-                self.tracking.send_pose_information()
             except (TrackingError, SlamError, GaussianError) as exc:
                 self.counts[f"detection_rejected:{type(exc).__name__}"] += 1
                 continue
             self.counts["detections_used"] += 1
+            try:
+                self.tracking.send_pose_information()  # steps 7-8
+            except (SlamError, GaussianError) as exc:
+                self.counts[f"pose_factor_rejected:{type(exc).__name__}"] += 1
+                self.tracking.forget_old_poses()
 
     # ------------------------------------------------------------------ step 6
     def round_due(self) -> bool:
@@ -193,9 +197,12 @@ class RobotEstimator:
         self._release()
         self.tracking.advance_to(stamp)
         self._round = _Round(stamp)
-        frames: list[FusionMessage | Ack] = [
-            self.agent.prepare(self.tracking.belief, link.peer, stamp) for link in self.spec.links
-        ]
+        frames: list[FusionMessage | Ack] = []
+        for link in self.spec.links:
+            try:
+                frames.append(self.agent.prepare(self.tracking.belief, link.peer, stamp))
+            except GaussianError as exc:  # numerically unusable belief: skip, count, go on
+                self.counts[f"message_failed:{type(exc).__name__}"] += 1
         early, self._early = self._early, []
         for msg in early:
             ack = self.receive(msg)

@@ -4,8 +4,8 @@ Logs are MCAP files with ``ros2msg`` schemas and CDR payloads (serialized by
 rosbags, no ROS installation needed), so ``ros2 bag``, Foxglove and rosbags open
 them. Standard types carry what they can (``nav_msgs/msg/Odometry`` for SLAM poses,
 ``diagnostic_msgs/msg/DiagnosticArray`` for health); the types below exist because
-no ROS type carries raw device bytes, a 2-D target estimate with its 4x4
-covariance, or a fusion frame with its accounting.
+no ROS type carries raw device bytes, the estimator's input journal, a 2-D target
+estimate with its 4x4 covariance, or a fusion frame with its accounting.
 """
 
 from __future__ import annotations
@@ -17,8 +17,11 @@ from rosbags.typesys.store import Typestore
 
 CUSTOM_TYPES = {
     "fieldstack_msgs/msg/RawFrame": """
-# One frame/packet/datagram exactly as a device delivered it, with its receive stamp.
+# One frame/packet/datagram exactly as a device delivered it, with its receive stamp
+# (``stamp``, and ``stamp_s``: the same stamp as the exact float the driver used, so
+# that a replay re-creates identical measurement stamps).
 builtin_interfaces/Time stamp
+float64 stamp_s
 string device
 uint8[] data
 """,
@@ -44,6 +47,17 @@ uint32 epoch
 uint32 bytes
 uint32 bytes_homogeneous
 string status
+uint8[] data
+""",
+    "fieldstack_msgs/msg/JournalEntry": """
+# One event the estimator consumed, in consumption order (field replay feeds the same):
+# kind "m" measurement (source = device, index = its n-th measurement), "f" link frame
+# (source = peer, data = wire bytes), "c" fusion round closed, "r" peer restart
+# (source = peer, index = its new epoch).
+builtin_interfaces/Time stamp
+string kind
+string source
+uint64 index
 uint8[] data
 """,
 }

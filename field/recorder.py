@@ -85,10 +85,18 @@ class RunRecorder:
             self._writer.add_message(channel, log_time=ns, data=bytes(data), publish_time=ns)
             self.counts[topic] = self.counts.get(topic, 0) + 1
 
+    def metadata(self, name: str, data: Mapping[str, Any]) -> None:
+        """An MCAP metadata record (e.g. ``run``: robot, start stamp, epoch)."""
+        with self._lock:
+            self._writer.add_metadata(name, {str(k): str(v) for k, v in data.items()})
+
     # ------------------------------------------------------------------ typed helpers
     def raw(self, robot: str, device: str, stamp: float, data: bytes) -> None:
         msg = typestore().types["fieldstack_msgs/msg/RawFrame"](
-            stamp=to_ros_time(stamp), device=device, data=np.frombuffer(data, dtype=np.uint8)
+            stamp=to_ros_time(stamp),
+            stamp_s=float(stamp),
+            device=device,
+            data=np.frombuffer(data, dtype=np.uint8),
         )
         self.write(f"/{robot}/raw/{device}", "fieldstack_msgs/msg/RawFrame", stamp, msg)
 
@@ -203,13 +211,22 @@ class LoggedMessage:
     message: Any
 
 
-def read_log(path: str | Path, topics: set[str] | None = None) -> Iterator[LoggedMessage]:
-    """Every message of a run log in log-time order, deserialized."""
+def read_metadata(path: str | Path) -> dict[str, dict[str, str]]:
+    """Every metadata record of a run log, by name."""
+    with Path(path).open("rb") as f:
+        return {m.name: dict(m.metadata) for m in make_reader(f).iter_metadata()}
+
+
+def read_log(
+    path: str | Path, topics: set[str] | None = None, *, file_order: bool = False
+) -> Iterator[LoggedMessage]:
+    """Every message of a run log, deserialized: in log-time order, or with
+    ``file_order`` in the order it was written (the journal's order)."""
     store = typestore()
     with Path(path).open("rb") as f:
         reader = make_reader(f)
         for schema, channel, message in reader.iter_messages(
-            topics=sorted(topics) if topics else None, log_time_order=True
+            topics=sorted(topics) if topics else None, log_time_order=not file_order
         ):
             if schema is None:
                 continue

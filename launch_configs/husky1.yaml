@@ -8,6 +8,7 @@ devices:
   detections: "zenoh:fleet/husky1/detections?connect=tcp/127.0.0.1:7447"
 slam:
   engine: lidar_inertial
+  datum: {latitude_deg: 40.0076, longitude_deg: -105.2659, altitude_m: 1624.0}
 tracking:
   mode: conservative
   targets: [t1, t2, t3, t5]
@@ -18,7 +19,7 @@ zenoh:
   listen: ["tcp/0.0.0.0:7447"]
   connect: ["tcp/192.168.131.12:7447"]              # husky2 on the team LAN
 neighbours:
-  - {id: husky2, rule: hs_cf}
+  - {id: husky2, rule: hs_cf, common_targets: [t1, t2, t5]}
 fusion: {period_s: 0.5, ack_timeout_s: 0.5}
 logging: {run_dir: /var/log/fieldstack, record_raw: true}
 bridge: {ros2: true, ros2_namespace: /husky1}

@@ -7,6 +7,7 @@ devices:
   detections: "zenoh:fleet/husky2/detections?connect=tcp/127.0.0.1:7447"
 slam:
   engine: wheel_gps
+  datum: {latitude_deg: 40.0076, longitude_deg: -105.2659, altitude_m: 1624.0}
 tracking:
   mode: conservative
   targets: [t1, t2, t4, t5]
@@ -15,6 +16,6 @@ zenoh:
   listen: ["tcp/0.0.0.0:7447"]
   connect: ["tcp/192.168.131.11:7447"]              # husky1 on the team LAN
 neighbours:
-  - {id: husky1, rule: hs_cf}
+  - {id: husky1, rule: hs_cf, common_targets: [t1, t2, t5]}
 logging: {run_dir: /var/log/fieldstack, record_raw: true}
 bridge: {ros2: true, ros2_namespace: /husky2}

@@ -9,6 +9,8 @@ robots:
     tracking: {mode: conservative, targets: [t1, t2, t3, t5], dt_s: 0.5}
     neighbours: [{id: husky2, rule: hs_cf}]
     logging: {run_dir: runs}
+    drive:                                  # a slow loop through the west half
+      - {t: 0, v: 0.4, omega: 0.1}
   - id: husky2
     clock: sim
     devices: {base: auto, autopilot: auto, detections: auto}
@@ -16,3 +18,5 @@ robots:
     tracking: {mode: conservative, targets: [t1, t2, t4, t5], dt_s: 0.5}
     neighbours: [{id: husky1, rule: hs_cf}]
     logging: {run_dir: runs}
+    drive:                                  # a slow loop through the east half
+      - {t: 0, v: 0.4, omega: 0.1}

@@ -99,12 +99,19 @@ class FusionAgent:
         return {c for link in self.links.values() for c in link.common}
 
     # ------------------------------------------------------------------ step 1-3: predict
-    def predict(self, belief: InfoGaussian, targets: Sequence[str]) -> InfoGaussian:
-        """One prediction step of ``targets`` in ``belief`` and of every CF (§5.2 steps 1-3)."""
-        scale = 1.0
+    def predict(self, belief: InfoGaussian, targets: Sequence[str]) -> tuple[InfoGaussian, float]:
+        """One prediction step of ``targets`` in ``belief`` and of every CF (§5.2 steps 1-3).
+
+        Returns the predicted belief and the factor its *local* (non-common) block was
+        deflated by (1 without conservative filtering): the owner of any other channel
+        filter over local variables — the tracking module's SLAM-tracking CF over the
+        observation poses — must deflate it by the same factor, as the link CFs are
+        deflated by the common block's factor (ddf-math §6 step 5).
+        """
+        scale = local = 1.0
         if self.prediction == "conservative" and self.shared:
             step = conservative_predict(belief, targets, self.model, self.shared)
-            belief, scale = step.state, step.cf_scale
+            belief, scale, local = step.state, step.cf_scale, step.lam_local
             self.lambdas.append(scale)
         else:
             belief = predict_targets(belief, targets, self.model)
@@ -113,7 +120,7 @@ class FusionAgent:
                 link.cf.replace(predict_targets(link.cf.state, list(link.common), self.model))
                 if scale != 1.0:
                     link.cf.deflate(scale)
-        return belief
+        return belief, local
 
     # ------------------------------------------------------------------ step 6: messages
     def close_round(self, peer: str) -> None:

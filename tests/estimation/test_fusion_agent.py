@@ -51,7 +51,7 @@ def test_agents_reproduce_the_synchronous_harness(scenario, mode, prediction, ru
         fleet.step(truth, rng)
         for spec in sc.robots:
             if k > 0:
-                beliefs[spec.name] = agents[spec.name].predict(beliefs[spec.name], spec.targets)
+                beliefs[spec.name], _ = agents[spec.name].predict(beliefs[spec.name], spec.targets)
         for spec in sc.robots:
             factors = measurement_factors(sc, spec, truth, k, mine)
             beliefs[spec.name] = beliefs[spec.name].add(sum_factors(spec.blocks, factors))

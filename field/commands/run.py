@@ -1,0 +1,44 @@
+"""``field run CONFIG [--run-dir DIR]``: run one robot from its launch config.
+
+On a robot this is the deployment entry point (system clock, real devices); in
+``field sim`` each robot process is one of these (sim clock, emulated devices).
+Stops gracefully on SIGINT/SIGTERM: drivers and Zenoh closed, the run log finished.
+Exit status 0 on a clean stop, 1 if the node failed, 2 for a bad config or a device
+that cannot be opened (the message names the file/key or the device and URL).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from field.config import ConfigError, load_robot_config
+from field.devices import DeviceError
+from field.run import RunError, run_until_signalled
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        config = load_robot_config(args.config)
+    except ConfigError as err:
+        print(f"field run: {err}", file=sys.stderr)
+        return 2
+    run_dir = (
+        Path(args.run_dir)
+        if args.run_dir
+        else (Path(config.logging.run_dir) / f"{config.id}-{time.strftime('%Y%m%d-%H%M%S')}")
+    )
+    print(f"field run: {config.id} -> {run_dir}", flush=True)
+    try:
+        return run_until_signalled(config, run_dir)
+    except (DeviceError, RunError, ConfigError) as err:
+        print(f"field run: {err}", file=sys.stderr)
+        return 2
+
+
+def register(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("config", help="robot launch config (YAML)")
+    parser.add_argument("--run-dir", help="where to write config.yaml and run.mcap")
+    parser.set_defaults(func=run)

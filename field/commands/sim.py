@@ -1,0 +1,106 @@
+"""``field sim [FLEET] [--speed X] [--duration S] [--json PATH]``: an emulated fleet run.
+
+With no FLEET it runs the embedded default (``launch_configs/sim_default.yaml``):
+sim_hw plus two robots with different SLAM engines, five targets of which three are
+seen by both, over real transports (python-can-remote CAN, MAVLink over TCP, VLP-16
+over UDP, Zenoh). It prints a table per robot and target (RMSE vs truth, NEES) and
+the bytes exchanged versus sending the whole state, writes the run directory
+(``runs/sim-<time>/``: truth, each robot's log and config, the fleet log, the
+summary) and the report, and exits 0 when every process ended cleanly.
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import json
+import sys
+import time
+from pathlib import Path
+
+from field.config import ConfigError
+from field.sim import DEFAULT_FLEET, SimError, launch
+from field.summary import summarize, write_fleet_log
+
+
+def _table(summary: dict) -> str:
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title="targets: decentralized estimates vs truth")
+    for col in ("robot", "target", "RMSE vs truth (m)", "NEES mean (4-D)", "estimates"):
+        table.add_column(col)
+    for robot, targets in summary["robots"].items():
+        for tid, row in targets.items():
+            table.add_row(
+                robot,
+                tid,
+                f"{row['rmse_vs_truth']:.3f}",
+                f"{row['nees_mean']:.2f}",
+                str(row["estimates"]),
+            )
+    links = Table(title="links: bytes sent vs sending the whole state")
+    for col in ("link", "messages", "bytes", "homogeneous", "saved", "rejected"):
+        links.add_column(col)
+    for name, row in summary["links"].items():
+        saved = 1 - row["bytes"] / row["bytes_homogeneous"] if row["bytes_homogeneous"] else 0
+        links.add_row(
+            name,
+            str(row["messages"]),
+            str(row["bytes"]),
+            str(row["bytes_homogeneous"]),
+            f"{100 * saved:.1f} %",
+            str(row["rejected"]),
+        )
+    console = Console(record=True, width=100, file=io.StringIO())
+    console.print(table)
+    console.print(links)
+    console.print(f"wall {summary['wall_s']:.1f} s for {summary['sim_s']:.1f} s of sim time")
+    return console.export_text()
+
+
+def run(args: argparse.Namespace) -> int:
+    fleet_path = Path(args.fleet) if args.fleet else DEFAULT_FLEET
+    run_dir = Path(args.run_dir or f"runs/sim-{time.strftime('%Y%m%d-%H%M%S')}").resolve()
+    t0 = time.monotonic()
+    try:
+        procs, fleet = launch(fleet_path, run_dir, speed=args.speed, duration=args.duration)
+    except (ConfigError, SimError) as err:
+        print(f"field sim: {err}", file=sys.stderr)
+        return 2
+    print(f"field sim: {len(procs.robots)} robots, run directory {run_dir}", flush=True)
+    try:
+        for line in procs.sim.stdout or ():
+            print(line.rstrip(), flush=True)  # sim_hw reports until the scenario ends
+            if "devices stay up until SIGTERM" in line:
+                break  # robots stop first (graceful), then sim_hw
+    finally:
+        codes = procs.terminate()
+    wall = time.monotonic() - t0
+    robots = [r.id for r in fleet.robots]
+    failed = {name: code for name, code in codes.items() if code != 0}
+    if failed:
+        print(
+            f"field sim: processes failed: {failed} (logs in {run_dir}/*/process.log)",
+            file=sys.stderr,
+        )
+    summary = summarize(run_dir, robots, wall)
+    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+    if args.json:
+        Path(args.json).write_text(json.dumps(summary, indent=2))
+    write_fleet_log(run_dir, robots)
+    (run_dir / "config.yaml").write_text(fleet_path.read_text())
+    print(_table(summary))
+    from field.review_report import write_report
+
+    print(f"report: {write_report(run_dir, None)}")
+    return 1 if failed else 0
+
+
+def register(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("fleet", nargs="?", help="fleet config (default: the embedded default)")
+    parser.add_argument("--speed", type=float, help="sim seconds per wall second (0: max)")
+    parser.add_argument("--duration", type=float, help="sim seconds (default: the scenario's)")
+    parser.add_argument("--run-dir", help="run directory (default runs/sim-<time>)")
+    parser.add_argument("--json", help="also write the summary as JSON to this path")
+    parser.set_defaults(func=run)

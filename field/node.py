@@ -1,0 +1,290 @@
+"""The robot node: drivers, links and the recorder around one ``RobotEstimator``.
+
+Threads (all stopped by ``stop()``; the node closes what it opened):
+
+- one reader per device: ``recv`` → the event queue. Backpressure policy: IMU, CAN
+  and GPS values are never dropped (the queue is unbounded for them; a backlog shows
+  in ``health()['queue']``); a lidar scan is skipped, and counted, when
+  ``max_pending_scans`` scans are already waiting;
+- Zenoh's callback threads put link events (frames, liveliness) in the same queue;
+- one estimator thread consumes the queue in order — the only thread that touches
+  the estimator — and journals what it consumed, so ``field replay`` can feed the
+  same events in the same order (``field.journal``).
+
+Rounds: when the estimator says a fusion round is due, its frames go out on the
+links; the round closes when every neighbour's message was fused or after
+``fusion.ack_timeout_s`` on the node's clock (then the missing links degrade).
+"""
+
+from __future__ import annotations
+
+import functools
+import queue
+import threading
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import zenoh
+
+from estimation.fusion.messages import FusionMessage, MessageKind
+from estimation.fusion.wire import Ack, encode
+from estimation.types import GpsFix, ImuSample, LidarScan, TargetDetection, WheelOdometry
+from field.clock import Clock
+from field.config import RobotConfig
+from field.devices import Driver, prepare_device
+from field.estimator import RobotEstimator
+from field.journal import Journal, belief_digest, digest
+from field.links import LinkEvent, LinkEventKind, ZenohLink, alive_key
+from field.outputs import Outputs
+
+MEASUREMENTS = (WheelOdometry, ImuSample, GpsFix, LidarScan, TargetDetection)
+
+
+@dataclass(frozen=True)
+class MeasurementEvent:
+    device: str
+    index: int  #: the how-many-th measurement this device delivered (0-based)
+    value: Any
+
+
+class RobotNode:
+    """Runs one robot: ``start()``, then ``stop()`` (or use it as a context manager)."""
+
+    def __init__(
+        self,
+        config: RobotConfig,
+        estimator: RobotEstimator,
+        clock: Clock,
+        session: zenoh.Session,
+        drivers: dict[str, Driver],
+        outputs: Outputs,
+        *,
+        epoch: int = 0,
+        max_pending_scans: int = 2,
+    ) -> None:
+        self.config = config
+        self.estimator = estimator
+        self.clock = clock
+        self.session = session
+        self.drivers = drivers
+        self.outputs = outputs
+        self.epoch = epoch
+        self.max_pending_scans = max_pending_scans
+        self.events: queue.Queue[MeasurementEvent | LinkEvent] = queue.Queue()
+        self.journal = Journal(outputs.record_journal)
+        self.counts: Counter[str] = Counter()
+        self._pending_scans = 0
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._threads: list[threading.Thread] = []
+        self._links: dict[str, ZenohLink] = {}
+        self._token: Any = None
+        self._round_deadline: float | None = None
+        self.error: BaseException | None = None
+        self.shutdown_problems: list[str] = []
+
+    # ------------------------------------------------------------------ lifecycle
+    def start(self) -> None:
+        self._token = self.session.liveliness().declare_token(alive_key(self.config.id))
+        for n in self.config.neighbours:
+            self._links[n.id] = ZenohLink(
+                self.session,
+                self.config.id,
+                n.id,
+                self.epoch,
+                self.events,  # type: ignore[arg-type]
+            )
+        for name, driver in self.drivers.items():
+            self._spawn(f"{name}-reader", functools.partial(self._read, name, driver))
+        self._spawn("estimator", self._estimate)
+        if self.config.drive and "base" in self.drivers:
+            self._spawn("drive", self._drive)
+
+    def _spawn(self, name: str, target: Callable[[], None]) -> None:
+        thread = threading.Thread(target=self._guard(target), name=f"{self.config.id}-{name}")
+        thread.daemon = True
+        thread.start()
+        self._threads.append(thread)
+
+    def _guard(self, target: Callable[[], None]) -> Callable[[], None]:
+        def run() -> None:
+            try:
+                target()
+            except BaseException as exc:  # a dead thread must stop the node, visibly
+                self.error = exc
+                self._stop.set()
+                raise
+
+        return run
+
+    def stop(self, timeout: float = 5.0) -> None:
+        """Stop the threads, then close links, token and drivers; finish the outputs.
+
+        Every closer runs even if an earlier one fails (a device already gone raises);
+        the failures are kept in ``shutdown_problems`` and reported in the last health.
+        """
+        self._stop.set()
+        for thread in self._threads:
+            thread.join(timeout)
+        closers: list[tuple[str, Callable[[], None]]] = [
+            (f"link {peer}", link.close) for peer, link in self._links.items()
+        ]
+        if self._token is not None:
+            closers.append(("liveliness token", self._token.undeclare))
+            self._token = None
+        closers += [(f"driver {name}", d.close) for name, d in self.drivers.items()]
+        for name, closer in closers:
+            try:
+                closer()
+            except Exception as exc:  # keep closing the rest; reported below
+                self.shutdown_problems.append(f"{name}: {exc!r}")
+        self.outputs.flush(self.clock.now(), self)
+
+    def wait(self, timeout: float | None = None) -> bool:
+        """Block until the node stopped (e.g. a thread failed); True if it did."""
+        return self._stop.wait(timeout)
+
+    def __enter__(self) -> RobotNode:
+        self.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    # ------------------------------------------------------------------ readers
+    def _read(self, name: str, driver: Driver) -> None:
+        prepare_device(name, driver, self._stop.is_set)
+        index = 0
+        while not self._stop.is_set():
+            value = driver.recv(0.2)
+            if value is None:
+                continue
+            if not isinstance(value, MEASUREMENTS):
+                self.outputs.device_status(name, value)
+                continue
+            if isinstance(value, LidarScan):
+                with self._lock:
+                    if self._pending_scans >= self.max_pending_scans:
+                        self.counts["scans_skipped"] += 1
+                        index += 1
+                        continue
+                    self._pending_scans += 1
+            self.events.put(MeasurementEvent(name, index, value))
+            index += 1
+
+    def _drive(self, period: float = 0.1) -> None:
+        """Stream the scripted cmd_vel (faster than the base driver's watchdog)."""
+        base: Any = self.drivers["base"]
+        segments = self.config.drive
+        t = self.clock.monotonic()
+        while not self._stop.is_set():
+            now = self.clock.monotonic()
+            current = [seg for seg in segments if seg.t <= now]
+            v, omega = (current[-1].v, current[-1].omega) if current else (0.0, 0.0)
+            base.command_velocity(v, omega)
+            t = max(t + period, now)
+            if not self.clock.sleep_until(t, self._stop):
+                break
+        base.stop()
+
+    # ------------------------------------------------------------------ estimator
+    def _estimate(self) -> None:
+        while not self._stop.is_set():
+            try:
+                event = self.events.get(timeout=0.05)
+            except queue.Empty:
+                event = None
+            if isinstance(event, MeasurementEvent):
+                self._measurement(event)
+            elif isinstance(event, LinkEvent):
+                self._link_event(event)
+            self._rounds()
+
+    def _measurement(self, event: MeasurementEvent) -> None:
+        if isinstance(event.value, LidarScan):
+            with self._lock:
+                self._pending_scans -= 1
+        self.journal.measurement(event.value.stamp, event.device, event.index, digest(event.value))
+        self.estimator.ingest(event.value)
+        self.counts["measurements"] += 1
+
+    def _link_event(self, event: LinkEvent) -> None:
+        if event.kind is LinkEventKind.PEER_RESTARTED:
+            self.journal.restart(self.clock.now(), event.peer, self._links[event.peer].peer_epoch)
+            self.estimator.peer_restarted(event.peer, self._links[event.peer].peer_epoch or 0)
+        elif event.kind in (LinkEventKind.MESSAGE, LinkEventKind.ACK):
+            frame = event.frame
+            assert frame is not None
+            self.journal.frame(self.clock.now(), event.peer, encode(frame))
+            reply = self.estimator.receive(frame)
+            self.outputs.link_frame(self.clock.now(), frame, "in", self.estimator)
+            if reply is not None:
+                self._send(reply)
+        else:
+            self.outputs.peer_state(self.clock.now(), event.peer, event.kind.value)
+
+    def _send(self, frame: FusionMessage | Ack) -> None:
+        link = self._links.get(frame.recipient)
+        if link is None:
+            return
+        link.send(frame)
+        self.outputs.link_frame(self.clock.now(), frame, "out", self.estimator)
+
+    def _rounds(self) -> None:
+        """Open the due round, close it when complete or timed out; repeat while due.
+
+        ``field replay`` reproduces exactly this: rounds open whenever the estimator
+        says one is due (after every event), and close where the journal says.
+        """
+        est = self.estimator
+        while True:
+            if est.round_due():
+                stamp = est.next_round_stamp
+                for frame in est.open_round():
+                    if isinstance(frame, FusionMessage) and not self._peer_alive(frame.recipient):
+                        continue  # nobody to talk to: the round will mark it missed
+                    self._send(frame)
+                self._round_deadline = self.clock.monotonic() + self.config.fusion.ack_timeout_s
+                self.counts["rounds"] += 1
+                self.outputs.round_opened(stamp)
+            if not est.round_open:
+                return
+            deadline = self._round_deadline
+            timed_out = deadline is not None and self.clock.monotonic() >= deadline
+            if not (est.round_complete() or timed_out):
+                return
+            self.journal.close_round(self.clock.now(), belief_digest(est.tracking.belief))
+            est.close_round()
+            self._round_deadline = None
+            self.outputs.estimates(self.clock.now(), est)
+
+    def _peer_alive(self, peer: str) -> bool:
+        link = self._links.get(peer)
+        return link is not None and link.peer_alive
+
+    # ------------------------------------------------------------------ health
+    def health(self) -> dict[str, Any]:
+        return {
+            "robot": self.config.id,
+            "queue": self.events.qsize(),
+            "counts": dict(self.counts),
+            "estimator": self.estimator.health(),
+            "links": {peer: link.stats() for peer, link in self._links.items()},
+            "degraded_links": {
+                peer: link.degraded
+                for peer, link in self.estimator.agent.links.items()
+                if link.degraded
+            },
+            "rules": {peer: link.rule.value for peer, link in self.estimator.agent.links.items()},
+            "error": repr(self.error) if self.error else "",
+            "shutdown_problems": "; ".join(self.shutdown_problems),
+        }
+
+
+def configured_rule(config: RobotConfig, peer: str) -> MessageKind:
+    for n in config.neighbours:
+        if n.id == peer:
+            return MessageKind(n.rule.value)
+    raise KeyError(peer)

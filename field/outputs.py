@@ -1,0 +1,207 @@
+"""Where a robot node's results go: the run log, and estimates published on Zenoh.
+
+Everything the node reports passes through here, so the node itself holds no
+formatting and the recorder stays the single writer of the run log.
+Published keys (DESIGN.md section 6): ``fleet/<robot>/estimate/targets`` and
+``fleet/<robot>/estimate/pose`` (versioned JSON), for dashboards and the bridges.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+from typing import TYPE_CHECKING, Any
+
+from drivers.raw import RawSink
+from estimation.fusion.accounting import homogeneous_bytes
+from estimation.fusion.messages import FusionMessage
+from estimation.fusion.wire import Ack, encode
+from estimation.slam.base import SlamError
+from field.journal import JournalEntry
+from field.log_types import typestore
+from field.recorder import RunRecorder, to_ros_time
+
+if TYPE_CHECKING:
+    from field.estimator import RobotEstimator
+    from field.node import RobotNode
+
+ESTIMATE_VERSION = 1
+
+
+class Outputs:
+    """The run log (optional) and the Zenoh estimate publishers (optional) of one robot."""
+
+    def __init__(
+        self,
+        robot: str,
+        recorder: RunRecorder | None = None,
+        session: Any = None,
+        *,
+        record_raw: bool = True,
+    ) -> None:
+        self.robot = robot
+        self.recorder = recorder
+        self.record_raw = record_raw and recorder is not None
+        self._lock = threading.Lock()
+        self.device_health: dict[str, Any] = {}
+        self.bytes_out = 0
+        self.bytes_homogeneous_out = 0
+        self._pub_targets = self._pub_pose = None
+        if session is not None:
+            self._pub_targets = session.declare_publisher(f"fleet/{robot}/estimate/targets")
+            self._pub_pose = session.declare_publisher(f"fleet/{robot}/estimate/pose")
+
+    # ------------------------------------------------------------------ inputs
+    def raw_sink(self, device: str) -> RawSink | None:
+        """The raw tap for ``device``: frames go to ``/<robot>/raw/<device>/<channel>``."""
+        if not self.record_raw:
+            return None
+        recorder = self.recorder
+        assert recorder is not None
+
+        def sink(channel: str, stamp: float, data: bytes) -> None:
+            recorder.raw(self.robot, f"{device}/{channel}", stamp, data)
+
+        return sink
+
+    def record_journal(self, entry: JournalEntry) -> None:
+        if self.recorder is None:
+            return
+        msg = typestore().types["fieldstack_msgs/msg/JournalEntry"](
+            stamp=to_ros_time(entry.stamp),
+            kind=entry.kind,
+            source=entry.source,
+            index=entry.index,
+            data=_u8(entry.data),
+        )
+        self.recorder.write(
+            f"/{self.robot}/journal", "fieldstack_msgs/msg/JournalEntry", entry.stamp, msg
+        )
+
+    def device_status(self, device: str, value: Any) -> None:
+        """A non-measurement value a driver delivered (health, position packets)."""
+        with self._lock:
+            self.device_health[device] = value
+
+    # ------------------------------------------------------------------ links
+    def link_frame(
+        self, stamp: float, frame: FusionMessage | Ack, direction: str, est: RobotEstimator
+    ) -> None:
+        data = encode(frame)
+        homogeneous = 0
+        kind, status = "ack", "ok"
+        if isinstance(frame, FusionMessage):
+            kind = frame.kind.value
+            homogeneous = homogeneous_bytes(est.tracking.belief.blocks)
+        peer = frame.recipient if direction == "out" else frame.sender
+        if direction == "out":
+            with self._lock:
+                self.bytes_out += len(data)
+                self.bytes_homogeneous_out += homogeneous
+        if self.recorder is not None:
+            self.recorder.link(
+                self.robot,
+                stamp,
+                peer=peer,
+                direction=direction,
+                kind=kind,
+                seq=frame.seq,
+                epoch=frame.epoch,
+                bytes=len(data),
+                bytes_homogeneous=homogeneous,
+                status=status,
+                data=data,
+            )
+
+    def peer_state(self, stamp: float, peer: str, state: str) -> None:
+        if self.recorder is not None:
+            self.recorder.health(
+                self.robot, stamp, {f"link/{peer}": {"ok": state != "peer_lost", "reason": state}}
+            )
+
+    def round_opened(self, stamp: float) -> None:
+        """Hook for progress reporting (nothing is recorded per round opening)."""
+
+    # ------------------------------------------------------------------ estimates
+    def estimates(self, stamp: float, est: RobotEstimator) -> None:
+        targets = est.target_estimates()
+        for t in targets:
+            if self.recorder is not None:
+                self.recorder.target(
+                    self.robot,
+                    t.target_id,
+                    t.stamp,
+                    t.mean,
+                    t.covariance,
+                    est.spec.prediction,
+                )
+        try:
+            pose = est.slam.pose(est.tracking.time)
+        except SlamError:  # no pose yet (before the first measurements): targets only
+            pose = None
+        if pose is not None and self.recorder is not None:
+            self.recorder.odometry(self.robot, pose.stamp, pose.position, pose.orientation_xyzw)
+        if self._pub_targets is not None:
+            self._pub_targets.put(
+                json.dumps(
+                    {
+                        "version": ESTIMATE_VERSION,
+                        "robot": self.robot,
+                        "stamp": stamp,
+                        "targets": [
+                            {
+                                "id": t.target_id,
+                                "stamp": t.stamp,
+                                "mean": t.mean.tolist(),
+                                "covariance": t.covariance.tolist(),
+                            }
+                            for t in targets
+                        ],
+                    }
+                ).encode()
+            )
+        if pose is not None and self._pub_pose is not None:
+            self._pub_pose.put(
+                json.dumps(
+                    {
+                        "version": ESTIMATE_VERSION,
+                        "robot": self.robot,
+                        "stamp": pose.stamp,
+                        "position": pose.position.tolist(),
+                        "orientation_xyzw": pose.orientation_xyzw.tolist(),
+                    }
+                ).encode()
+            )
+
+    def flush(self, stamp: float, node: RobotNode) -> None:
+        """Final health record (called once when the node stops)."""
+        if self.recorder is None:
+            return
+        health = node.health()
+        components: dict[str, dict[str, Any]] = {
+            "node": {
+                "ok": not health["error"],
+                "reason": health["error"] or "ok",
+                **{k: v for k, v in health["counts"].items()},
+            },
+        }
+        for peer, rule in health["rules"].items():
+            degraded = health["degraded_links"].get(peer)
+            components[f"link/{peer}"] = {
+                "ok": degraded is None,
+                "reason": degraded or rule,
+                "rule": rule,
+            }
+        self.recorder.health(self.robot, stamp, components)
+
+    def close(self) -> None:
+        for pub in (self._pub_targets, self._pub_pose):
+            if pub is not None:
+                pub.undeclare()
+        self._pub_targets = self._pub_pose = None
+
+
+def _u8(data: bytes) -> Any:
+    import numpy as np
+
+    return np.frombuffer(data, dtype=np.uint8)

@@ -1,0 +1,144 @@
+"""``field replay``: re-run a robot's estimator from its run log, exactly.
+
+The run log holds the raw bytes every driver received (``/<robot>/raw/<device>/<ch>``)
+and the estimator's input journal (``/<robot>/journal``). Replay rebuilds the same
+drivers in replay mode (they re-decode the bytes with the recorded stamps: the same
+measurements, bit for bit), builds the estimator from the recorded config, start
+stamp and epoch, and feeds it what the journal says in the order it says: the
+device's n-th measurement, a recorded link frame, a round closing, a peer restart.
+Fusion rounds open exactly when the estimator says they are due, as live. The target
+estimates after every closed round are compared with the recorded ones.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from estimation.fusion.wire import decode
+from field.config import load_robot_config
+from field.devices import Driver, replay_device
+from field.engines import make_slam_engine
+from field.estimator import RobotEstimator
+from field.journal import CLOSE_ROUND, FRAME, MEASUREMENT, RESTART, belief_digest, digest
+from field.node import MEASUREMENTS
+from field.outputs import Outputs
+from field.recorder import read_log, read_metadata
+from field.run import estimator_spec
+
+
+class ReplayError(RuntimeError):
+    """A run directory that cannot be replayed; names what is missing or inconsistent."""
+
+
+@dataclass
+class ReplayResult:
+    estimates: list[tuple[float, str, np.ndarray, np.ndarray]] = field(default_factory=list)
+    recorded: list[tuple[float, str, np.ndarray, np.ndarray]] = field(default_factory=list)
+    events: int = 0
+    #: journal positions of round closes where the replayed belief differs from live
+    diverged: list[int] = field(default_factory=list)
+
+    def max_difference(self) -> float:
+        """Largest |Δ| over all recorded vs replayed target states and covariances."""
+        if len(self.estimates) != len(self.recorded):
+            return float("inf")
+        worst = 0.0
+        for (t1, id1, m1, c1), (t2, id2, m2, c2) in zip(self.estimates, self.recorded, strict=True):
+            if id1 != id2 or abs(t1 - t2) > 1e-9:
+                return float("inf")
+            worst = max(worst, float(np.abs(m1 - m2).max()), float(np.abs(c1 - c2).max()))
+        return worst
+
+
+class _Measurements:
+    """A replayed driver's measurements, addressable by the live reader's index."""
+
+    def __init__(self, driver: Driver) -> None:
+        self._driver = driver
+        self._next = 0
+
+    def get(self, index: int) -> Any:
+        while True:
+            value = self._driver.recv(0.0)
+            if value is None:
+                raise ReplayError(f"recording ended before measurement {index}")
+            if not isinstance(value, MEASUREMENTS):
+                continue
+            current, self._next = self._next, self._next + 1
+            if current == index:
+                return value
+            if current > index:
+                raise ReplayError(f"measurement {index} was already passed")
+
+
+def _frames(log: Path, robot: str) -> dict[str, list[tuple[str, float, bytes]]]:
+    prefix = f"/{robot}/raw/"
+    frames: dict[str, list[tuple[str, float, bytes]]] = defaultdict(list)
+    for m in read_log(log, file_order=True):  # per device, in the order received
+        if m.topic.startswith(prefix):
+            device, _, channel = m.topic[len(prefix) :].partition("/")
+            frames[device].append((channel, float(m.message.stamp_s), bytes(m.message.data)))
+    return frames
+
+
+def _journal(log: Path, robot: str) -> Iterator[Any]:
+    for m in read_log(log, {f"/{robot}/journal"}, file_order=True):
+        yield m.message
+
+
+def replay(run_dir: str | Path) -> ReplayResult:
+    run_dir = Path(run_dir)
+    log = run_dir / "run.mcap"
+    if not log.exists():
+        raise ReplayError(f"{run_dir}: no run.mcap")
+    config = load_robot_config(run_dir / "config.yaml")
+    info = read_metadata(log).get("run")
+    if info is None:
+        raise ReplayError(f"{log}: no 'run' metadata (start stamp, epoch)")
+    spec = estimator_spec(config, float(info["start"]), int(info["epoch"]))
+    estimator = RobotEstimator(spec, make_slam_engine(config.slam))
+    devices = {
+        k: _Measurements(replay_device(k, v, config.id)) for k, v in _frames(log, config.id).items()
+    }
+    outputs = Outputs(config.id)  # no log, no Zenoh: the same calls into the estimator
+    result = ReplayResult()
+    for m in read_log(log, {f"/{config.id}/targets"}):
+        msg = m.message
+        result.recorded.append(
+            (
+                m.log_time,
+                msg.target_id,
+                np.asarray(msg.state),
+                np.asarray(msg.covariance).reshape(4, 4),
+            )
+        )
+    for entry in _journal(log, config.id):
+        result.events += 1
+        if entry.kind == MEASUREMENT:
+            value = devices[entry.source].get(int(entry.index))
+            if len(entry.data) and bytes(entry.data) != digest(value):
+                raise ReplayError(
+                    f"{entry.source} measurement {entry.index} re-decodes differently from "
+                    f"the live one ({type(value).__name__} at {value.stamp:.6f} s)"
+                )
+            estimator.ingest(value)
+        elif entry.kind == FRAME:
+            estimator.receive(decode(bytes(entry.data)))
+        elif entry.kind == CLOSE_ROUND:
+            if len(entry.data) and bytes(entry.data) != belief_digest(estimator.tracking.belief):
+                result.diverged.append(result.events)
+            estimator.close_round()
+            outputs.estimates(0.0, estimator)  # as live: it also asks SLAM for the pose
+            for est in estimator.target_estimates():
+                result.estimates.append((est.stamp, est.target_id, est.mean, est.covariance))
+        elif entry.kind == RESTART:
+            estimator.peer_restarted(entry.source, int(entry.index))
+        while estimator.round_due():
+            estimator.open_round()
+    return result

@@ -1,0 +1,157 @@
+"""Start one robot from its launch config: clock, Zenoh session, drivers, node, run log.
+
+``field run CONFIG`` on a robot, and each robot process of ``field sim``. A run
+directory gets the effective config (``config.yaml``) and the run log
+(``run.mcap``); SIGINT/SIGTERM stop the node gracefully (drivers and the Zenoh
+session closed, the log finished).
+"""
+
+from __future__ import annotations
+
+import faulthandler
+import signal
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from types import FrameType
+
+import zenoh
+
+from drivers.zenoh_config import zenoh_config
+from estimation.fusion.messages import MessageKind
+from field.clock import Clock, SimClockFollower, SystemClock
+from field.config import ClockSource, ConfigError, RobotConfig, dump
+from field.devices import DEVICE_KINDS, Driver, open_device
+from field.engines import make_slam_engine
+from field.estimator import EstimatorSpec, LinkSpec, RobotEstimator
+from field.node import RobotNode
+from field.outputs import Outputs
+from field.recorder import RunRecorder
+
+#: seconds after which a shutdown still in progress dumps all thread stacks
+SHUTDOWN_REPORT_S = 10.0
+
+
+class RunError(RuntimeError):
+    """The robot could not start (clock, devices); the message says what and where."""
+
+
+def estimator_spec(config: RobotConfig, start: float, epoch: int) -> EstimatorSpec:
+    """The estimator's parameters from a launch config."""
+    t = config.tracking
+    links = []
+    for n in config.neighbours:
+        if not n.common_targets:
+            raise ConfigError(
+                "<config>",
+                f"neighbours.{n.id}.common_targets",
+                "not given",
+                "list the targets this robot shares with the neighbour (field sim derives "
+                "them from the fleet config)",
+            )
+        links.append(LinkSpec(n.id, MessageKind(n.rule.value), tuple(n.common_targets)))
+    return EstimatorSpec(
+        robot=config.id,
+        targets=tuple(t.targets),
+        links=tuple(links),
+        dt=t.dt_s,
+        process_noise=t.process_noise,
+        prior_mean=t.prior.mean,
+        prior_variance=t.prior.variance,
+        prediction="filter" if t.mode.value == "hs_ci" else "conservative",
+        fusion_period=config.fusion.period_s,
+        start=start,
+        epoch=epoch,
+    )
+
+
+@dataclass
+class RobotRun:
+    node: RobotNode
+    session: zenoh.Session
+    recorder: RunRecorder
+    outputs: Outputs
+    clock: Clock
+
+    def close(self) -> None:
+        self.node.stop()
+        self.outputs.close()
+        if isinstance(self.clock, SimClockFollower):
+            self.clock.close()
+        self.recorder.close()
+        self.session.close()
+
+
+def start_robot(config: RobotConfig, run_dir: Path, *, clock_timeout: float = 10.0) -> RobotRun:
+    """Open everything and start the node; the caller stops it with ``RobotRun.close``."""
+    run_dir.mkdir(parents=True, exist_ok=True)
+    dump(config, run_dir / "config.yaml")
+    z = config.zenoh
+    session = zenoh.open(zenoh_config(z.listen, z.connect, mode=z.mode, lease_ms=z.lease_ms))
+    recorder = RunRecorder(run_dir / "run.mcap")
+    outputs = Outputs(config.id, recorder, session, record_raw=config.logging.record_raw)
+    drivers: dict[str, Driver] = {}
+    clock: Clock = SystemClock()
+    try:
+        if config.clock is ClockSource.SIM:
+            clock = SimClockFollower(session)
+            if not clock.wait_started(clock_timeout):
+                raise RunError(
+                    f"no sim clock on 'sim/clock' within {clock_timeout} s; is sim_hw running "
+                    f"and reachable at {z.connect}?"
+                )
+        epoch = int(time.time() * 1000) & 0xFFFFFFFF  # grows across restarts (ms, wraps ~49 d)
+        for kind in DEVICE_KINDS:
+            url = getattr(config.devices, kind)
+            if url:
+                drivers[kind] = open_device(kind, url, clock.now, outputs.raw_sink(kind), config.id)
+        start = clock.now()
+        recorder.metadata("run", {"robot": config.id, "start": repr(start), "epoch": epoch})
+        estimator = RobotEstimator(
+            estimator_spec(config, start, epoch), make_slam_engine(config.slam)
+        )
+        node = RobotNode(config, estimator, clock, session, drivers, outputs, epoch=epoch)
+        node.start()
+    except BaseException:
+        for driver in drivers.values():
+            driver.close()
+        outputs.close()
+        if isinstance(clock, SimClockFollower):
+            clock.close()
+        recorder.close()
+        session.close()
+        raise
+    return RobotRun(node, session, recorder, outputs, clock)
+
+
+def run_until_signalled(config: RobotConfig, run_dir: Path) -> int:
+    """``field run``: start, then stop on SIGINT/SIGTERM or when the node fails."""
+    stop = threading.Event()
+
+    def on_signal(signum: int, _frame: FrameType | None) -> None:
+        stop.set()
+
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        robot = start_robot(config, run_dir)
+        try:
+            while not stop.wait(0.2):
+                if robot.node.wait(0):
+                    break
+        finally:
+            # a shutdown that hangs shows every thread's stack in the process log
+            faulthandler.dump_traceback_later(SHUTDOWN_REPORT_S, exit=False)
+            print(f"{config.id}: stopping", flush=True)
+            robot.close()
+            faulthandler.cancel_dump_traceback_later()
+            for problem in robot.node.shutdown_problems:
+                print(f"{config.id}: while stopping: {problem}", flush=True)
+            print(f"{config.id}: stopped", flush=True)
+        if robot.node.error is not None:
+            print(f"{config.id}: stopped on error: {robot.node.error!r}")
+            return 1
+        return 0
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)

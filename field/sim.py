@@ -1,0 +1,216 @@
+"""``field sim``: the emulated hardware plus one robot process per robot, on real transports.
+
+1. ``python -m sim_hw SCENARIO --hold --truth PATH`` starts the world and every
+   device emulator, prints where each device listens, and holds sim time at 0;
+2. each robot's launch config gets the printed URLs for its ``auto`` devices, the
+   scenario's datum and start pose, and Zenoh endpoints (every robot listens on a
+   port of its own, connects to sim_hw and to its neighbours); each robot runs as
+   ``field run`` in its own process, writing ``<run>/<robot>/``;
+3. once every robot's liveliness token is up, sim_hw releases the clock; at the
+   end of the scenario the robots are stopped with SIGTERM (graceful shutdown);
+4. the fleet log ``<run>/run.mcap`` (truth plus every robot's estimates, link
+   traffic and health; raw device bytes stay in the robots' own logs) and the
+   summary (``field.summary``) are written, then the report (``field review``).
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import IO, Any
+
+import yaml
+
+from field.config import ConfigError, FleetConfig, RobotConfig, dump, load_fleet_config
+
+ROOT = Path(__file__).resolve().parents[1]
+DEFAULT_FLEET = ROOT / "launch_configs" / "sim_default.yaml"
+SCENARIOS = ROOT / "sim_hw" / "scenarios"
+ENDPOINT = re.compile(r"^sim_hw: (\S+)\s+(\S+)\s+(\S+)$")
+
+
+class SimError(RuntimeError):
+    """The emulated run could not start or a process failed; says which and why."""
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@dataclass
+class SimProcesses:
+    sim: subprocess.Popen[str]
+    robots: dict[str, subprocess.Popen[str]]
+    logs: list[IO[str]]
+
+    def terminate(self, timeout: float = 20.0) -> dict[str, int]:
+        """SIGTERM every robot, wait for them, then sim_hw; returns exit codes.
+
+        A process that does not stop within ``timeout`` is killed (its code is then -9).
+        """
+        codes = {}
+        for group in (list(self.robots.items()), [("sim_hw", self.sim)]):
+            for _, proc in group:
+                if proc.poll() is None:
+                    proc.send_signal(signal.SIGTERM)
+            deadline = time.monotonic() + timeout
+            for name, proc in group:
+                try:
+                    codes[name] = proc.wait(max(0.1, deadline - time.monotonic()))
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    codes[name] = proc.wait()
+        for log in self.logs:
+            log.close()
+        return codes
+
+
+def scenario_path(fleet: FleetConfig, source: Path) -> Path:
+    name = fleet.scenario or "default"
+    candidate = Path(name)
+    if candidate.suffix in (".yaml", ".yml"):
+        return candidate if candidate.is_absolute() else (source.parent / candidate)
+    path = SCENARIOS / f"{name}.yaml"
+    if not path.exists():
+        known = ", ".join(sorted(p.stem for p in SCENARIOS.glob("*.yaml")))
+        raise ConfigError(source, "scenario", f"no scenario named {name!r}", f"use one of {known}")
+    return path
+
+
+def robot_configs(
+    fleet: FleetConfig, endpoints: dict[tuple[str, str], str], scenario: dict[str, Any]
+) -> dict[str, RobotConfig]:
+    """Each robot's effective config: ``auto`` devices, datum, start pose, Zenoh endpoints."""
+    clock_url = endpoints[("*", "clock")]
+    sim_endpoint = clock_url.split("connect=", 1)[1]
+    ports = {r.id: free_port() for r in fleet.robots}
+    starts = {r["id"]: r["start"] for r in scenario["robots"]}
+    datum = scenario.get("datum") or {}
+    out = {}
+    for robot in fleet.robots:
+        devices = robot.devices.model_dump()
+        for kind, url in devices.items():
+            if url == "auto":
+                found = endpoints.get((robot.id, _device_name(kind)))
+                if found is None:
+                    raise SimError(f"{robot.id}: the scenario gives it no {kind} device")
+                devices[kind] = found
+        connect = [sim_endpoint] + [
+            f"tcp/127.0.0.1:{ports[n.id]}" for n in robot.neighbours if n.id < robot.id
+        ]
+        start = starts.get(robot.id, {})
+        slam = robot.slam.model_dump()
+        slam.setdefault("datum", None)
+        slam["datum"] = slam["datum"] or datum or None
+        if slam.get("initial_pose") is None and start:
+            slam["initial_pose"] = (start.get("x", 0.0), start.get("y", 0.0), start.get("yaw", 0.0))
+        data = robot.model_dump(mode="json")
+        targets = {r.id: set(r.tracking.targets) for r in fleet.robots}
+        for n in data["neighbours"]:
+            if not n.get("common_targets"):
+                n["common_targets"] = sorted(targets[robot.id] & targets[n["id"]])
+        data.update(
+            devices=devices,
+            slam=slam,
+            zenoh={
+                "mode": "peer",
+                "listen": [f"tcp/127.0.0.1:{ports[robot.id]}"],
+                "connect": connect,
+                "lease_ms": robot.zenoh.lease_ms,
+            },
+        )
+        out[robot.id] = RobotConfig.model_validate(data)
+    return out
+
+
+def _device_name(kind: str) -> str:
+    return {"detections": "detector"}.get(kind, kind)
+
+
+def _read_endpoints(proc: subprocess.Popen[str], timeout: float) -> dict[tuple[str, str], str]:
+    endpoints: dict[tuple[str, str], str] = {}
+    deadline = time.monotonic() + timeout
+    assert proc.stdout is not None
+    while time.monotonic() < deadline:
+        line = proc.stdout.readline()
+        if not line:
+            raise SimError(f"sim_hw exited early (code {proc.poll()})")
+        line = line.rstrip()
+        if line.endswith(": holding") or line.endswith(": running"):
+            return endpoints
+        m = ENDPOINT.match(line)
+        if m:
+            endpoints[(m.group(1), m.group(2))] = m.group(3)
+    raise SimError(f"sim_hw printed no endpoints within {timeout} s")
+
+
+def launch(
+    fleet_path: Path, run_dir: Path, *, speed: float | None, duration: float | None
+) -> tuple[SimProcesses, FleetConfig]:
+    """Start sim_hw (holding time) and every robot process; returns when all are up."""
+    fleet = load_fleet_config(fleet_path)
+    scenario_file = scenario_path(fleet, fleet_path)
+    scenario = yaml.safe_load(scenario_file.read_text())
+    run_dir.mkdir(parents=True, exist_ok=True)
+    logs: list[IO[str]] = []
+    args = [
+        sys.executable,
+        "-m",
+        "sim_hw",
+        str(scenario_file),
+        "--hold",
+        "--linger",
+        "--truth",
+        str(run_dir / "truth.jsonl"),
+    ]
+    if speed is not None or fleet.speed is not None:
+        args += ["--speed", str(speed if speed is not None else fleet.speed)]
+    if duration is not None or fleet.duration_s is not None:
+        args += ["--duration", str(duration if duration is not None else fleet.duration_s)]
+    sim = subprocess.Popen(
+        args,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        cwd=ROOT,
+        start_new_session=True,
+    )
+    procs = SimProcesses(sim, {}, logs)
+    try:
+        endpoints = _read_endpoints(sim, 60.0)
+        for robot_id, config in robot_configs(fleet, endpoints, scenario).items():
+            robot_dir = run_dir / robot_id
+            robot_dir.mkdir(exist_ok=True)
+            dump(config, robot_dir / "launch.yaml")
+            log = (robot_dir / "process.log").open("w")
+            logs.append(log)
+            procs.robots[robot_id] = subprocess.Popen(
+                [
+                    sys.executable,
+                    "-m",
+                    "field.cli",
+                    "run",
+                    str(robot_dir / "launch.yaml"),
+                    "--run-dir",
+                    str(robot_dir),
+                ],
+                stdout=log,
+                stderr=subprocess.STDOUT,
+                text=True,
+                cwd=ROOT,
+                env={**os.environ, "PYTHONUNBUFFERED": "1"},
+                start_new_session=True,
+            )
+    except BaseException:
+        procs.terminate(5.0)
+        raise
+    return procs, fleet
