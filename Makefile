@@ -17,7 +17,7 @@ system-deps:
 	@bash scripts/system-deps.sh
 
 demo: $(STAMP)
-	$(BIN)/field demo
+	$(BIN)/field sim
 
 test: $(STAMP) system-deps
 	$(BIN)/ruff check .

@@ -15,6 +15,7 @@ from collections.abc import Sequence
 #: subcommand name -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "run": ("field.commands.run", "run one robot from its launch config"),
+    "replay": ("field.commands.replay", "re-run a robot's estimator from its run log, exactly"),
     "sim": ("field.commands.sim", "emulated fleet run: sim_hw plus one process per robot"),
     "inspect": ("field.commands.inspect", "summarize a capture (pcap, .tlog, candump log)"),
     "review": ("field.commands.review", "HTML report of a run directory (RUN/report.html)"),

@@ -1,0 +1,54 @@
+"""``field replay RUN [--json PATH]``: re-run a robot's estimator from its run log.
+
+RUN is a robot's run directory (``config.yaml``, ``run.mcap``), e.g. one of the
+robot directories of a ``field sim`` run. The drivers re-decode the recorded raw
+bytes, the estimator is fed in the journal's order, and the target estimates after
+every fusion round are compared with the recorded ones. Exit status 0 when they are
+identical, 1 when they differ (the first differing round is named), 2 when RUN
+cannot be replayed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from field.config import ConfigError
+from field.replay import ReplayError, replay
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        result = replay(args.run)
+    except (ReplayError, ConfigError, OSError) as err:
+        print(f"field replay: {err}", file=sys.stderr)
+        return 2
+    diff = result.max_difference()
+    report = {
+        "run": str(args.run),
+        "events": result.events,
+        "estimates": len(result.estimates),
+        "recorded": len(result.recorded),
+        "max_difference": diff,
+        "diverged_at_events": result.diverged[:10],
+        "identical": diff == 0.0 and not result.diverged,
+    }
+    if args.json:
+        Path(args.json).write_text(json.dumps(report, indent=2))
+    print(
+        f"field replay: {result.events} journal events, {len(result.estimates)} estimates "
+        f"re-computed vs {len(result.recorded)} recorded, max |difference| {diff:.3g}"
+    )
+    if report["identical"]:
+        print("field replay: identical to the recorded run")
+        return 0
+    print(f"field replay: differs (first divergence at event {result.diverged[:1]})")
+    return 1
+
+
+def register(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("run", help="a robot's run directory (config.yaml, run.mcap)")
+    parser.add_argument("--json", help="also write the comparison as JSON")
+    parser.set_defaults(func=run)

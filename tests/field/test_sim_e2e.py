@@ -1,0 +1,67 @@
+"""End to end: `field sim` runs sim_hw and two robot processes over real transports
+(python-can-remote CAN, MAVLink over TCP, VLP-16 over UDP, Zenoh), the robots fuse
+their common targets, the summary and report are written, and `field replay`
+reproduces each robot's recorded estimates exactly from its raw device bytes."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from field.cli import main
+from field.recorder import read_log
+
+COMMON = ("t1", "t2", "t5")
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("sim")
+    code = main(["sim", "--duration", "12", "--run-dir", str(out / "run"),
+                 "--json", str(out / "summary.json")])  # fmt: skip
+    assert code == 0, (out / "run" / "husky1" / "process.log").read_text()[-3000:]
+    return out
+
+
+def test_both_robots_track_the_common_targets_consistently(run_dir: Path) -> None:
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert set(summary["robots"]) == {"husky1", "husky2"}
+    for robot, targets in summary["robots"].items():
+        for tid in COMMON:
+            row = targets[tid]
+            assert row["estimates"] >= 15, (robot, tid, row)
+            assert row["rmse_vs_truth"] < 1.5, (robot, tid, row)
+            # one run: a loose consistency check (4-D state), not a Monte Carlo bound
+            assert row["nees_mean"] < 12.0, (robot, tid, row)
+    assert summary["sim_s"] > 11.0 and summary["wall_s"] > 0
+
+
+def test_links_exchange_only_the_common_targets(run_dir: Path) -> None:
+    summary = json.loads((run_dir / "summary.json").read_text())
+    for name, link in summary["links"].items():
+        assert link["messages"] >= 15, (name, link)
+        assert link["rejected"] == 0
+        assert link["bytes"] < 0.5 * link["bytes_homogeneous"], (name, link)
+    assert set(summary["links"]) == {"husky1->husky2", "husky2->husky1"}
+
+
+def test_run_directory_holds_logs_truth_and_report(run_dir: Path) -> None:
+    run = run_dir / "run"
+    for name in ("truth.jsonl", "run.mcap", "summary.json", "report.html", "config.yaml"):
+        assert (run / name).exists(), name
+    for robot in ("husky1", "husky2"):
+        assert (run / robot / "config.yaml").exists()
+        topics = {m.topic for m in read_log(run / robot / "run.mcap")}
+        assert f"/{robot}/journal" in topics and f"/{robot}/targets" in topics
+        assert any(t.startswith(f"/{robot}/raw/base/") for t in topics)
+    assert "husky1" in (run / "report.html").read_text()
+
+
+@pytest.mark.parametrize("robot", ["husky1", "husky2"])
+def test_replay_reproduces_the_recorded_estimates_exactly(run_dir: Path, robot: str) -> None:
+    out = run_dir / f"replay-{robot}.json"
+    assert main(["replay", str(run_dir / "run" / robot), "--json", str(out)]) == 0
+    report = json.loads(out.read_text())
+    assert report["identical"] and report["estimates"] == report["recorded"] > 10
