@@ -2,7 +2,9 @@
 
 Engine parameters (``slam.params``) are the fields of the engine's own config
 dataclass, given by name; an unknown name is a ``ConfigError`` that lists the
-known ones, so a typo cannot silently fall back to a default.
+known ones, so a typo cannot silently fall back to a default. ``lio_sam`` is an
+external ROS 1 process reached through ``bridge.ros1`` (``field.bridges.start_lio_sam``:
+it needs ``bridge.ros1_master_uri`` and ``slam.datum``, and refuses ``bridge.ros2``).
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ from typing import Any
 
 from estimation.geodesy import LocalTangentPlane
 from estimation.slam.base import SlamEngine
-from field.config import ConfigError, Datum, SlamConfig, SlamEngineName
+from field.config import BridgeConfig, ConfigError, Datum, SlamConfig, SlamEngineName
 
 
 def _datum(datum: Datum | None) -> LocalTangentPlane | None:
@@ -38,8 +40,15 @@ def _build(cls: type, params: dict[str, Any], fixed: dict[str, Any], source: str
         raise ConfigError(source, "slam.params", str(exc), "check the values' types") from None
 
 
-def make_slam_engine(config: SlamConfig, source: str | Path = "<config>") -> SlamEngine:
-    """The engine named by ``config.engine`` with its parameters."""
+def make_slam_engine(
+    config: SlamConfig,
+    source: str | Path = "<config>",
+    *,
+    bridge: BridgeConfig | None = None,
+    robot_id: str = "robot",
+) -> SlamEngine:
+    """The engine named by ``config.engine`` with its parameters (``bridge`` and
+    ``robot_id``: the ROS 1 master and namespace of ``lio_sam``)."""
     datum = _datum(config.datum)
     pose = config.initial_pose
     if config.engine is SlamEngineName.WHEEL_GPS:
@@ -60,13 +69,9 @@ def make_slam_engine(config: SlamConfig, source: str | Path = "<config>") -> Sla
             fixed["initial_yaw"] = pose[2]
         return LidarInertialEngine(_build(LioConfig, dict(config.params), fixed, source))
     if config.engine is SlamEngineName.LIO_SAM:
-        raise ConfigError(
-            source,
-            "slam.engine",
-            "lio_sam runs as an external ROS 1 process through bridge/ros1 and is not "
-            "started by field yet",
-            "use lidar_inertial (the same role, in-process) until the bridge is wired in",
-        )
+        from field.bridges import start_lio_sam
+
+        return start_lio_sam(config, bridge or BridgeConfig(), robot_id, source)
     raise ConfigError(
         source,
         "slam.engine",

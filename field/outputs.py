@@ -4,13 +4,18 @@ Everything the node reports passes through here, so the node itself holds no
 formatting and the recorder stays the single writer of the run log.
 Published keys (DESIGN.md section 6): ``fleet/<robot>/estimate/targets`` and
 ``fleet/<robot>/estimate/pose`` (versioned JSON), for dashboards and the bridges.
+Extra ``EstimateSink`` objects (the ROS bridges, ``field.bridges``) get the same
+estimates and a health summary at every fusion round close; a sink that raises is
+counted (``sink_errors``, in the final health record) and never stops the node.
 """
 
 from __future__ import annotations
 
 import json
 import threading
-from typing import TYPE_CHECKING, Any
+from collections import Counter
+from collections.abc import Mapping, Sequence
+from typing import TYPE_CHECKING, Any, Protocol
 
 from drivers.raw import RawSink
 from estimation.fusion.accounting import homogeneous_bytes
@@ -28,6 +33,19 @@ if TYPE_CHECKING:
 ESTIMATE_VERSION = 1
 
 
+class EstimateSink(Protocol):
+    """An extra consumer of the node's results, called on the estimator thread."""
+
+    def estimates(self, stamp: float, est: RobotEstimator) -> None:
+        """A fusion round closed at ``stamp``: read (never change) ``est``'s estimates."""
+
+    def health(self, stamp: float, components: Mapping[str, Mapping[str, object]]) -> None:
+        """Per-component health (``level`` 0-3 and ``message`` keys optional)."""
+
+    def close(self) -> None:
+        """Release the sink's resources (called once, by ``Outputs.close``)."""
+
+
 class Outputs:
     """The run log (optional) and the Zenoh estimate publishers (optional) of one robot."""
 
@@ -38,8 +56,11 @@ class Outputs:
         session: Any = None,
         *,
         record_raw: bool = True,
+        sinks: Sequence[EstimateSink] = (),
     ) -> None:
         self.robot = robot
+        self.sinks = list(sinks)
+        self.sink_errors: Counter[str] = Counter()
         self.recorder = recorder
         self.record_raw = record_raw and recorder is not None
         self._lock = threading.Lock()
@@ -172,10 +193,43 @@ class Outputs:
                     }
                 ).encode()
             )
+        if self.sinks:
+            self._to_sinks("estimates", stamp, est)
+            self._to_sinks("health", stamp, self._round_health(est))
+
+    def _round_health(self, est: RobotEstimator) -> dict[str, dict[str, object]]:
+        """Health for the sinks at a round close: SLAM, tracking, links, devices."""
+        health: dict[str, Any] = est.health()
+        components: dict[str, dict[str, object]] = {
+            "slam": dict(health["slam"]),
+            "tracking": {
+                "tracking_time": health["tracking_time"],
+                "held_detections": health["held_detections"],
+                **health["counts"],
+            },
+        }
+        for peer, link in health["links"].items():
+            components[f"link/{peer}"] = {
+                **link, "level": 0 if link["ok"] else 1, "message": link["degraded"] or "ok",
+            }  # fmt: skip
+        with self._lock:
+            devices = dict(self.device_health)
+        for device, value in devices.items():
+            components[f"device/{device}"] = {"status": repr(value)}
+        if self.sink_errors:
+            components["sinks"] = {"level": 1, "message": "sink errors", **self.sink_errors}
+        return components
+
+    def _to_sinks(self, method: str, *args: Any) -> None:
+        for sink in self.sinks:
+            try:
+                getattr(sink, method)(*args)
+            except Exception as exc:  # counted and reported: a bridge never stops the node
+                self.sink_errors[f"{type(sink).__name__}.{method}: {type(exc).__name__}"] += 1
 
     def flush(self, stamp: float, node: RobotNode) -> None:
-        """Final health record (called once when the node stops)."""
-        if self.recorder is None:
+        """Final health record (called once when the node stops), also to the sinks."""
+        if self.recorder is None and not self.sinks:
             return
         health = node.health()
         components: dict[str, dict[str, Any]] = {
@@ -192,9 +246,16 @@ class Outputs:
                 "reason": degraded or rule,
                 "rule": rule,
             }
-        self.recorder.health(self.robot, stamp, components)
+        self._to_sinks("health", stamp, components)
+        if self.sink_errors:
+            components["sinks"] = {"ok": False, "reason": "sink errors", **self.sink_errors}
+        if self.recorder is not None:
+            self.recorder.health(self.robot, stamp, components)
 
     def close(self) -> None:
+        sinks, self.sinks = self.sinks, []
+        for sink in sinks:
+            sink.close()
         for pub in (self._pub_targets, self._pub_pose):
             if pub is not None:
                 pub.undeclare()

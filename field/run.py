@@ -20,6 +20,7 @@ import zenoh
 
 from drivers.zenoh_config import zenoh_config
 from estimation.fusion.messages import MessageKind
+from field.bridges import Bridges, start_bridges
 from field.clock import Clock, SimClockFollower, SystemClock
 from field.config import ClockSource, ConfigError, RobotConfig, dump
 from field.devices import DEVICE_KINDS, Driver, open_device
@@ -73,10 +74,13 @@ class RobotRun:
     recorder: RunRecorder
     outputs: Outputs
     clock: Clock
+    bridges: Bridges
 
     def close(self) -> None:
+        self.bridges.stop_inputs()  # no cmd_vel reaches a driver being closed
         self.node.stop()
         self.outputs.close()
+        self.bridges.close()
         if isinstance(self.clock, SimClockFollower):
             self.clock.close()
         self.recorder.close()
@@ -90,7 +94,15 @@ def start_robot(config: RobotConfig, run_dir: Path, *, clock_timeout: float = 10
     z = config.zenoh
     session = zenoh.open(zenoh_config(z.listen, z.connect, mode=z.mode, lease_ms=z.lease_ms))
     recorder = RunRecorder(run_dir / "run.mcap")
-    outputs = Outputs(config.id, recorder, session, record_raw=config.logging.record_raw)
+    try:
+        bridges = start_bridges(config)
+    except BaseException:
+        recorder.close()
+        session.close()
+        raise
+    outputs = Outputs(
+        config.id, recorder, session, record_raw=config.logging.record_raw, sinks=bridges.sinks
+    )
     drivers: dict[str, Driver] = {}
     clock: Clock = SystemClock()
     try:
@@ -106,23 +118,28 @@ def start_robot(config: RobotConfig, run_dir: Path, *, clock_timeout: float = 10
             url = getattr(config.devices, kind)
             if url:
                 drivers[kind] = open_device(kind, url, clock.now, outputs.raw_sink(kind), config.id)
+        if "base" in drivers and not config.drive:
+            bridges.attach_base(drivers["base"])
         start = clock.now()
         recorder.metadata("run", {"robot": config.id, "start": repr(start), "epoch": epoch})
         estimator = RobotEstimator(
-            estimator_spec(config, start, epoch), make_slam_engine(config.slam)
+            estimator_spec(config, start, epoch),
+            make_slam_engine(config.slam, bridge=config.bridge, robot_id=config.id),
         )
         node = RobotNode(config, estimator, clock, session, drivers, outputs, epoch=epoch)
         node.start()
     except BaseException:
+        bridges.stop_inputs()
         for driver in drivers.values():
             driver.close()
         outputs.close()
+        bridges.close()
         if isinstance(clock, SimClockFollower):
             clock.close()
         recorder.close()
         session.close()
         raise
-    return RobotRun(node, session, recorder, outputs, clock)
+    return RobotRun(node, session, recorder, outputs, clock, bridges)
 
 
 def run_until_signalled(config: RobotConfig, run_dir: Path) -> int:
