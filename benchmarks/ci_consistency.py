@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import platform
 import sys
 from pathlib import Path
 
@@ -89,9 +91,24 @@ def study(runs: int, steps: int, seeds: list[int]) -> list[dict[str, object]]:
     return rows
 
 
-def markdown(rows: list[dict[str, object]]) -> str:
+def machine() -> dict[str, object]:
+    cpu = platform.processor()
+    for line in Path("/proc/cpuinfo").read_text().splitlines():
+        if line.startswith("model name"):
+            cpu = line.split(":", 1)[1].strip()
+            break
+    return {"cpu": cpu, "cores": os.cpu_count(), "python": sys.version.split()[0],
+            "numpy": np.__version__}
+
+
+def markdown(rows: list[dict[str, object]], info: dict[str, object]) -> str:
     lines = [
         "# HS-CI vs full-joint CI consistency (M runs × N steps per row)\n",
+        f"Machine: {info['cpu']}, {info['cores']} cores, Python {info['python']}, numpy "
+        f"{info['numpy']}. Replicas of 10 runs per batch (the seed's random stream depends "
+        "on it). `>UB %`: steps whose M-run averaged NEES of the robot's whole state is above "
+        "the 95 % two-sided χ² bound; `min eig(P−P_cent)`: worst over 100 steps of seed 0 "
+        "(negative = provably overconfident).\n",
         "| scenario | mode | seed | robot | M | N | NEES mean | bounds | >UB % | steps >UB "
         "| <LB % | central >UB % | min eig(P−P_cent) | tr ratio (targets, k=N−1) |",
         "|" + "---|" * 14,
@@ -116,8 +133,10 @@ def main(argv: list[str] | None = None) -> int:
     with threadpool_limits(1):
         rows = study(args.runs, args.steps, args.seeds)
     RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / "ci_consistency.json").write_text(json.dumps(rows, indent=1))
-    (RESULTS / "ci_consistency.md").write_text(markdown(rows))
+    info = machine()
+    (RESULTS / "ci_consistency.json").write_text(json.dumps({"machine": info, "rows": rows},
+                                                            indent=1))
+    (RESULTS / "ci_consistency.md").write_text(markdown(rows, info))
     return 0
 
 

@@ -23,8 +23,28 @@ Two policies for the deflation:
   a_max(b) = λ_min(Λ_LL − Λ_LC (Λ_CC − bΛ̃_C)⁻¹ Λ_CL, Λ̄_L), with b chosen to maximise
   ``common_weight``·n_C log b + n_L log a (a weighted log-det of the kept information).
   Only the common block crosses a link, so only b is applied to the channel filters.
-  The local variables are re-informed by their own sensors at every step, so spending
-  the deflation there costs little accuracy (benchmarks/fusion_accuracy.py).
+  The search runs only where a_max(b) > 0 (found by ``brentq``), so every cost it
+  evaluates is finite.
+
+Measured (anchor, M = 50, N = 100, seed 1; tr P_ddf / tr P_cent at k = 59, targets T /
+biases S; 0 % of steps above the NEES bound in every case):
+
+==================  ======  ======  =========
+policy              T       S       mean NEES
+==================  ======  ======  =========
+uniform             2.99    —       3.90
+split, weight 0.3   3.33    4.38    3.78
+split, weight 1     2.65    11.5    3.96
+split, weight 3     2.03    24.2    4.40
+split, weight 10    1.49    36.6    5.03
+==================  ======  ======  =========
+
+The weight only moves the deflation between targets and biases: with static biases
+the deflation makes their information a fading memory (I = a(I + r) has the fixed
+point ar/(1 − a)). No setting reaches tr ratio ≤ 1.5 on targets and biases at once;
+on 5T_3A, where local targets share the local block, larger weights are worse
+(weight 10: T 37-129). Each robot's own filter without any fusion has ratio 1.27
+(anchor): conservative filtering pays more for consistency than fusion gains here.
 """
 
 from __future__ import annotations

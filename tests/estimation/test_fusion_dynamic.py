@@ -128,7 +128,7 @@ def test_check9_anchor_lambdas_and_every_cf_deflated() -> None:
     assert cf0.max_abs_difference(cf1) <= 1e-9
 
 
-@pytest.mark.parametrize(("mode", "runs"), [("hs_cf_conservative", 50), ("hs_cf_split", 20)])
+@pytest.mark.parametrize(("mode", "runs"), [("hs_cf_conservative", 50), ("hs_cf_split", 50)])
 def test_check9_conservative_monte_carlo_never_above_bound(mode, runs) -> None:
     res = run_monte_carlo(anchor(), mode, runs=runs, steps=100, seed=1)
     for r in ("r0", "r1"):
@@ -181,3 +181,28 @@ def test_split_policy_search_emits_no_warning() -> None:
         fleet = run_fleet(five_targets_chain(), "hs_cf_split", 10)
     for node in fleet.nodes.values():
         assert all(0.0 < v <= 1.0 for v in node.lambdas)
+
+
+@pytest.mark.parametrize("mode", ["hs_cf_conservative", "hs_cf_split"])
+def test_check9_every_cf_of_a_robot_deflated_by_its_common_factor(mode) -> None:
+    """5T_3A r1 has two CFs (T2 to r0, T4 to r2): both get the robot's one common factor."""
+    from estimation.fusion import predict_targets
+
+    sc = five_targets_chain()
+    rng = np.random.default_rng(3)
+    truth = generate_truth(sc, 10, rng)
+    fleet = Fleet(sc, mode)
+    for _ in range(5):
+        fleet.step(truth, rng)
+        before = {r: {j: cf.state for j, cf in n.cfs.items()} for r, n in fleet.nodes.items()}
+        fleet.predict()
+        for r, node in fleet.nodes.items():
+            lam = node.lambdas[-1]
+            assert 0.0 < lam <= 1.0
+            for j, cf in node.cfs.items():
+                expect = predict_targets(before[r][j], list(cf.variables), sc.model).scaled(lam)
+                assert cf.state.max_abs_difference(expect) <= 1e-9
+        fleet.measure(truth, rng)
+        fleet.exchange(rng)
+        fleet.k += 1
+    assert len(fleet.nodes["r1"].cfs) == 2
