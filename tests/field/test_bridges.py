@@ -1,0 +1,213 @@
+"""The ROS bridges wired into a robot run (field/bridges.py) on real middleware.
+
+- ROS 2: a robot process (sim_hw in-process for husky2, ``field.run.start_robot`` with
+  ``bridge.ros2``) and an independent plain-rclpy probe process, FastRTPS on loopback
+  (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, a domain id of this run); the probe checks
+  the robot's SLAM Odometry, target estimates with covariance, ellipses and diagnostics,
+  and drives the robot through ``cmd_vel``.
+- ROS 1: ``slam.engine: lio_sam`` builds ``LioSamEngine`` against the LIO-SAM double of
+  tests/bridge on a real roscore.
+- Config errors: ROS 1 and ROS 2 in one process, missing master URI / datum / params.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from field.bridges import check_bridges, start_lio_sam
+from field.config import BridgeConfig, ConfigError, RobotConfig, SlamConfig
+
+HERE = Path(__file__).parent
+ROOT = HERE.parent.parent
+BRIDGE_TESTS = ROOT / "tests" / "bridge"
+NS = f"/husky2_{os.getpid()}"  # unique: other runs may share the domain id
+
+
+def _last_json(text: str) -> dict[str, Any]:
+    return json.loads(text.strip().splitlines()[-1])  # type: ignore[no-any-return]
+
+
+@pytest.fixture(scope="module")
+def ros2_run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[dict, dict]]:
+    env = dict(os.environ)
+    env.update(
+        ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+        ROS_DOMAIN_ID=str(101 + os.getpid() % 100),
+        PYTHONPATH=str(ROOT),
+    )
+    env.pop("ROS_LOCALHOST_ONLY", None)
+    run_dir = tmp_path_factory.mktemp("bridges")
+    robot = subprocess.Popen(
+        [sys.executable, str(HERE / "bridges_robot_proc.py"), str(run_dir), NS], env=env,
+        cwd=ROOT, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        probe = subprocess.run(
+            [sys.executable, str(HERE / "bridges_probe_proc.py"), NS],
+            env=env, capture_output=True, text=True, timeout=90,
+        )  # fmt: skip
+    finally:
+        out, err = robot.communicate(input="", timeout=60)
+    assert probe.returncode == 0, f"probe failed: {probe.stderr}"
+    assert robot.returncode == 0, f"robot failed: {err[-3000:]}"
+    yield _last_json(probe.stdout), _last_json(out)
+
+
+def test_slam_pose_published_in_map_with_documented_covariance(ros2_run: tuple) -> None:
+    probe, robot = ros2_run
+    first = probe["first_pose"]
+    assert first is not None, "no slam/odometry received: DDS discovery failed on loopback"
+    assert (first["frame"], first["child"]) == ("map", "husky2/base_link")
+    assert probe["pose_count"] >= 8  # one per fusion round (0.5 s)
+    # husky2 starts at (5, 0) in the scenario; wheel_gps anchors it there
+    assert math.dist(first["xy"], [5.0, 0.0]) < 2.0
+    cov = np.array(first["cov"]).reshape(6, 6)
+    assert cov[0, 0] == cov[1, 1] == 1e6  # unknown: pose_marginal would change the graph
+    note = probe["diagnostics"][f"{NS}/pose_covariance"]
+    assert note["level"] == 1 and "unknown" in note["message"]
+    assert robot["sink_errors"] == {} and robot["node_error"] is None
+
+
+def test_target_estimates_arrive_with_covariance(ros2_run: tuple) -> None:
+    probe, _ = ros2_run
+    targets = probe["targets"]
+    assert set(targets) == {"t1", "t2", "t4", "t5"}
+    seen = 0
+    for tid, t in targets.items():
+        assert t["frame"] == "map"
+        pos = np.array(t["pose_cov"]).reshape(6, 6)[:2, :2]
+        vel = np.array(t["twist_cov"]).reshape(6, 6)[:2, :2]
+        for block in (pos, vel):
+            assert np.all(np.isfinite(block)) and np.allclose(block, block.T), tid
+            assert np.linalg.eigvalsh(block).min() > 0.0, tid
+        seen += int(np.trace(pos) < 2 * 100.0)  # detections shrank it below the prior
+    assert seen >= 2  # t1, t2, t5 start inside husky2's detector range
+    assert len(probe["markers"]) == 4
+
+
+def test_diagnostics_carry_the_run_health(ros2_run: tuple) -> None:
+    probe, _ = ros2_run
+    diag = probe["diagnostics"]
+    assert diag[f"{NS}/slam"]["values"]  # the engine's own health counters
+    assert float(diag[f"{NS}/tracking"]["values"]["tracking_time"]) > 0.0
+    assert any(name.startswith(f"{NS}/device/") for name in diag)
+    bridge_status = diag[f"{NS}/ros2_bridge"]
+    assert bridge_status["level"] == 1 and "tf not published" in bridge_status["message"]
+
+
+def test_cmd_vel_drives_the_base(ros2_run: tuple) -> None:
+    probe, robot = ros2_run
+    assert robot["forwarded"]["forwarded"] >= 30  # 10 Hz for 4 s
+    assert not any(k.startswith("failed") for k in robot["forwarded"])
+    before, after = probe["pose_before_drive"], probe["pose_after_drive"]
+    moved = math.dist(before["xy"], after["xy"])
+    assert 1.0 < moved < 3.5, moved  # 0.5 m/s for 4 s, from the SLAM pose
+    cmd = probe["diagnostics"][f"{NS}/cmd_vel"]
+    assert cmd["message"] == "forwarded to the base"
+
+
+# ---------------------------------------------------------------------------- ROS 1
+@pytest.fixture(scope="module")
+def ros1_env(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, str]]:
+    sys.path.insert(0, str(BRIDGE_TESTS))
+    try:
+        from ros1_master import roscore
+    finally:
+        sys.path.remove(str(BRIDGE_TESTS))
+    with roscore(tmp_path_factory.mktemp("ros_home")) as env:
+        yield env
+
+
+def test_lio_sam_engine_from_config_against_lio_sam(ros1_env: dict[str, str]) -> None:
+    sys.path.insert(0, str(BRIDGE_TESTS))
+    try:
+        from lio_sam_world import CENTROID
+    finally:
+        sys.path.remove(str(BRIDGE_TESTS))
+    env = {**ros1_env, "PYTHONPATH": f"{ROOT}:{BRIDGE_TESTS}"}
+    double = subprocess.Popen(
+        [sys.executable, str(BRIDGE_TESTS / "lio_sam_double_node.py"), "husky1",
+         *(repr(float(v)) for v in CENTROID)],
+        env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+    try:
+        result = subprocess.run(
+            [sys.executable, str(HERE / "bridges_lio_sam_proc.py")],
+            env=env, capture_output=True, text=True, timeout=60,
+        )  # fmt: skip
+    finally:
+        double.terminate()
+        double_log, _ = double.communicate(timeout=10)
+    assert result.returncode == 0, f"{result.stderr[-3000:]}\ndouble:\n{double_log[-2000:]}"
+    out = _last_json(result.stdout)
+    assert out["engine"] == "LioSamEngine" and out["connected"]
+    assert out["health"]["scans_sent"] == 20 and out["health"]["odometry_received"] > 0
+    assert out["pose_error_m"] < 1e-3
+    cov = np.array(out["planar_covariance"])
+    assert cov.shape == (2, 2) and np.all(np.isfinite(cov)) and cov[0, 0] > 1e7  # gauge
+    assert "did not subscribe" in out["not_running"] and "nobody" in out["not_running"]
+
+
+# ---------------------------------------------------------------------------- config
+def _robot(**overrides: Any) -> RobotConfig:
+    data: dict[str, Any] = {
+        "id": "husky1",
+        "slam": {"engine": "lio_sam", "datum": {"latitude_deg": 45.0, "longitude_deg": 7.0}},
+        "tracking": {"targets": ["t1"]},
+    }
+    data.update(overrides)
+    return RobotConfig.model_validate(data)
+
+
+def test_ros2_with_lio_sam_refused_naming_both_keys() -> None:
+    config = _robot(bridge={"ros2": True, "ros1_master_uri": "http://127.0.0.1:11311"})
+    with pytest.raises(ConfigError) as err:
+        check_bridges(config, "robot.yaml")
+    assert err.value.key == "bridge.ros2" and "lio_sam" in str(err.value)
+    with pytest.raises(ConfigError, match=r"bridge\.ros2"):
+        start_lio_sam(config.slam, config.bridge, config.id)
+
+
+def test_ros1_and_ros2_together_refused() -> None:
+    config = _robot(
+        slam={"engine": "wheel_gps", "datum": {"latitude_deg": 45.0, "longitude_deg": 7.0}},
+        bridge={"ros2": True, "ros1": True, "ros1_master_uri": "http://127.0.0.1:11311"},
+    )
+    with pytest.raises(ConfigError, match=r"bridge\.ros2 and bridge\.ros1 are both true"):
+        check_bridges(config)
+
+
+@pytest.mark.parametrize(
+    ("slam", "bridge", "key"),
+    [
+        ({}, {}, "bridge.ros1_master_uri"),
+        ({"datum": None}, {"ros1_master_uri": "http://127.0.0.1:1"}, "slam.datum"),
+        ({"params": {"gps_cov": 1.0}}, {"ros1_master_uri": "http://127.0.0.1:1"},
+         "slam.params.gps_cov"),
+    ],
+)  # fmt: skip
+def test_lio_sam_settings_missing_or_wrong(slam: dict, bridge: dict, key: str) -> None:
+    base = {"engine": "lio_sam", "datum": {"latitude_deg": 45.0, "longitude_deg": 7.0}}
+    with pytest.raises(ConfigError) as err:
+        start_lio_sam(SlamConfig.model_validate({**base, **slam}), BridgeConfig(**bridge), "r")
+    assert err.value.key == key
+
+
+def test_ros1_outputs_need_a_master() -> None:
+    config = _robot(
+        slam={"engine": "wheel_gps", "datum": {"latitude_deg": 45.0, "longitude_deg": 7.0}},
+        bridge={"ros1": True},
+    )
+    with pytest.raises(ConfigError) as err:
+        check_bridges(config)
+    assert err.value.key == "bridge.ros1_master_uri" and "bridge.ros1" in err.value.problem
