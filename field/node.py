@@ -41,6 +41,9 @@ from field.outputs import Outputs
 
 MEASUREMENTS = (WheelOdometry, ImuSample, GpsFix, LidarScan, TargetDetection)
 
+#: node-clock seconds between periodic health records (backlog and link state)
+HEALTH_PERIOD_S = 1.0
+
 
 @dataclass(frozen=True)
 class MeasurementEvent:
@@ -82,6 +85,7 @@ class RobotNode:
         self._links: dict[str, ZenohLink] = {}
         self._token: Any = None
         self._round_deadline: float | None = None
+        self._next_health: float | None = None
         self.error: BaseException | None = None
         self.shutdown_problems: list[str] = []
 
@@ -201,6 +205,7 @@ class RobotNode:
             elif isinstance(event, LinkEvent):
                 self._link_event(event)
             self._rounds()
+            self._periodic_health()
 
     def _measurement(self, event: MeasurementEvent) -> None:
         if isinstance(event.value, LidarScan):
@@ -265,6 +270,47 @@ class RobotNode:
         return link is not None and link.peer_alive
 
     # ------------------------------------------------------------------ health
+    def _periodic_health(self) -> None:
+        """Every ``HEALTH_PERIOD_S`` of node time: the backlog and the links' state.
+
+        Component ``backlog``: the event queue's size, the lidar scans waiting, the
+        held detections and ``lag_s`` (node time minus the SLAM watermark: how far the
+        estimator is behind its inputs); ``link/<peer>``: the rule in force and why a
+        link degraded. A growing backlog is what ``benchmarks/field.py`` looks for.
+        """
+        now = self.clock.monotonic()
+        if self._next_health is not None and now < self._next_health:
+            return
+        self._next_health = now + HEALTH_PERIOD_S
+        recorder = self.outputs.recorder
+        if recorder is None:
+            return
+        est = self.estimator
+        with self._lock:
+            pending_scans = self._pending_scans
+        stamp = self.clock.now()
+        held = est.health()["held_detections"]
+        backlog: dict[str, Any] = {
+            "ok": True,
+            "queue": self.events.qsize(),
+            "pending_scans": pending_scans,
+            "held_detections": held,
+            "watermark": est.watermark,
+            "lag_s": stamp - est.watermark,
+            "tracking_time": est.tracking.time,
+            **dict(self.counts),
+            **{f"estimator/{k}": v for k, v in est.counts.items()},
+        }
+        components: dict[str, dict[str, Any]] = {"backlog": backlog}
+        for peer, link in est.agent.links.items():
+            components[f"link/{peer}"] = {
+                "ok": link.degraded is None,
+                "reason": link.degraded or link.rule.value,
+                "rule": link.rule.value,
+                "peer_alive": self._peer_alive(peer),
+            }
+        recorder.health(self.config.id, stamp, components)
+
     def health(self) -> dict[str, Any]:
         return {
             "robot": self.config.id,
