@@ -1,0 +1,378 @@
+"""Benchmark of the field runtime: the full-rate two-robot emulation (issue 5).
+
+Runs ``field sim`` (the default fleet: husky1 lidar-inertial, husky2 wheel-GPS, full
+device rates) at several speeds and measures, per run:
+
+- real-time factor: sim seconds / wall seconds of the run phase (sim time moving),
+  from ``sim/clock`` sampled by this script over Zenoh;
+- backlog: each node's periodic ``backlog`` health record (``field.node``, every
+  node-clock second): event-queue size, ``lag_s`` = node time − SLAM watermark, and
+  the lidar scans skipped by the reader's backpressure policy; "growing" = the queue
+  size in the last quarter of the run above the first quarter's by > 50 events;
+- CPU per process: utime + stime from ``/proc/<pid>/stat`` over the run phase;
+- bytes/s per link: ``summary.json`` bytes over the sim duration;
+- latency: for each detection the robot's estimator used, from its receive stamp
+  (the driver's arrival stamp, raw tap ``/<robot>/raw/detections``) to the close of
+  the first fusion round that includes it (journal ``c`` entry), and per round from
+  the round stamp to its close. Stamps are the node's sim clock (published every
+  10 ms of sim time: that is the resolution); wall latency = sim latency / speed.
+
+``.venv/bin/python benchmarks/field.py [--quick]`` writes benchmarks/results/field.{json,md}.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from field.clock import SimClockFollower  # noqa: E402
+from field.config import load_robot_config  # noqa: E402
+from field.journal import CLOSE_ROUND, MEASUREMENT  # noqa: E402
+from field.recorder import from_ros_time, read_log, read_metadata  # noqa: E402
+
+RESULTS = ROOT / "benchmarks" / "results"
+ROBOTS = ("husky1", "husky2")
+TICK = os.sysconf("SC_CLK_TCK")
+EPS = 1e-9
+
+
+def machine() -> dict[str, object]:
+    cpu = platform.processor() or "unknown"
+    for line in Path("/proc/cpuinfo").read_text().splitlines():
+        if line.startswith("model name"):
+            cpu = line.split(":", 1)[1].strip()
+            break
+    return {
+        "cpu": cpu,
+        "cores": os.cpu_count(),
+        "python": platform.python_version(),
+        "platform": platform.platform(),
+        "load_avg_1m_at_start": os.getloadavg()[0],
+    }
+
+
+# ---------------------------------------------------------------------- live sampling
+def _children(pid: int) -> list[int]:
+    try:
+        text = Path(f"/proc/{pid}/task/{pid}/children").read_text()
+    except OSError:
+        return []
+    return [int(p) for p in text.split()]
+
+
+def _cpu_s(pid: int) -> float | None:
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+    return (int(fields[11]) + int(fields[12])) / TICK  # utime, stime
+
+
+def _name(pid: int) -> str | None:
+    try:
+        argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+    except OSError:
+        return None
+    args = [a.decode() for a in argv if a]
+    if "sim_hw" in args:
+        return "sim_hw"
+    if "run" in args and any(a.endswith("launch.yaml") for a in args):
+        return Path(next(a for a in args if a.endswith("launch.yaml"))).parent.name
+    return None
+
+
+class Sampler:
+    """Samples sim time and each child process's CPU time while ``field sim`` runs."""
+
+    def __init__(self, sim_pid: int, run_dir: Path) -> None:
+        self.sim_pid, self.run_dir = sim_pid, run_dir
+        self.clock_samples: list[tuple[float, float]] = []  # (wall, sim)
+        self.cpu: dict[str, list[tuple[float, float]]] = {}  # name -> (wall, cpu s)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        import zenoh
+
+        from drivers.zenoh_config import zenoh_config
+
+        launch = self.run_dir / "husky1" / "launch.yaml"
+        while not launch.exists() and not self._stop.wait(0.1):
+            pass
+        if self._stop.is_set():
+            return
+        time.sleep(0.2)  # written in one go by field.sim; let it finish
+        endpoint = load_robot_config(launch).zenoh.connect[0]
+        session = zenoh.open(zenoh_config(connect=[endpoint]))
+        clock = SimClockFollower(session)
+        try:
+            while not self._stop.wait(0.25):
+                now = time.monotonic()
+                self.clock_samples.append((now, clock.now()))
+                for pid in _children(self.sim_pid):
+                    name, cpu = _name(pid), _cpu_s(pid)
+                    if name is not None and cpu is not None:
+                        self.cpu.setdefault(name, []).append((now, cpu))
+        finally:
+            clock.close()
+            session.close()
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(10)
+
+    def run_phase(self) -> tuple[float, float, float, float]:
+        """(wall start, wall end, sim start, sim end) of the phase where sim time moved."""
+        moving = [
+            (w, s)
+            for (w, s), (_, s_next) in zip(self.clock_samples, self.clock_samples[1:], strict=False)
+            if s_next > s
+        ]
+        last = max(s for _, s in self.clock_samples)
+        end = next(w for w, s in self.clock_samples if s >= last)
+        return moving[0][0], end, moving[0][1], last
+
+    def cpu_share(self, name: str, t0: float, t1: float) -> float:
+        rows = [(w, c) for w, c in self.cpu.get(name, []) if t0 <= w <= t1]
+        if len(rows) < 2:
+            return math.nan
+        return (rows[-1][1] - rows[0][1]) / (rows[-1][0] - rows[0][0])
+
+
+# ---------------------------------------------------------------------- log analysis
+def backlog(log: Path, robot: str) -> dict[str, Any]:
+    rows = []
+    for m in read_log(log, {f"/{robot}/diagnostics"}):
+        for s in m.message.status:
+            if s.name == f"{robot}/backlog":
+                v = {kv.key: kv.value for kv in s.values}
+                rows.append((m.log_time, int(v["queue"]), float(v["lag_s"]), v))
+    queue = np.array([q for _, q, _, _ in rows])
+    lag = np.array([lag for _, _, lag, _ in rows if math.isfinite(lag)])  # none before data
+    quarter = max(1, len(rows) // 4)
+    last = rows[-1][3] if rows else {}
+    return {
+        "samples": len(rows),
+        "queue_max": int(queue.max()) if rows else 0,
+        "queue_p50": float(np.median(queue)) if rows else 0.0,
+        "lag_s_p50": float(np.median(lag)) if lag.size else math.nan,
+        "lag_s_max": float(lag.max()) if lag.size else math.nan,
+        "growing": bool(rows and queue[-quarter:].mean() > queue[:quarter].mean() + 50),
+        "scans_skipped": int(last.get("scans_skipped", 0)),
+        "detections_late": int(last.get("estimator/detections_late", 0)),
+        "rounds": int(last.get("rounds", 0)),
+    }
+
+
+def latency(robot_dir: Path, robot: str) -> dict[str, Any]:
+    """Detection receive stamp → close of the first round including it; round stamp → close."""
+    log = robot_dir / "run.mcap"
+    config = load_robot_config(robot_dir / "config.yaml")
+    dt, period = config.tracking.dt_s, config.fusion.period_s
+    start = float(read_metadata(log)["run"]["start"])
+    arrivals: list[tuple[float, float]] = []  # (arrival stamp, detection stamp) by index
+    for m in read_log(log, {f"/{robot}/raw/detections/detections"}, file_order=True):
+        sent = json.loads(bytes(m.message.data))
+        arrivals.append((float(m.message.stamp_s), float(sent["stamp"])))
+    pending: list[tuple[float, float]] = []  # (snapped stamp, arrival) waiting for a round
+    det_latency, round_latency = [], []
+    watermark, tracking_time, closed, late, unmatched = -math.inf, -math.inf, 0, 0, 0
+
+    def round_stamp(k: int) -> float:
+        return round(start / dt) * dt + (k + 1) * period
+
+    for m in read_log(log, {f"/{robot}/journal"}, file_order=True):
+        e = m.message
+        t = from_ros_time(e.stamp)
+        if e.kind == MEASUREMENT and e.source == "detections":
+            index = int(e.index)
+            if index >= len(arrivals) or abs(arrivals[index][1] - t) > 1e-6:
+                unmatched += 1
+                continue
+            snapped = round(arrivals[index][1] / dt) * dt
+            if snapped < tracking_time - EPS:
+                late += 1
+                continue
+            tracking_time = max(tracking_time, min(snapped, round_stamp(closed)))
+            pending.append((snapped, arrivals[index][0]))
+        elif e.kind == MEASUREMENT:
+            watermark = max(watermark, t)
+            if watermark >= round_stamp(closed):
+                tracking_time = max(tracking_time, round_stamp(closed))  # the round opened
+        elif e.kind == CLOSE_ROUND:
+            stamp, closes_at = round_stamp(closed), t
+            round_latency.append(closes_at - stamp)
+            keep = []
+            for snapped, arrival in pending:
+                if snapped <= stamp + EPS:
+                    det_latency.append(closes_at - arrival)
+                else:
+                    keep.append((snapped, arrival))
+            pending = keep
+            closed += 1
+            tracking_time = max(tracking_time, stamp)
+    return {
+        "detections_used": len(det_latency),
+        "detections_late": late,
+        "detections_unmatched": unmatched,
+        "detection_sim_s": _percentiles(det_latency),
+        "round_close_sim_s": _percentiles(round_latency),
+    }
+
+
+def _percentiles(values: list[float]) -> dict[str, float]:
+    if not values:
+        return {"p50": math.nan, "p99": math.nan, "max": math.nan}
+    a = np.asarray(values)
+    return {
+        "p50": float(np.percentile(a, 50)),
+        "p99": float(np.percentile(a, 99)),
+        "max": float(a.max()),
+    }
+
+
+# ---------------------------------------------------------------------- one run
+def run_once(speed: float, duration: float, work: Path) -> dict[str, Any]:
+    run_dir = work / f"speed{speed:g}"
+    cmd = [sys.executable, "-m", "field.cli", "sim", "--speed", str(speed)]
+    cmd += ["--duration", str(duration), "--run-dir", str(run_dir)]
+    t0 = time.monotonic()
+    proc = subprocess.Popen(
+        cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+    )
+    sampler = Sampler(proc.pid, run_dir)
+    out, _ = proc.communicate(timeout=duration / max(speed, 0.1) * 4 + 240)
+    sampler.stop()
+    if proc.returncode != 0:
+        raise RuntimeError(f"field sim failed ({proc.returncode}):\n{out[-3000:]}")
+    w0, w1, s0, s1 = sampler.run_phase()
+    summary = json.loads((run_dir / "summary.json").read_text())
+    sim_s = summary["sim_s"]
+    result: dict[str, Any] = {
+        "speed": speed,
+        "sim_s": sim_s,
+        "wall_total_s": time.monotonic() - t0,
+        "wall_run_phase_s": w1 - w0,
+        "real_time_factor": (s1 - s0) / (w1 - w0),
+        "sim_hw_max_lag": _sim_lag(out),
+        "cpu_core_share": {name: sampler.cpu_share(name, w0, w1) for name in (*ROBOTS, "sim_hw")},
+        "links_bytes_per_sim_s": {
+            name: link["bytes"] / sim_s for name, link in summary["links"].items()
+        },
+        "links_bytes_per_wall_s": {
+            name: link["bytes"] / (w1 - w0) for name, link in summary["links"].items()
+        },
+        "robots": {},
+    }
+    for robot in ROBOTS:
+        robot_dir = run_dir / robot
+        lat = latency(robot_dir, robot)
+        for key in ("detection_sim_s", "round_close_sim_s"):
+            lat[key.replace("sim_s", "wall_ms")] = {
+                k: 1000 * v / speed for k, v in lat[key].items()
+            }
+        result["robots"][robot] = {
+            "backlog": backlog(robot_dir / "run.mcap", robot),
+            "latency": lat,
+            "nees_mean_common": float(
+                np.mean([summary["robots"][robot][t]["nees_mean"] for t in ("t1", "t2", "t5")])
+            ),
+        }
+    return result
+
+
+def _sim_lag(out: str) -> float:
+    for line in out.splitlines():
+        if "max lag" in line:
+            return float(line.rsplit("max lag", 1)[1].split()[0])
+    return math.nan
+
+
+# ---------------------------------------------------------------------- report
+def markdown(report: dict[str, Any]) -> str:
+    m = report["machine"]
+    lines = [
+        "# Field runtime: two-robot emulation (`field sim`, default fleet)",
+        "",
+        f"Machine: {m['cpu']}, {m['cores']} cores (shared), Python {m['python']}, "
+        f"{m['platform']}; 1-min load at start {m['load_avg_1m_at_start']:.2f}.",
+        "",
+        "| speed | sim s | RTF | robot | CPU (cores) | queue max | lag p50 / max (s) "
+        "| growing | scans skipped | det→fused p50 / p99 (ms wall) | round close p50 / p99 (ms) "
+        "| NEES common |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in report["runs"]:
+        for robot, row in r["robots"].items():
+            b, lat = row["backlog"], row["latency"]
+            d, c = lat["detection_wall_ms"], lat["round_close_wall_ms"]
+            lines.append(
+                f"| {r['speed']:g} | {r['sim_s']:.0f} | {r['real_time_factor']:.3f} | {robot} "
+                f"| {r['cpu_core_share'][robot]:.2f} | {b['queue_max']} "
+                f"| {b['lag_s_p50']:.3f} / {b['lag_s_max']:.3f} | {b['growing']} "
+                f"| {b['scans_skipped']} | {d['p50']:.0f} / {d['p99']:.0f} "
+                f"| {c['p50']:.0f} / {c['p99']:.0f} | {row['nees_mean_common']:.2f} |"
+            )
+    lines += [
+        "",
+        "| speed | link | bytes/s (sim) | bytes/s (wall) | sim_hw CPU | sim_hw max lag (s) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for r in report["runs"]:
+        for name, bps in r["links_bytes_per_sim_s"].items():
+            lines.append(
+                f"| {r['speed']:g} | {name} | {bps:.0f} | {r['links_bytes_per_wall_s'][name]:.0f} "
+                f"| {r['cpu_core_share']['sim_hw']:.2f} | {r['sim_hw_max_lag']:.3f} |"
+            )
+    lines += ["", report["definitions"], ""]
+    return "\n".join(lines)
+
+
+DEFINITIONS = (
+    "RTF: sim seconds / wall seconds while sim time moved (sampled on `sim/clock`). "
+    "CPU: utime+stime of the process over the run phase, in cores (1.0 = one core). "
+    "queue/lag: the node's `backlog` health record each node second (event queue size; "
+    "node time minus the SLAM watermark). scans skipped: lidar scans dropped by the reader "
+    "(at most 2 pending; 10 Hz input). det→fused: wall time from a detection's receive "
+    "stamp to the close of the first fusion round whose estimate includes it (sim-clock "
+    "stamps, 10 ms resolution, divided by the speed); it includes the wait for the round "
+    "(rounds every 0.5 s on the detection grid). round close: round stamp to its close."
+)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--quick", action="store_true", help="short runs (smoke test)")
+    parser.add_argument("--work", default="/tmp/field-bench", help="run directories")
+    args = parser.parse_args()
+    plan = [(1.0, 15.0), (2.0, 15.0)] if args.quick else [(1.0, 60.0), (2.0, 40.0), (3.0, 40.0)]
+    work = Path(args.work)
+    work.mkdir(parents=True, exist_ok=True)
+    report: dict[str, Any] = {"machine": machine(), "definitions": DEFINITIONS, "runs": []}
+    for speed, duration in plan:
+        print(f"field sim at speed {speed:g} for {duration:g} s ...", flush=True)
+        report["runs"].append(run_once(speed, duration, work))
+    RESULTS.mkdir(exist_ok=True)
+    (RESULTS / "field.json").write_text(json.dumps(report, indent=2))
+    (RESULTS / "field.md").write_text(markdown(report))
+    print(markdown(report))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
