@@ -110,8 +110,10 @@ class CommandForwarder:
             self.counts["forwarded"] += 1
 
     def close(self) -> None:
-        """No more commands; a base that was commanded is stopped."""
+        """No more commands; a base that was commanded is stopped (once)."""
         with self._lock:
+            if self._closed:
+                return
             self._closed = True
             if self._base is not None and self.counts["forwarded"]:
                 try:
@@ -121,11 +123,20 @@ class CommandForwarder:
 
 
 # ---------------------------------------------------------------------------- sinks
+#: how far behind the round stamp a published pose may be (s): at a round close the
+#: wheel odometry can lag the watermark (set by the fastest device) by a few periods
+POSE_LAGS_S = (0.0, 0.05, 0.1, 0.2, 0.4)
+
+
 def _current_pose(est: RobotEstimator) -> PoseEstimate | None:
-    try:
-        return est.slam.pose(est.tracking.time)
-    except SlamError:  # no pose yet
-        return None
+    """The pose at the round stamp, or the newest of a few slightly older stamps
+    (stamped as such) when the engine's motion does not reach it yet; ``pose`` is read-only."""
+    for lag in POSE_LAGS_S:
+        try:
+            return est.slam.pose(est.tracking.time - lag)
+        except SlamError:  # no pose there (yet)
+            continue
+    return None
 
 
 def _planar_covariance(engine: SlamEngine, stamp: float) -> FloatArray | None:
@@ -164,6 +175,7 @@ class _PublishingSink:
     cmd_vel_note: str
     path_every: int = 0
     rounds: int = 0
+    poses_missing: int = 0
     closed: bool = False
     extra: dict[str, dict[str, object]] = field(default_factory=dict)
 
@@ -171,6 +183,8 @@ class _PublishingSink:
         pose = _current_pose(est)
         if pose is not None:
             self.publisher.publish_pose(pose, _planar_covariance(est.slam, pose.stamp))
+        else:
+            self.poses_missing += 1
         self.publisher.publish_targets(stamp, _targets(est))
         self.rounds += 1
         if self.path_every and self.rounds % self.path_every == 1:
@@ -179,6 +193,7 @@ class _PublishingSink:
         self.extra["pose_covariance"] = {
             "level": 0 if covariance_known else 1,
             "message": "published" if covariance_known else POSE_COVARIANCE_NOTE,
+            "rounds_without_pose": self.poses_missing,
         }
 
     def health(self, stamp: float, components: Mapping[str, Mapping[str, object]]) -> None:
@@ -289,36 +304,29 @@ def start_lio_sam(
     from bridge.ros1.lio_sam_gating import GateParams
 
     d = slam.datum
+    namespace = params.namespace if params.namespace is not None else robot_id
     engine = LioSamEngine(
         LocalTangentPlane(d.latitude_deg, d.longitude_deg, d.altitude_m),
-        namespace=params.namespace if params.namespace is not None else robot_id,
+        namespace=namespace,
         gate=GateParams(
             params.gps_cov_threshold, params.pose_cov_threshold, params.use_gps_elevation
         ),
         max_extrapolation_s=params.max_extrapolation_s,
         queue_size=params.queue_size,
     )
-    if params.connect_timeout_s > 0 and not _wait_connected(engine, params.connect_timeout_s):
+    waited = threading.Event()
+    for _ in range(int(params.connect_timeout_s / 0.05)):
+        if engine.connected():
+            break
+        waited.wait(0.05)
+    if params.connect_timeout_s > 0 and not engine.connected():
         engine.close()
         raise BridgeError(
-            f"LIO-SAM did not subscribe to /{engine_namespace(params, robot_id)}/points_raw, "
-            f"imu_correct and odometry/gps within {params.connect_timeout_s} s on "
-            f"{bridge.ros1_master_uri}; is it running with that namespace?"
+            f"LIO-SAM did not subscribe to /{namespace.strip('/')}/points_raw, imu_correct "
+            f"and odometry/gps within {params.connect_timeout_s} s on {bridge.ros1_master_uri}; "
+            "is it running with that namespace?"
         )
     return engine
-
-
-def engine_namespace(params: LioSamParams, robot_id: str) -> str:
-    return (params.namespace if params.namespace is not None else robot_id).strip("/")
-
-
-def _wait_connected(engine: Any, timeout: float) -> bool:
-    done = threading.Event()
-    for _ in range(max(1, int(timeout / 0.05))):
-        if engine.connected():
-            return True
-        done.wait(0.05)
-    return bool(engine.connected())
 
 
 # ---------------------------------------------------------------------------- lifecycle

@@ -80,6 +80,7 @@ got["pose_after_drive"] = got["poses"][-1] if got["poses"] else None
 got["pose_count"] = len(got["poses"])
 got["first_pose"] = got["poses"][0] if got["poses"] else None
 del got["poses"]
+got.setdefault("stamps", [])
 node.destroy_node()
 rclpy.shutdown()
 print(json.dumps(got))

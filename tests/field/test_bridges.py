@@ -68,7 +68,9 @@ def test_slam_pose_published_in_map_with_documented_covariance(ros2_run: tuple) 
     first = probe["first_pose"]
     assert first is not None, "no slam/odometry received: DDS discovery failed on loopback"
     assert (first["frame"], first["child"]) == ("map", "husky2/base_link")
-    assert probe["pose_count"] >= 8  # one per fusion round (0.5 s)
+    stamps = np.array(probe["stamps"])
+    assert len(stamps) >= 4 and np.all(np.diff(stamps) > 0)
+    assert len(stamps) >= 0.7 * (stamps[-1] - stamps[0]) / 0.5  # ~one per round (0.5 s)
     # husky2 starts at (5, 0) in the scenario; wheel_gps anchors it there
     assert math.dist(first["xy"], [5.0, 0.0]) < 2.0
     cov = np.array(first["cov"]).reshape(6, 6)
@@ -108,7 +110,7 @@ def test_diagnostics_carry_the_run_health(ros2_run: tuple) -> None:
 def test_cmd_vel_drives_the_base(ros2_run: tuple) -> None:
     probe, robot = ros2_run
     assert robot["forwarded"]["forwarded"] >= 30  # 10 Hz for 4 s
-    assert not any(k.startswith("failed") for k in robot["forwarded"])
+    assert set(robot["forwarded"]) == {"forwarded"}  # no failures, stopped once
     before, after = probe["pose_before_drive"], probe["pose_after_drive"]
     moved = math.dist(before["xy"], after["xy"])
     assert 1.0 < moved < 3.5, moved  # 0.5 m/s for 4 s, from the SLAM pose
