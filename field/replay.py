@@ -56,7 +56,7 @@ class ReplayResult:
         return worst
 
 
-class _Measurements:
+class Measurements:
     """A replayed driver's measurements, addressable by the live reader's index."""
 
     def __init__(self, driver: Driver) -> None:
@@ -77,7 +77,7 @@ class _Measurements:
                 raise ReplayError(f"measurement {index} was already passed")
 
 
-def _frames(log: Path, robot: str) -> dict[str, list[tuple[str, float, bytes]]]:
+def raw_frames(log: Path, robot: str) -> dict[str, list[tuple[str, float, bytes]]]:
     prefix = f"/{robot}/raw/"
     frames: dict[str, list[tuple[str, float, bytes]]] = defaultdict(list)
     for m in read_log(log, file_order=True):  # per device, in the order received
@@ -87,7 +87,7 @@ def _frames(log: Path, robot: str) -> dict[str, list[tuple[str, float, bytes]]]:
     return frames
 
 
-def _journal(log: Path, robot: str) -> Iterator[Any]:
+def journal(log: Path, robot: str) -> Iterator[Any]:
     for m in read_log(log, {f"/{robot}/journal"}, file_order=True):
         yield m.message
 
@@ -104,7 +104,8 @@ def replay(run_dir: str | Path) -> ReplayResult:
     spec = estimator_spec(config, float(info["start"]), int(info["epoch"]))
     estimator = RobotEstimator(spec, make_slam_engine(config.slam))
     devices = {
-        k: _Measurements(replay_device(k, v, config.id)) for k, v in _frames(log, config.id).items()
+        k: Measurements(replay_device(k, v, config.id))
+        for k, v in raw_frames(log, config.id).items()
     }
     outputs = Outputs(config.id)  # no log, no Zenoh: the same calls into the estimator
     result = ReplayResult()
@@ -118,7 +119,7 @@ def replay(run_dir: str | Path) -> ReplayResult:
                 np.asarray(msg.covariance).reshape(4, 4),
             )
         )
-    for entry in _journal(log, config.id):
+    for entry in journal(log, config.id):
         result.events += 1
         if entry.kind == MEASUREMENT:
             value = devices[entry.source].get(int(entry.index))

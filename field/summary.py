@@ -44,7 +44,14 @@ def _interp(times: np.ndarray, rows: np.ndarray, t: float) -> np.ndarray:
     return np.array([np.interp(t, times, rows[:, j]) for j in range(rows.shape[1])])
 
 
-def summarize(run_dir: Path, robots: list[str], wall_s: float) -> dict[str, Any]:
+def summarize(
+    run_dir: Path,
+    robots: list[str],
+    wall_s: float,
+    reference: dict[str, tuple[np.ndarray, np.ndarray]] | None = None,
+) -> dict[str, Any]:
+    """The run's summary (module docstring); ``reference`` (``field.reference.solve``)
+    adds ``rmse_vs_centralized`` against the centralized target estimates."""
     times, _, truth_targets = load_truth(run_dir / "truth.jsonl")
     out: dict[str, Any] = {
         "robots": {},
@@ -54,6 +61,7 @@ def summarize(run_dir: Path, robots: list[str], wall_s: float) -> dict[str, Any]
     }
     for robot in robots:
         errors: dict[str, list[np.ndarray]] = defaultdict(list)
+        central: dict[str, list[float]] = defaultdict(list)
         nees: dict[str, list[float]] = defaultdict(list)
         links: dict[str, dict[str, int]] = defaultdict(lambda: defaultdict(int))
         log = run_dir / robot / "run.mcap"
@@ -67,6 +75,12 @@ def summarize(run_dir: Path, robots: list[str], wall_s: float) -> dict[str, Any]
                 cov = np.asarray(msg.covariance).reshape(4, 4)
                 errors[tid].append(e)
                 nees[tid].append(float(e @ np.linalg.solve(cov, e)))
+                if reference and tid in reference:
+                    ref_times, ref_means = reference[tid]
+                    if ref_times.size and ref_times[0] - 1e-6 <= t <= ref_times[-1] + 1e-6:
+                        c = _interp(ref_times, ref_means, t)
+                        d = np.asarray(msg.state) - c
+                        central[tid].append(float(d[0] ** 2 + d[2] ** 2))
             elif msg.direction == "out":
                 link = links[msg.peer]
                 link["bytes"] += int(msg.bytes)
@@ -77,7 +91,9 @@ def summarize(run_dir: Path, robots: list[str], wall_s: float) -> dict[str, Any]
         out["robots"][robot] = {
             tid: {
                 "rmse_vs_truth": float(np.sqrt(np.mean([e[0] ** 2 + e[2] ** 2 for e in errs]))),
-                "rmse_vs_centralized": None,
+                "rmse_vs_centralized": (
+                    float(np.sqrt(np.mean(central[tid]))) if central.get(tid) else None
+                ),
                 "nees_mean": float(np.mean(nees[tid])),
                 "estimates": len(errs),
             }

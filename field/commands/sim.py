@@ -27,15 +27,19 @@ def _table(summary: dict) -> str:
     from rich.console import Console
     from rich.table import Table
 
-    table = Table(title="targets: decentralized estimates vs truth")
-    for col in ("robot", "target", "RMSE vs truth (m)", "NEES mean (4-D)", "estimates"):
+    table = Table(title="targets: decentralized estimates vs truth and the centralized reference")
+    columns = ("robot", "target", "RMSE vs truth (m)", "RMSE vs centralized (m)",
+               "NEES mean (4-D)", "estimates")  # fmt: skip
+    for col in columns:
         table.add_column(col)
     for robot, targets in summary["robots"].items():
         for tid, row in targets.items():
+            central = row["rmse_vs_centralized"]
             table.add_row(
                 robot,
                 tid,
                 f"{row['rmse_vs_truth']:.3f}",
+                "-" if central is None else f"{central:.3f}",
                 f"{row['nees_mean']:.2f}",
                 str(row["estimates"]),
             )
@@ -84,7 +88,12 @@ def run(args: argparse.Namespace) -> int:
             f"field sim: processes failed: {failed} (logs in {run_dir}/*/process.log)",
             file=sys.stderr,
         )
-    summary = summarize(run_dir, robots, wall)
+    reference = None
+    if args.reference and not failed:
+        from field.reference import solve
+
+        reference = solve(run_dir, robots)
+    summary = summarize(run_dir, robots, wall, reference)
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
     if args.json:
         Path(args.json).write_text(json.dumps(summary, indent=2))
@@ -103,4 +112,11 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=float, help="sim seconds (default: the scenario's)")
     parser.add_argument("--run-dir", help="run directory (default runs/sim-<time>)")
     parser.add_argument("--json", help="also write the summary as JSON to this path")
+    parser.add_argument(
+        "--reference",
+        action="store_true",
+        help="also solve the centralized reference (one batch problem over every robot's "
+        "SLAM factors and detections) for rmse_vs_centralized; for long runs it costs more "
+        "than the run itself, so it is off by default",
+    )
     parser.set_defaults(func=run)

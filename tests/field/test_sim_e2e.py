@@ -19,7 +19,7 @@ COMMON = ("t1", "t2", "t5")
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("sim")
-    code = main(["sim", "--duration", "12", "--run-dir", str(out / "run"),
+    code = main(["sim", "--duration", "12", "--run-dir", str(out / "run"), "--reference",
                  "--json", str(out / "summary.json")])  # fmt: skip
     assert code == 0, (out / "run" / "husky1" / "process.log").read_text()[-3000:]
     return out
@@ -35,6 +35,9 @@ def test_both_robots_track_the_common_targets_consistently(run_dir: Path) -> Non
             assert row["rmse_vs_truth"] < 1.5, (robot, tid, row)
             # one run: a loose consistency check (4-D state), not a Monte Carlo bound
             assert row["nees_mean"] < 12.0, (robot, tid, row)
+            # decentralized vs the centralized batch reference on the same data
+            assert row["rmse_vs_centralized"] is not None
+            assert row["rmse_vs_centralized"] < 1.0, (robot, tid, row)
     assert summary["sim_s"] > 11.0 and summary["wall_s"] > 0
 
 

@@ -1,0 +1,67 @@
+"""The centralized reference of a fleet run, rebuilt from the robots' run logs.
+
+Each robot's raw device bytes are re-decoded by its drivers (``field.replay``) and fed,
+in the recorded order, to a *fresh* SLAM engine of the configured kind that never
+receives the tracking module's pose factors (those carry fused target information
+and would count it twice); its detections are collected. One batch problem over all
+robots' SLAM factors and all detections (``estimation.slam.reference``) then gives the
+centralized target estimates on the tracking grid: the yardstick each robot's
+decentralized estimates are scored against (``rmse_vs_centralized`` in the summary).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from estimation.slam.reference import CentralizedReference, RobotInput, TargetModel
+from estimation.types import TargetDetection
+from field.config import load_robot_config
+from field.devices import replay_device
+from field.engines import make_slam_engine
+from field.journal import MEASUREMENT
+from field.replay import Measurements, journal, raw_frames
+
+
+def robot_input(run_dir: Path) -> tuple[RobotInput, float, float]:
+    """One robot's SLAM factors (fresh engine) and detections; (input, dt, q)."""
+    config = load_robot_config(run_dir / "config.yaml")
+    log = run_dir / "run.mcap"
+    engine = make_slam_engine(config.slam)
+    devices = {
+        kind: Measurements(replay_device(kind, frames, config.id))
+        for kind, frames in raw_frames(log, config.id).items()
+    }
+    detections: list[TargetDetection] = []
+    for entry in journal(log, config.id):
+        if entry.kind != MEASUREMENT:
+            continue
+        value = devices[entry.source].get(int(entry.index))
+        if isinstance(value, TargetDetection):
+            detections.append(value)
+        else:
+            engine.ingest(value)
+    stamps = [s.stamp for s in engine.trajectory()]
+    first, last = (min(stamps), max(stamps)) if stamps else (0.0, -1.0)
+    usable = [d for d in detections if first <= d.stamp <= last]  # where SLAM has data
+    export = engine.export_graph(sorted({d.stamp for d in usable}))  # type: ignore[attr-defined]
+    tracking = config.tracking
+    return RobotInput(config.id, export, usable), tracking.dt_s, tracking.process_noise
+
+
+def solve(run_dir: Path, robots: list[str]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Centralized target means on the grid: id -> (times, means [K, 4])."""
+    inputs, dts, qs = [], set(), set()
+    for robot in robots:
+        item, dt, q = robot_input(run_dir / robot)
+        inputs.append(item)
+        dts.add(dt)
+        qs.add(q)
+    if len(dts) != 1 or len(qs) != 1:
+        raise ValueError(f"robots track on different grids or models: dt {dts}, q {qs}")
+    solution = CentralizedReference(inputs, TargetModel(dt=dts.pop(), q=qs.pop())).solve()
+    return {
+        tid: (solution.target_times[tid], solution.target_means[tid])
+        for tid in solution.target_means
+    }
