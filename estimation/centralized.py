@@ -112,8 +112,8 @@ class CentralizedEstimator:
         m = d.size
         # block-diagonal F and Q⁻¹ over the stacked states (Kronecker form, one 4×4 inverse)
         eye = np.eye(len(variables))
-        F = np.kron(eye, model.F)
-        Qi = np.kron(eye, np.linalg.inv(model.Q))
+        F: FloatArray = np.kron(eye, model.F).astype(np.float64)
+        Qi: FloatArray = np.kron(eye, np.linalg.inv(model.Q)).astype(np.float64)
         if keep_past_as is not None:
             self._predict_augmented(variables, keep_past_as, F, Qi)
             return
