@@ -83,7 +83,7 @@ def test_slam_pose_published_in_map_with_documented_covariance(ros2_run: tuple) 
 def test_target_estimates_arrive_with_covariance(ros2_run: tuple) -> None:
     probe, _ = ros2_run
     targets = probe["targets"]
-    assert set(targets) == {"t1", "t2", "t4", "t5"}
+    assert set(targets) == {"t1", "t2", "t4", "t5"}, sorted(targets)
     seen = 0
     for tid, t in targets.items():
         assert t["frame"] == "map"
@@ -93,8 +93,8 @@ def test_target_estimates_arrive_with_covariance(ros2_run: tuple) -> None:
             assert np.all(np.isfinite(block)) and np.allclose(block, block.T), tid
             assert np.linalg.eigvalsh(block).min() > 0.0, tid
         seen += int(np.trace(pos) < 2 * 100.0)  # detections shrank it below the prior
-    assert seen >= 2  # t1, t2, t5 start inside husky2's detector range
-    assert len(probe["markers"]) == 4
+    assert seen >= 2, targets  # t1, t2, t5 start inside husky2's detector range
+    assert len(probe["markers"]) == 4, probe["markers"]
 
 
 def test_diagnostics_carry_the_run_health(ros2_run: tuple) -> None:
