@@ -86,7 +86,7 @@ def rows_for(sc: Scenario, res: McResult) -> list[dict[str, object]]:
 
 
 def run(runs: int, quick: bool) -> tuple[list[dict[str, object]], list[str]]:
-    steps = 12 if quick else 100
+    steps = 8 if quick else 100
     scenarios = [two_targets_two_robots(), five_targets_chain(), cycle3(), team()]
     rows: list[dict[str, object]] = []
     hazards: list[str] = []
@@ -101,7 +101,7 @@ def run(runs: int, quick: bool) -> tuple[list[dict[str, object]], list[str]]:
                     if mode in AUGMENTED_MODES:
                         hazards.append(f"{sc.name}/{mode}: skipped, state too large")
                         continue
-                    m, k = (1, 4) if quick else (max(1, min(runs, 10)), min(steps, 50))
+                    m, k = (1, 3) if quick else (max(1, min(runs, 10)), min(steps, 50))
                 if mode in AUGMENTED_MODES:
                     m, k = max(1, min(runs, 5)), min(steps, 20)
                 t0 = time.perf_counter()

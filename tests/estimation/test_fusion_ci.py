@@ -72,7 +72,10 @@ def test_check10_hs_ci_monte_carlo_tree_and_cycle_characterised(scenario, robots
     at k = 1-3 (7.00-7.12 vs 6.997). There every robot's common marginal has the same
     information matrix, CI gains nothing, and r1's estimate equals its own Kalman filter
     (``ci_full`` gives the same numbers): an exact filter's 2.5 %-per-step excursion,
-    not fusion. The hidden-dependency hazard is test_check10_hs_ci_hidden_dependency_*.
+    not fusion. The hidden-dependency hazard is proven deterministically in
+    test_fusion_ci_full.py (HS-CI's covariance below the centralized one on 2T_2A); its
+    Monte Carlo size (5T_3A, up to 22 % of steps above) is in
+    benchmarks/results/ci_consistency.md.
     """
     res = run_monte_carlo(scenario(), "hs_ci", runs=50, steps=100, seed=1)
     assert len(res.nees_robot) == robots
@@ -82,29 +85,19 @@ def test_check10_hs_ci_monte_carlo_tree_and_cycle_characterised(scenario, robots
         assert 4.3 < mean < 5.5
 
 
-def test_check10_hs_ci_hidden_dependency_hazard_on_the_5t_3a_chain() -> None:
-    """Known hazard (like checks 8 and 11): HS-CI keeps p_i(L|C) although the neighbour's
-    common marginal already carries the receiver's own bias information. On 5T_3A
-    (M = 50, N = 100, seed 0) the end robots are above the bound at 7 % (r0) and 12 %
-    (r2) of the steps while the centralized estimator is at 1 % and 4 %; the first 60
-    steps (tested here) hold 7 and 8 of those steps."""
-    res = run_monte_carlo(five_targets_chain(), "hs_ci", runs=50, steps=60, seed=0)
-    above = {r: nees_stats(res, r)[2] for r in res.nees_robot}
-    _, hi = res.bounds("r2")
-    central = float(np.mean(res.nees_central["r2"].mean(axis=0) > hi))
-    assert max(above["r0"], above["r2"]) > 0.05
-    assert above["r2"] > central + 0.05
-
-
 @pytest.mark.parametrize("scenario", [anchor, cycle3, two_targets_two_robots,
                                       five_targets_chain])
 def test_ci_full_monte_carlo_not_overconfident(scenario) -> None:
-    """Full-joint CI, M = 50, N = 100, seed 0, every robot: mean NEES ≤ n + 2 SE (it is
-    provably consistent, E[NEES] ≤ n) and at most 5 % of steps above the bound.
+    """Full-joint CI, M = 50, N = 100, seed 0, every robot: mean NEES ≤ n + 2 SE over the
+    independent runs (it is provably consistent, E[NEES] ≤ n) and at most 5 % of steps
+    above the bound.
 
-    0 % is reached on anchor and 2T_2A only: ω* = 1 at every exchange on these
+    0 % is reached on the anchor and 2T_2A only: ω* = 1 at every exchange on these
     scenarios (module docstring), so the robots run their own exact filters and show
-    the chance excursions of an exact filter (cycle r1: k = 7, 52, 53).
+    the chance excursions of an exact filter (cycle r1: k = 7, 52, 53). The share of
+    steps above is a noisy statistic here: the static bias errors tie a run's steps
+    together, and an exact filter reaches 11 % (2T_2A r1, seed 1) or 12 % (5T_3A r0,
+    seed 0 with N = 50) (benchmarks/results/ci_consistency.md).
     """
     sc = scenario()
     res = run_monte_carlo(sc, "ci_full", runs=50, steps=100, seed=0)
