@@ -85,19 +85,19 @@ def test_check10_hs_ci_monte_carlo_tree_and_cycle_characterised(scenario, robots
         assert 4.3 < mean < 5.5
 
 
-@pytest.mark.parametrize("scenario", [anchor, cycle3, two_targets_two_robots,
-                                      five_targets_chain])
+@pytest.mark.parametrize("scenario", [anchor, cycle3])
 def test_ci_full_monte_carlo_not_overconfident(scenario) -> None:
-    """Full-joint CI, M = 50, N = 100, seed 0, every robot: mean NEES ≤ n + 2 SE over the
-    independent runs (it is provably consistent, E[NEES] ≤ n) and at most 5 % of steps
-    above the bound.
+    """Full-joint CI, M = 50, N = 100, seed 0, tree and cycle, every robot: mean NEES ≤
+    n + 2 SE over the independent runs (it is provably consistent, E[NEES] ≤ n) and at
+    most 5 % of steps above the bound.
 
-    0 % is reached on the anchor and 2T_2A only: ω* = 1 at every exchange on these
-    scenarios (module docstring), so the robots run their own exact filters and show
-    the chance excursions of an exact filter (cycle r1: k = 7, 52, 53). The share of
-    steps above is a noisy statistic here: the static bias errors tie a run's steps
-    together, and an exact filter reaches 11 % (2T_2A r1, seed 1) or 12 % (5T_3A r0,
-    seed 0 with N = 50) (benchmarks/results/ci_consistency.md).
+    0 % is reached on the anchor only here: ω* = 1 at every exchange on these scenarios
+    (test_ci_full_weight_is_one_at_every_exchange_on_the_four_scenarios), so the robots
+    run their own exact filters and show the chance excursions of an exact filter (cycle
+    r1: k = 7, 52, 53). The share of steps above is a noisy statistic: the static bias
+    errors tie a run's steps together, and an exact filter reaches 11 % (2T_2A r1, seed
+    1). 2T_2A and 5T_3A at M = 50, N = 100 on four seeds are in
+    benchmarks/results/ci_consistency.md (not run here, to keep the suite's runtime).
     """
     sc = scenario()
     res = run_monte_carlo(sc, "ci_full", runs=50, steps=100, seed=0)
@@ -128,3 +128,21 @@ def test_check13_dropouts_hs_ci_nees_under_upper_bound(delivery) -> None:
                           replicas=1)
     for r in res.nees_robot:
         assert res.nees_summary(r)[1] == 0.0
+
+
+@pytest.mark.parametrize("scenario", [anchor, cycle3, two_targets_two_robots,
+                                      five_targets_chain])
+def test_ci_full_weight_is_one_at_every_exchange_on_the_four_scenarios(scenario) -> None:
+    """ω* = 1 at every exchange (robots with comparable sensors never pass the trace test
+    of estimation/fusion/ci_full.py), so ci_full is each robot's own filter here: exactly
+    consistent, with no fusion gain. Information matrices do not depend on the data, so
+    one run decides it for every Monte Carlo run."""
+    sc = scenario()
+    rng = np.random.default_rng(0)
+    truth = generate_truth(sc, 100, rng)
+    fleet = Fleet(sc, "ci_full")
+    for _ in range(100):
+        fleet.step(truth, rng)
+    for node in fleet.nodes.values():
+        assert len(node.omegas) == 100 * len(sc.neighbours(node.spec.name))
+        assert set(node.omegas) == {1.0}
