@@ -16,30 +16,20 @@ import argparse
 import io
 import json
 import math
-import os
-import platform
 import statistics
 import time
 from pathlib import Path
 
+import _paths  # noqa: F401  (before any project import: see _paths.py)
 import numpy as np
 
 from bridge.ros1.lio_sam_marginal import interpolated_factor
 from bridge.ros1.lio_sam_shadow import LioSamShadowGraph, pose3
 from bridge.ros1.ros1_path import enable_ros1
 from estimation.types import LIDAR_POINT_DTYPE, LidarScan, PoseEstimate
+from field.machine import machine
 
 RESULTS = Path(__file__).parent / "results"
-
-
-def machine() -> dict[str, object]:
-    cpu = "unknown"
-    for line in Path("/proc/cpuinfo").read_text().splitlines():
-        if line.startswith("model name"):
-            cpu = line.split(":", 1)[1].strip()
-            break
-    return {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(),
-            "platform": platform.platform(), "load_avg_1m": os.getloadavg()[0]}  # fmt: skip
 
 
 def shadow_costs(size: int) -> dict[str, float]:

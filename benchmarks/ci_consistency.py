@@ -16,11 +16,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import sys
 from pathlib import Path
 
+import _paths  # noqa: F401  (before any project import: see _paths.py)
 import numpy as np
 from threadpoolctl import threadpool_limits
 
@@ -33,6 +32,7 @@ from estimation.scenarios.definitions import (
 from estimation.scenarios.fleet import Fleet
 from estimation.scenarios.montecarlo import run_monte_carlo
 from estimation.scenarios.truth import generate_truth
+from field.machine import machine
 
 RESULTS = Path(__file__).resolve().parent / "results"
 SCENARIOS = (anchor, cycle3, five_targets_chain, two_targets_two_robots)
@@ -49,8 +49,9 @@ def min_eig_gap(scenario, mode: str, steps: int) -> dict[str, tuple[float, int]]
         fleet.step(truth, rng)
         for name, node in fleet.nodes.items():
             names = list(node.joint.names)
-            gap = float(np.linalg.eigvalsh(
-                node.joint.covariance() - fleet.central.moments(names)[1]).min())
+            gap = float(
+                np.linalg.eigvalsh(node.joint.covariance() - fleet.central.moments(names)[1]).min()
+            )
             if gap < worst.get(name, (np.inf, 0))[0]:
                 worst[name] = (gap, k)
     return worst
@@ -69,36 +70,40 @@ def study(runs: int, steps: int, seeds: list[int]) -> list[dict[str, object]]:
                     lo, hi = res.bounds(spec.name)
                     avg = res.nees_robot[spec.name].mean(axis=0)
                     cavg = res.nees_central[spec.name].mean(axis=0)
-                    rows.append({
-                        "scenario": sc.name, "mode": mode, "seed": seed, "robot": spec.name,
-                        "runs": runs, "steps": steps, "dim": res.dims[spec.name],
-                        "bounds": [lo, hi], "nees_mean": mean,
-                        "above_pct": 100 * above, "below_pct": 100 * below,
-                        "steps_above": [int(k) for k in np.flatnonzero(avg > hi)],
-                        "central_nees_mean": float(cavg.mean()),
-                        "central_above_pct": 100 * float(np.mean(cavg > hi)),
-                        "min_eig_P_minus_Pcent": gaps[spec.name][0],
-                        "min_eig_step": gaps[spec.name][1],
-                        "trace_ratio_final": float(np.mean([
-                            res.trace_ratio(spec.name, t) for t in spec.targets])),
-                    })
+                    rows.append(
+                        {
+                            "scenario": sc.name,
+                            "mode": mode,
+                            "seed": seed,
+                            "robot": spec.name,
+                            "runs": runs,
+                            "steps": steps,
+                            "dim": res.dims[spec.name],
+                            "bounds": [lo, hi],
+                            "nees_mean": mean,
+                            "above_pct": 100 * above,
+                            "below_pct": 100 * below,
+                            "steps_above": [int(k) for k in np.flatnonzero(avg > hi)],
+                            "central_nees_mean": float(cavg.mean()),
+                            "central_above_pct": 100 * float(np.mean(cavg > hi)),
+                            "min_eig_P_minus_Pcent": gaps[spec.name][0],
+                            "min_eig_step": gaps[spec.name][1],
+                            "trace_ratio_final": float(
+                                np.mean([res.trace_ratio(spec.name, t) for t in spec.targets])
+                            ),
+                        }
+                    )
                     r = rows[-1]
-                    print(f"{sc.name:7s} {mode:8s} seed {seed} {spec.name}: NEES "
-                          f"{mean:6.2f} above {r['above_pct']:4.0f}% {r['steps_above']} "
-                          f"central above {r['central_above_pct']:3.0f}% gap "
-                          f"{r['min_eig_P_minus_Pcent']:+.4f}@{r['min_eig_step']} "
-                          f"tr {r['trace_ratio_final']:.2f}", file=sys.stderr, flush=True)
+                    print(
+                        f"{sc.name:7s} {mode:8s} seed {seed} {spec.name}: NEES "
+                        f"{mean:6.2f} above {r['above_pct']:4.0f}% {r['steps_above']} "
+                        f"central above {r['central_above_pct']:3.0f}% gap "
+                        f"{r['min_eig_P_minus_Pcent']:+.4f}@{r['min_eig_step']} "
+                        f"tr {r['trace_ratio_final']:.2f}",
+                        file=sys.stderr,
+                        flush=True,
+                    )
     return rows
-
-
-def machine() -> dict[str, object]:
-    cpu = platform.processor()
-    for line in Path("/proc/cpuinfo").read_text().splitlines():
-        if line.startswith("model name"):
-            cpu = line.split(":", 1)[1].strip()
-            break
-    return {"cpu": cpu, "cores": os.cpu_count(), "python": sys.version.split()[0],
-            "numpy": np.__version__}
 
 
 def markdown(rows: list[dict[str, object]], info: dict[str, object]) -> str:
@@ -120,7 +125,8 @@ def markdown(rows: list[dict[str, object]], info: dict[str, object]) -> str:
             f"| {r['steps']} | {r['nees_mean']:.2f} | [{lo:.3f}, {hi:.3f}] "
             f"| {r['above_pct']:.0f} | {r['steps_above']} | {r['below_pct']:.0f} "
             f"| {r['central_above_pct']:.0f} | {r['min_eig_P_minus_Pcent']:+.4f} "
-            f"(k={r['min_eig_step']}) | {r['trace_ratio_final']:.2f} |")
+            f"(k={r['min_eig_step']}) | {r['trace_ratio_final']:.2f} |"
+        )
     return "\n".join(lines) + "\n"
 
 
@@ -134,8 +140,9 @@ def main(argv: list[str] | None = None) -> int:
         rows = study(args.runs, args.steps, args.seeds)
     RESULTS.mkdir(parents=True, exist_ok=True)
     info = machine()
-    (RESULTS / "ci_consistency.json").write_text(json.dumps({"machine": info, "rows": rows},
-                                                            indent=1))
+    (RESULTS / "ci_consistency.json").write_text(
+        json.dumps({"machine": info, "rows": rows}, indent=1)
+    )
     (RESULTS / "ci_consistency.md").write_text(markdown(rows, info))
     return 0
 

@@ -20,6 +20,8 @@ import json
 import sys
 from pathlib import Path
 
+import _paths  # noqa: F401  (before any project import: see _paths.py)
+
 HERE = Path(__file__).resolve().parent
 # This script's name would shadow the ``drivers`` package: the repository root goes
 # first on the path and the benchmark modules' folder last.
@@ -82,7 +84,7 @@ def main() -> None:
     (results_dir / "drivers.json").write_text(json.dumps(out, indent=2) + "\n")
     md = [
         "# Driver and emulator benchmarks (benchmarks/drivers.py)", "",
-        f"Machine: {machine['cpu']}, {machine['cores']} cores, load {machine['load_average']}, "
+        f"Machine: {machine['cpu']}, {machine['cores']} cores, load {machine['load_avg_1m']}, "
         f"Python {machine['python']}, numpy {machine['numpy']}, {machine['platform']}. "
         "Shared machine: rates are best/median of a few runs; emulator fractions are "
         "process CPU time over wall time while paced to real time.", "",

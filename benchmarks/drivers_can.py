@@ -9,30 +9,18 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import statistics
 import time
 from collections.abc import Callable
 from pathlib import Path
 
+import _paths  # noqa: F401  (before any project import: see _paths.py)
+
 from drivers import lynx
 from drivers.lynx import FeedbackIndex, MessageId, StatusIndex
+from field.machine import machine
 
 RESULTS = Path(__file__).parent / "results"
-
-
-def machine() -> dict[str, object]:
-    cpu = "unknown"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(),
-            "platform": platform.platform(), "load_avg_1m": os.getloadavg()[0]}
 
 
 def mixed_frames(n: int) -> list[tuple[int, bytes]]:
@@ -40,11 +28,16 @@ def mixed_frames(n: int) -> list[tuple[int, bytes]]:
     cycle: list[tuple[int, bytes]] = []
     for joint in lynx.A300_JOINTS:
         for index in FeedbackIndex:
-            cycle.append((lynx.arbitration_id(MessageId.FEEDBACK, joint.can_id),
-                          lynx.encode_feedback(index, 1.25)))
+            cycle.append(
+                (
+                    lynx.arbitration_id(MessageId.FEEDBACK, joint.can_id),
+                    lynx.encode_feedback(index, 1.25),
+                )
+            )
         for index in StatusIndex:
-            cycle.append((lynx.arbitration_id(MessageId.STATUS, joint.can_id),
-                          lynx.encode_status(index, 3)))
+            cycle.append(
+                (lynx.arbitration_id(MessageId.STATUS, joint.can_id), lynx.encode_status(index, 3))
+            )
     return [cycle[i % len(cycle)] for i in range(n)]
 
 
@@ -93,17 +86,26 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=5)
     args = parser.parse_args()
     results = measure(args.frames, args.repeats)
-    report = {"benchmark": "drivers_can codec", "frames_per_run": args.frames,
-              "repeats": args.repeats, "frames_per_s": results, "machine": machine()}
+    report = {
+        "benchmark": "drivers_can codec",
+        "frames_per_run": args.frames,
+        "repeats": args.repeats,
+        "frames_per_s": results,
+        "machine": machine(),
+    }
     RESULTS.mkdir(parents=True, exist_ok=True)
     (RESULTS / "drivers_can.json").write_text(json.dumps(report, indent=2) + "\n")
     m = report["machine"]
     lines = [
-        "# Lynx CAN codec throughput", "",
+        "# Lynx CAN codec throughput",
+        "",
         f"Machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}, "  # type: ignore[index]
-        f"1-min load {m['load_avg_1m']:.2f} (shared machine).", "",  # type: ignore[index]
-        f"{args.frames} frames per run, median of {args.repeats} runs.", "",
-        "| operation | frames/s |", "|---|---|",
+        f"1-min load {m['load_avg_1m']:.2f} (shared machine).",
+        "",  # type: ignore[index]
+        f"{args.frames} frames per run, median of {args.repeats} runs.",
+        "",
+        "| operation | frames/s |",
+        "|---|---|",
         *(f"| {name} | {value:,.0f} |" for name, value in results.items()),
     ]
     (RESULTS / "drivers_can.md").write_text("\n".join(lines) + "\n")

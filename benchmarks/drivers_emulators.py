@@ -24,6 +24,7 @@ import time
 import uuid
 from collections.abc import Callable
 
+import _paths  # noqa: F401  (before any project import: see _paths.py)
 import can
 
 from sim_hw.autopilot_emulator import AutopilotEmulator
@@ -109,9 +110,13 @@ def autopilot(seconds: float) -> dict[str, float]:
 
 def lynx(seconds: float) -> dict[str, float]:
     world = _driving_world()
-    emulator = LynxEmulator(world, world.robot_ids()[0],
-                            can.Bus(interface="virtual", channel=f"bench-{uuid.uuid4().hex}"))
+    emulator = LynxEmulator(
+        world,
+        world.robot_ids()[0],
+        can.Bus(interface="virtual", channel=f"bench-{uuid.uuid4().hex}"),
+    )
     try:
+
         def step(t: float) -> None:
             world.step(t)
             emulator.step(t)

@@ -19,6 +19,7 @@ import tempfile
 import time
 from pathlib import Path
 
+import _paths  # noqa: F401  (before any project import: see _paths.py)
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from drivers.autopilot import Autopilot
@@ -30,9 +31,7 @@ RATES = {"HIGHRES_IMU": 50, "ATTITUDE_QUATERNION": 20, "GPS_RAW_INT": 5, "SYSTEM
 
 def build_tlog(path: Path, seconds: int) -> int:
     mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
-    events = sorted(
-        (k / hz, name) for name, hz in RATES.items() for k in range(int(seconds * hz))
-    )
+    events = sorted((k / hz, name) for name, hz in RATES.items() for k in range(int(seconds * hz)))
     with path.open("wb") as out:
         for t, name in events:
             boot_us = int(t * 1e6)

@@ -13,14 +13,13 @@ Run: .venv/bin/python benchmarks/drivers_velodyne.py
 from __future__ import annotations
 
 import json
-import os
-import platform
 import socket
 import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
 
+import _paths  # noqa: F401  (before any project import: see _paths.py)
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -30,6 +29,7 @@ from velodyne_room_world import RoomWorld  # noqa: E402
 
 from drivers.velodyne.assembler import ScanAssembler  # noqa: E402
 from drivers.velodyne.codec import decode_packets, parse_packet  # noqa: E402
+from field.machine import machine  # noqa: E402
 from sim_hw.vlp16_emulator import Vlp16Config, Vlp16Emulator  # noqa: E402
 
 SENSOR_RATE = 754.0
@@ -65,24 +65,6 @@ def emulate(world: RoomWorld, seconds: float, step_s: float = 0.01) -> tuple[lis
             world.t = 1000.0 + i * step_s
             emulator.step(world.t)
         return sent, time.process_time() - t0
-
-
-def machine() -> dict[str, object]:
-    model = "unknown"
-    cpuinfo = Path("/proc/cpuinfo")
-    if cpuinfo.exists():
-        for line in cpuinfo.read_text().splitlines():
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-    return {
-        "cpu": model,
-        "cores": os.cpu_count(),
-        "load_average": os.getloadavg(),
-        "python": platform.python_version(),
-        "numpy": np.__version__,
-        "platform": platform.platform(),
-    }
 
 
 def measure() -> dict[str, float]:
@@ -136,7 +118,7 @@ def main() -> None:
     md = [
         "# drivers_velodyne benchmark",
         "",
-        f"Machine: {m['cpu']}, {m['cores']} cores, load {m['load_average']}, "
+        f"Machine: {m['cpu']}, {m['cores']} cores, load {m['load_avg_1m']}, "
         f"Python {m['python']}, numpy {m['numpy']}, {m['platform']}. "
         "CPU time (process_time), best of several runs; the machine is shared.",
         "",

@@ -13,12 +13,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import sys
 import time
 from pathlib import Path
 
+import _paths  # noqa: F401  (before any project import: see _paths.py)
 import numpy as np
 from threadpoolctl import threadpool_limits
 
@@ -32,21 +31,9 @@ from estimation.scenarios.definitions import (
 )
 from estimation.scenarios.fleet import AUGMENTED_MODES, CI_MODES, MODES
 from estimation.scenarios.montecarlo import McResult, run_monte_carlo
+from field.machine import machine
 
 RESULTS = Path(__file__).resolve().parent / "results"
-
-
-def machine() -> dict[str, object]:
-    cpu = platform.processor()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return {"cpu": cpu, "cores": os.cpu_count(), "python": sys.version.split()[0],
-            "numpy": np.__version__, "platform": platform.platform()}
 
 
 def _link_dim(sc: Scenario) -> int:
@@ -63,25 +50,34 @@ def rows_for(sc: Scenario, res: McResult) -> list[dict[str, object]]:
         for var, _ in spec.blocks:
             key = (spec.name, var)
             nv = res.nees_var[key].mean(axis=0)
-            rows.append({
-                "scenario": sc.name, "mode": res.mode, "robot": spec.name, "variable": var,
-                "runs": res.runs, "steps": res.steps,
-                "rmse_vs_centralized": res.rmse_central(*key),
-                "rmse_vs_truth": res.rmse_truth(*key),
-                "rmse_centralized_vs_truth": float(np.sqrt(np.mean(np.sum(
-                    res.err_central_truth[key] ** 2, axis=-1)))),
-                "trace_ratio": res.trace_ratio(*key),
-                "nees_mean": float(nv.mean()),
-                "robot_nees_mean": mean,
-                "nees_above_pct": 100.0 * above, "nees_below_pct": 100.0 * below,
-                "bytes_per_message": res.bytes_per_message,
-                "bytes_homogeneous": hom,
-                "bytes_saved_pct": 100.0 * (1.0 - res.bytes_per_message / hom),
-                "payload_saved_pct": 100.0 * payload_saved(_link_dim(sc), team_dim),
-                "max_info_error_vs_centralized": (
-                    res.max_info_error if res.mode in AUGMENTED_MODES else None),
-                "time_per_fusion_step_s": res.seconds_per_step,
-            })
+            rows.append(
+                {
+                    "scenario": sc.name,
+                    "mode": res.mode,
+                    "robot": spec.name,
+                    "variable": var,
+                    "runs": res.runs,
+                    "steps": res.steps,
+                    "rmse_vs_centralized": res.rmse_central(*key),
+                    "rmse_vs_truth": res.rmse_truth(*key),
+                    "rmse_centralized_vs_truth": float(
+                        np.sqrt(np.mean(np.sum(res.err_central_truth[key] ** 2, axis=-1)))
+                    ),
+                    "trace_ratio": res.trace_ratio(*key),
+                    "nees_mean": float(nv.mean()),
+                    "robot_nees_mean": mean,
+                    "nees_above_pct": 100.0 * above,
+                    "nees_below_pct": 100.0 * below,
+                    "bytes_per_message": res.bytes_per_message,
+                    "bytes_homogeneous": hom,
+                    "bytes_saved_pct": 100.0 * (1.0 - res.bytes_per_message / hom),
+                    "payload_saved_pct": 100.0 * payload_saved(_link_dim(sc), team_dim),
+                    "max_info_error_vs_centralized": (
+                        res.max_info_error if res.mode in AUGMENTED_MODES else None
+                    ),
+                    "time_per_fusion_step_s": res.seconds_per_step,
+                }
+            )
     return rows
 
 
@@ -105,12 +101,20 @@ def run(runs: int, quick: bool) -> tuple[list[dict[str, object]], list[str]]:
                 if mode in AUGMENTED_MODES:
                     m, k = max(1, min(runs, 5)), min(steps, 20)
                 t0 = time.perf_counter()
-                res = run_monte_carlo(sc, mode, runs=m, steps=k, seed=0,
-                                      replicas=1 if sc.name.startswith("100T") else 10,
-                                      timer=time.perf_counter)
+                res = run_monte_carlo(
+                    sc,
+                    mode,
+                    runs=m,
+                    steps=k,
+                    seed=0,
+                    replicas=1 if sc.name.startswith("100T") else 10,
+                    timer=time.perf_counter,
+                )
                 rows.extend(rows_for(sc, res))
-                print(f"{sc.name:8s} {mode:20s} M={m:3d} N={k:3d} "
-                      f"{time.perf_counter() - t0:6.1f} s", file=sys.stderr)
+                print(
+                    f"{sc.name:8s} {mode:20s} M={m:3d} N={k:3d} {time.perf_counter() - t0:6.1f} s",
+                    file=sys.stderr,
+                )
     return rows, hazards
 
 
@@ -128,8 +132,11 @@ def summary(rows: list[dict[str, object]]) -> list[str]:
         tt = [float(r["trace_ratio"]) for r in group if str(r["variable"]).startswith("T")]
         tb = [float(r["trace_ratio"]) for r in group if str(r["variable"]).startswith("S")]
         nees_r = [float(r["robot_nees_mean"]) for r in group]
-        errs = [r["max_info_error_vs_centralized"] for r in group
-                if r["max_info_error_vs_centralized"] is not None]
+        errs = [
+            r["max_info_error_vs_centralized"]
+            for r in group
+            if r["max_info_error_vs_centralized"] is not None
+        ]
         g = group[0]
         out.append(
             f"| {sc} | {mode} | {g['runs']} | {g['steps']} | {np.mean(tt):.3f} / {max(tt):.3f} "
@@ -137,14 +144,17 @@ def summary(rows: list[dict[str, object]]) -> list[str]:
             f"| {max(float(r['nees_above_pct']) for r in group):.0f} "
             f"| {max(float(r['nees_below_pct']) for r in group):.0f} "
             f"| {g['bytes_per_message']:.0f} | {g['bytes_saved_pct']:.2f} "
-            f"| {g['payload_saved_pct']:.2f} | {f'{max(errs):.1e}' if errs else ''} |")
+            f"| {g['payload_saved_pct']:.2f} | {f'{max(errs):.1e}' if errs else ''} |"
+        )
     return out
 
 
 def markdown(rows: list[dict[str, object]], hazards: list[str], info: dict[str, object]) -> str:
-    head = ("| scenario | mode | robot | var | M | N | RMSE vs cent | RMSE vs truth "
-            "| tr ratio | NEES (var) | robot NEES | >UB % | <LB % | bytes/msg | bytes hom. "
-            "| saved % (bytes / payload) | max info err | s/step |\n|" + "---|" * 18)
+    head = (
+        "| scenario | mode | robot | var | M | N | RMSE vs cent | RMSE vs truth "
+        "| tr ratio | NEES (var) | robot NEES | >UB % | <LB % | bytes/msg | bytes hom. "
+        "| saved % (bytes / payload) | max info err | s/step |\n|" + "---|" * 18
+    )
     lines = [
         "# Fusion accuracy (ddf-math §12 check 16)\n",
         f"Machine: {info['cpu']}, {info['cores']} cores, Python {info['python']}, "
@@ -172,7 +182,8 @@ def markdown(rows: list[dict[str, object]], hazards: list[str], info: dict[str, 
             f"| {r['bytes_per_message']:.0f} | {r['bytes_homogeneous']} "
             f"| {r['bytes_saved_pct']:.2f} / {r['payload_saved_pct']:.2f} "
             f"| {'' if err is None else f'{err:.1e}'} "
-            f"| {r['time_per_fusion_step_s']:.3g} |")
+            f"| {r['time_per_fusion_step_s']:.3g} |"
+        )
     lines.append("\nHazards / skipped:\n" + "\n".join(f"- {h}" for h in hazards))
     return "\n".join(lines) + "\n"
 

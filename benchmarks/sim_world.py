@@ -11,30 +11,19 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import statistics
 import time
 from collections.abc import Callable
 from pathlib import Path
 
+import _paths  # noqa: F401  (before any project import: see _paths.py)
 import numpy as np
 
+from field.machine import machine
 from sim_hw.scenario import load_scenario
 from sim_hw.world import World
 
 RESULTS = Path(__file__).parent / "results"
-
-
-def machine() -> dict[str, object]:
-    cpu = "unknown"
-    for line in Path("/proc/cpuinfo").read_text().splitlines():
-        if line.startswith("model name"):
-            cpu = line.split(":", 1)[1].strip()
-            break
-    return {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(),
-            "numpy": np.__version__, "platform": platform.platform(),
-            "load_avg_1m": os.getloadavg()[0]}  # fmt: skip
 
 
 def rays(n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -80,8 +69,10 @@ def main() -> None:
         per_s = f"{r['rays_per_s']:,.0f}" if r["rays_per_s"] else "-"
         lines.append(f"| {r['case']} | {r['ms_per_call']:.3f} | {per_s} |")
     m = result["machine"]
-    lines.append(f"\n{m['cpu']}, {m['cores']} cores, Python {m['python']}, numpy "
-                 f"{m['numpy']}, load {m['load_avg_1m']:.2f}; median of {args.repeats} runs.")
+    lines.append(
+        f"\n{m['cpu']}, {m['cores']} cores, Python {m['python']}, numpy "
+        f"{m['numpy']}, load {m['load_avg_1m']:.2f}; median of {args.repeats} runs."
+    )
     (RESULTS / "sim_world.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 

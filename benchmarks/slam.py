@@ -15,14 +15,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import statistics
 import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
 
+import _paths  # noqa: F401  (before any project import: see _paths.py)
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -36,19 +35,7 @@ from estimation.slam.base import SlamEngine  # noqa: E402
 from estimation.slam.lidar_inertial import LidarInertialEngine  # noqa: E402
 from estimation.slam.reference import CentralizedReference, RobotInput, TargetModel  # noqa: E402
 from estimation.slam.wheel_gps import WheelGpsConfig, WheelGpsEngine  # noqa: E402
-
-
-def machine() -> dict[str, object]:
-    cpu = platform.processor() or "unknown"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(),
-            "platform": platform.platform(), "load_avg_1m": os.getloadavg()[0]}
+from field.machine import machine  # noqa: E402
 
 
 def _wheel_gps(run: EmulatedRun, rid: str) -> SlamEngine:
@@ -72,8 +59,9 @@ def _percentile(values: list[float], q: float) -> float:
     return float(np.percentile(values, q)) if values else float("nan")
 
 
-def bench(name: str, rid: str, factory: Callable[[EmulatedRun, str], SlamEngine],
-          run: EmulatedRun) -> tuple[dict[str, object], SlamEngine]:
+def bench(
+    name: str, rid: str, factory: Callable[[EmulatedRun, str], SlamEngine], run: EmulatedRun
+) -> tuple[dict[str, object], SlamEngine]:
     duration = run.duration
     streams = run.robots[rid]
     engine = factory(run, rid)
@@ -102,16 +90,27 @@ def bench(name: str, rid: str, factory: Callable[[EmulatedRun, str], SlamEngine]
     engine.pose_marginal([duration - 0.02])
     queries["newest_ms"] = 1e3 * (time.perf_counter() - t)
     ingest = {
-        kind: {"count": len(v), "mean_us": 1e6 * statistics.fmean(v),
-               "p95_us": 1e6 * _percentile(v, 95), "max_ms": 1e3 * max(v)}
+        kind: {
+            "count": len(v),
+            "mean_us": 1e6 * statistics.fmean(v),
+            "p95_us": 1e6 * _percentile(v, 95),
+            "max_ms": 1e3 * max(v),
+        }
         for kind, v in per_type.items()
     }
     health = engine.health()
     row = {
-        "engine": name, "robot": rid, "sim_seconds": duration, "wall_s": wall,
-        "cpu_s_per_sim_s": cpu / duration, "ate_rms_m": float(np.sqrt(np.mean(np.square(err)))),
-        "ate_max_m": float(np.max(err)), "nodes": health.get("nodes"),
-        "factors": health.get("factors"), "ingest": ingest, "marginal_query": queries,
+        "engine": name,
+        "robot": rid,
+        "sim_seconds": duration,
+        "wall_s": wall,
+        "cpu_s_per_sim_s": cpu / duration,
+        "ate_rms_m": float(np.sqrt(np.mean(np.square(err)))),
+        "ate_max_m": float(np.max(err)),
+        "nodes": health.get("nodes"),
+        "factors": health.get("factors"),
+        "ingest": ingest,
+        "marginal_query": queries,
     }
     return row, engine
 
@@ -131,8 +130,12 @@ def bench_reference(run: EmulatedRun, engines: dict[str, SlamEngine]) -> dict[st
     for tid, means in solution.target_means.items():
         k = np.round(solution.target_times[tid] / run.target_dt).astype(int)
         sq += list(np.sum(((means - run.targets[tid][k])[:, [0, 2]]) ** 2, axis=1))
-    return {"cpu_s": cpu, "factors": int(reference.graph.size()),
-            "targets": len(solution.target_means), "target_rmse_m": float(np.sqrt(np.mean(sq)))}
+    return {
+        "cpu_s": cpu,
+        "factors": int(reference.graph.size()),
+        "targets": len(solution.target_means),
+        "target_rmse_m": float(np.sqrt(np.mean(sq))),
+    }
 
 
 def main() -> None:
@@ -150,21 +153,28 @@ def main() -> None:
         rows.append(row)
         by_robot.setdefault(rid, engine)  # lidar-inertial on husky1, wheel-GPS on husky2
     reference = bench_reference(run, by_robot)
-    report = {"benchmark": "slam", "data": "sim_hw emulated (tests/slam/emulated.py)",
-              "rates_hz": {"lidar": 10, "imu": 200, "odometry_can": 50, "gps": 10},
-              "emulation_cpu_s": emulation_cpu, "rows": rows, "reference": reference,
-              "machine": machine()}
+    report = {
+        "benchmark": "slam",
+        "data": "sim_hw emulated (tests/slam/emulated.py)",
+        "rates_hz": {"lidar": 10, "imu": 200, "odometry_can": 50, "gps": 10},
+        "emulation_cpu_s": emulation_cpu,
+        "rows": rows,
+        "reference": reference,
+        "machine": machine(),
+    }
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "slam.json").write_text(json.dumps(report, indent=2))
     m = report["machine"]
     lines = [
-        "# SLAM engines on emulated data", "",
+        "# SLAM engines on emulated data",
+        "",
         f"sim_hw emulated run of {args.duration:.0f} s (seed {args.seed}, default scenario "
         "hall): VLP-16 10 Hz at 0.2 deg (~27k points/scan), IMU 200 Hz and GPS 10 Hz over "
         "MAVLink/UDP, CAN wheel odometry 50 Hz, all decoded by the real drivers. Engine CPU "
         f"only (emulation took {emulation_cpu:.1f} CPU s, not counted). Machine: {m['cpu']}, "
         f"{m['cores']} cores, Python {m['python']}, 1-min load {m['load_avg_1m']:.2f} "
-        "(shared machine; single run).", "",
+        "(shared machine; single run).",
+        "",
         "| engine | robot | CPU s / sim s | ATE RMS (m) | ATE max (m) | nodes | ingest mean µs "
         "(imu / odo / gps) | gps p95 µs | scan mean / p95 ms | marginal 1 / 2 / 5 stamps (ms) "
         "| newest (ms) |",
@@ -178,8 +188,11 @@ def main() -> None:
 
         gps_p95 = f"{ing['GpsFix']['p95_us']:.0f}" if "GpsFix" in ing else "-"
         scan = ing.get("LidarScan")
-        scan_ms = (f"{scan['mean_us'] / 1e3:.1f} / {scan['p95_us'] / 1e3:.1f}"
-                   if scan and r["engine"] == "lidar_inertial" else "-")
+        scan_ms = (
+            f"{scan['mean_us'] / 1e3:.1f} / {scan['p95_us'] / 1e3:.1f}"
+            if scan and r["engine"] == "lidar_inertial"
+            else "-"
+        )
         lines.append(
             f"| {r['engine']} | {r['robot']} | {r['cpu_s_per_sim_s']:.3f} | {r['ate_rms_m']:.3f} | "
             f"{r['ate_max_m']:.3f} | {r['nodes']} | {mean('ImuSample')} / "
@@ -188,7 +201,8 @@ def main() -> None:
             f"{q['5_stamps_median_ms']:.2f} | {q['newest_ms']:.2f} |"
         )
     lines += [
-        "", f"Centralized reference (both robots, {reference['targets']} targets, "
+        "",
+        f"Centralized reference (both robots, {reference['targets']} targets, "
         f"{reference['factors']} factors): {reference['cpu_s']:.2f} CPU s for export + LM + "
         f"marginals; target RMSE {reference['target_rmse_m']:.3f} m.",
     ]

@@ -16,12 +16,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import statistics
 import time
 from pathlib import Path
 
+import _paths  # noqa: F401  (before any project import: see _paths.py)
 import numpy as np
 
 from estimation.slam.base import SlamEngine
@@ -31,27 +30,10 @@ from estimation.testbed.single_graph import reference_pose_name, single_graph
 from estimation.testbed.world import LinearWorld, RobotSpec, TargetSpec, WorldConfig
 from estimation.tracking import TrackingModule
 from estimation.types import TargetDetection
+from field.machine import machine
 
 RESULTS = Path(__file__).parent / "results"
 PRIOR = (np.zeros(4), 25.0 * np.eye(4))
-
-
-def machine() -> dict[str, object]:
-    cpu = "unknown"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return {
-        "cpu": cpu,
-        "cores": os.cpu_count(),
-        "python": platform.python_version(),
-        "platform": platform.platform(),
-        "load_avg_1m": os.getloadavg()[0],
-    }
 
 
 def one_run(engine: str, duration: float) -> dict[str, float]:
@@ -87,6 +69,7 @@ def one_run(engine: str, duration: float) -> dict[str, float]:
     stamps = list(tracking.pose_stamps)
     pf = slam.pose_marginal(stamps)
     mq, Pq = ref.moments([reference_pose_name("r1", s) for s in stamps])
+
     def rel(a: np.ndarray, b: np.ndarray) -> float:
         return float(np.abs(a - b).max() / max(1.0, np.abs(b).max()))
 
