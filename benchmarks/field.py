@@ -1,21 +1,12 @@
 """Benchmark of the field runtime: the full-rate two-robot emulation (issue 5).
 
-Runs ``field sim`` (the default fleet: husky1 lidar-inertial, husky2 wheel-GPS, full
-device rates) at several speeds and measures, per run:
-
-- real-time factor: sim seconds / wall seconds of the run phase (sim time moving),
-  from ``sim/clock`` sampled by this script over Zenoh;
-- backlog: each node's periodic ``backlog`` health record (``field.node``, every
-  node-clock second): event-queue size, ``lag_s`` = node time − SLAM watermark, and
-  the lidar scans skipped by the reader's backpressure policy; "growing" = the queue
-  size in the last quarter of the run above the first quarter's by > 50 events;
-- CPU per process: utime + stime from ``/proc/<pid>/stat`` over the run phase;
-- bytes/s per link: ``summary.json`` bytes over the sim duration;
-- latency: for each detection the robot's estimator used, from its receive stamp
-  (the driver's arrival stamp, raw tap ``/<robot>/raw/detections``) to the close of
-  the first fusion round that includes it (journal ``c`` entry), and per round from
-  the round stamp to its close. Stamps are the node's sim clock (published every
-  10 ms of sim time: that is the resolution); wall latency = sim latency / speed.
+Runs ``field sim`` (default fleet: husky1 lidar-inertial, husky2 wheel-GPS, every
+device at full rate) at several speeds and measures the real-time factor (on
+``sim/clock``), each node's backlog (its periodic ``backlog`` health record,
+``field.node``), CPU per process (``/proc/<pid>/stat``), bytes/s per link
+(``summary.json``) and the detection-to-fused-estimate latency (raw-tap arrival
+stamps and the journal's round closes). ``DEFINITIONS`` below says exactly what
+each number is; it is printed with the table.
 
 ``.venv/bin/python benchmarks/field.py [--quick]`` writes benchmarks/results/field.{json,md}.
 """
@@ -27,6 +18,7 @@ import json
 import math
 import os
 import platform
+import shutil
 import subprocess
 import sys
 import threading
@@ -34,11 +26,14 @@ import time
 from pathlib import Path
 from typing import Any
 
+import _paths  # noqa: F401  (before any project import: see _paths.py)
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from estimation.fusion.messages import FusionMessage  # noqa: E402
+from estimation.fusion.wire import decode  # noqa: E402
 from field.clock import SimClockFollower  # noqa: E402
 from field.config import load_robot_config  # noqa: E402
 from field.journal import CLOSE_ROUND, MEASUREMENT  # noqa: E402
@@ -143,6 +138,8 @@ class Sampler:
             for (w, s), (_, s_next) in zip(self.clock_samples, self.clock_samples[1:], strict=False)
             if s_next > s
         ]
+        if not moving:
+            raise RuntimeError("sim time never moved on sim/clock (sampler saw no clock)")
         last = max(s for _, s in self.clock_samples)
         end = next(w for w, s in self.clock_samples if s >= last)
         return moving[0][0], end, moving[0][1], last
@@ -226,12 +223,21 @@ def latency(robot_dir: Path, robot: str) -> dict[str, Any]:
             pending = keep
             closed += 1
             tracking_time = max(tracking_time, stamp)
+    sends: dict[float, float] = {}  # round stamp -> first send of our message for it
+    for m in read_log(log, {f"/{robot}/links"}):
+        frame = m.message
+        if frame.direction == "out" and frame.kind != "ack":
+            msg = decode(bytes(frame.data))
+            if isinstance(msg, FusionMessage):
+                sends.setdefault(round(msg.stamp, 6), m.log_time)
+    send_delay = [t - stamp for stamp, t in sends.items()]
     return {
         "detections_used": len(det_latency),
         "detections_late": late,
         "detections_unmatched": unmatched,
         "detection_sim_s": _percentiles(det_latency),
         "round_close_sim_s": _percentiles(round_latency),
+        "round_send_sim_s": _percentiles(send_delay),
     }
 
 
@@ -249,6 +255,7 @@ def _percentiles(values: list[float]) -> dict[str, float]:
 # ---------------------------------------------------------------------- one run
 def run_once(speed: float, duration: float, work: Path) -> dict[str, Any]:
     run_dir = work / f"speed{speed:g}"
+    shutil.rmtree(run_dir, ignore_errors=True)  # the sampler waits for a fresh launch.yaml
     cmd = [sys.executable, "-m", "field.cli", "sim", "--speed", str(speed)]
     cmd += ["--duration", str(duration), "--run-dir", str(run_dir)]
     t0 = time.monotonic()
@@ -269,7 +276,7 @@ def run_once(speed: float, duration: float, work: Path) -> dict[str, Any]:
         "wall_total_s": time.monotonic() - t0,
         "wall_run_phase_s": w1 - w0,
         "real_time_factor": (s1 - s0) / (w1 - w0),
-        "sim_hw_max_lag": _sim_lag(out),
+        "load_avg_1m_after": os.getloadavg()[0],
         "cpu_core_share": {name: sampler.cpu_share(name, w0, w1) for name in (*ROBOTS, "sim_hw")},
         "links_bytes_per_sim_s": {
             name: link["bytes"] / sim_s for name, link in summary["links"].items()
@@ -282,7 +289,7 @@ def run_once(speed: float, duration: float, work: Path) -> dict[str, Any]:
     for robot in ROBOTS:
         robot_dir = run_dir / robot
         lat = latency(robot_dir, robot)
-        for key in ("detection_sim_s", "round_close_sim_s"):
+        for key in ("detection_sim_s", "round_close_sim_s", "round_send_sim_s"):
             lat[key.replace("sim_s", "wall_ms")] = {
                 k: 1000 * v / speed for k, v in lat[key].items()
             }
@@ -296,14 +303,12 @@ def run_once(speed: float, duration: float, work: Path) -> dict[str, Any]:
     return result
 
 
-def _sim_lag(out: str) -> float:
-    for line in out.splitlines():
-        if "max lag" in line:
-            return float(line.rsplit("max lag", 1)[1].split()[0])
-    return math.nan
-
-
 # ---------------------------------------------------------------------- report
+def keeps_up(b: dict[str, Any]) -> bool:
+    """No lidar scan skipped, lag below one fusion period (0.5 s), queue not growing."""
+    return b["scans_skipped"] == 0 and b["lag_s_max"] < 0.5 and not b["growing"]
+
+
 def markdown(report: dict[str, Any]) -> str:
     m = report["machine"]
     lines = [
@@ -313,7 +318,8 @@ def markdown(report: dict[str, Any]) -> str:
         f"{m['platform']}; 1-min load at start {m['load_avg_1m_at_start']:.2f}.",
         "",
         "| speed | sim s | RTF | robot | CPU (cores) | queue max | lag p50 / max (s) "
-        "| growing | scans skipped | det→fused p50 / p99 (ms wall) | round close p50 / p99 (ms) "
+        "| keeps up | scans skipped | det→fused p50 / p99 (ms wall) "
+        "| round send / close p50, p99 (ms) "
         "| NEES common |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
@@ -321,23 +327,25 @@ def markdown(report: dict[str, Any]) -> str:
         for robot, row in r["robots"].items():
             b, lat = row["backlog"], row["latency"]
             d, c = lat["detection_wall_ms"], lat["round_close_wall_ms"]
+            o = lat["round_send_wall_ms"]
             lines.append(
                 f"| {r['speed']:g} | {r['sim_s']:.0f} | {r['real_time_factor']:.3f} | {robot} "
                 f"| {r['cpu_core_share'][robot]:.2f} | {b['queue_max']} "
-                f"| {b['lag_s_p50']:.3f} / {b['lag_s_max']:.3f} | {b['growing']} "
+                f"| {b['lag_s_p50']:.3f} / {b['lag_s_max']:.3f} | {keeps_up(b)} "
                 f"| {b['scans_skipped']} | {d['p50']:.0f} / {d['p99']:.0f} "
-                f"| {c['p50']:.0f} / {c['p99']:.0f} | {row['nees_mean_common']:.2f} |"
+                f"| {o['p50']:.0f} / {c['p50']:.0f}, {o['p99']:.0f} / {c['p99']:.0f} "
+                f"| {row['nees_mean_common']:.2f} |"
             )
     lines += [
         "",
-        "| speed | link | bytes/s (sim) | bytes/s (wall) | sim_hw CPU | sim_hw max lag (s) |",
+        "| speed | link | bytes/s (sim) | bytes/s (wall) | sim_hw CPU (cores) | load 1 min after |",
         "|---|---|---|---|---|---|",
     ]
     for r in report["runs"]:
         for name, bps in r["links_bytes_per_sim_s"].items():
             lines.append(
                 f"| {r['speed']:g} | {name} | {bps:.0f} | {r['links_bytes_per_wall_s'][name]:.0f} "
-                f"| {r['cpu_core_share']['sim_hw']:.2f} | {r['sim_hw_max_lag']:.3f} |"
+                f"| {r['cpu_core_share']['sim_hw']:.2f} | {r['load_avg_1m_after']:.2f} |"
             )
     lines += ["", report["definitions"], ""]
     return "\n".join(lines)
@@ -347,11 +355,15 @@ DEFINITIONS = (
     "RTF: sim seconds / wall seconds while sim time moved (sampled on `sim/clock`). "
     "CPU: utime+stime of the process over the run phase, in cores (1.0 = one core). "
     "queue/lag: the node's `backlog` health record each node second (event queue size; "
-    "node time minus the SLAM watermark). scans skipped: lidar scans dropped by the reader "
-    "(at most 2 pending; 10 Hz input). det→fused: wall time from a detection's receive "
+    "node time minus the SLAM watermark). keeps up: no lidar scan skipped, lag < 0.5 s "
+    "(one fusion period) and the queue not growing (last quarter vs first, > 50 events). "
+    "scans skipped: lidar scans dropped by the reader (at most 2 pending; 10 Hz input). "
+    "det→fused: wall time from a detection's receive "
     "stamp to the close of the first fusion round whose estimate includes it (sim-clock "
     "stamps, 10 ms resolution, divided by the speed); it includes the wait for the round "
-    "(rounds every 0.5 s on the detection grid). round close: round stamp to its close."
+    "(rounds every 0.5 s on the detection grid). round send: round stamp to our message "
+    "for it leaving (local work: held detections, prediction, message); round close: round "
+    "stamp to its close (the neighbour's message fused, or the 0.5 s ack timeout)."
 )
 
 
@@ -359,8 +371,17 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--quick", action="store_true", help="short runs (smoke test)")
     parser.add_argument("--work", default="/tmp/field-bench", help="run directories")
+    parser.add_argument("--markdown-only", action="store_true", help="rewrite field.md from JSON")
     args = parser.parse_args()
-    plan = [(1.0, 15.0), (2.0, 15.0)] if args.quick else [(1.0, 60.0), (2.0, 40.0), (3.0, 40.0)]
+    if args.markdown_only:
+        saved = json.loads((RESULTS / "field.json").read_text())
+        (RESULTS / "field.md").write_text(markdown({**saved, "definitions": DEFINITIONS}))
+        return 0
+    plan = (
+        [(1.0, 15.0), (2.0, 15.0)]
+        if args.quick
+        else [(1.0, 60.0), (1.5, 40.0), (2.0, 40.0), (3.0, 40.0)]
+    )
     work = Path(args.work)
     work.mkdir(parents=True, exist_ok=True)
     report: dict[str, Any] = {"machine": machine(), "definitions": DEFINITIONS, "runs": []}

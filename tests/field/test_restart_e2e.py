@@ -142,24 +142,27 @@ def run_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     drainer = threading.Thread(target=drain, daemon=True)
     drainer.start()
     launch_config = run / VICTIM / "launch.yaml"
-    sim_endpoint = load_robot_config(launch_config).zenoh.connect[0]
-    session = zenoh.open(zenoh_config(connect=[sim_endpoint]))
-    clock = SimClockFollower(session)
+    session: Any = None
+    clock: SimClockFollower | None = None
     codes: dict[str, int] = {}
     try:
+        sim_endpoint = load_robot_config(launch_config).zenoh.connect[0]
+        session = zenoh.open(zenoh_config(connect=[sim_endpoint]))
+        clock = SimClockFollower(session)
         _wait_sim_time(clock, KILL_AT, procs)
         os.killpg(procs.robots[VICTIM].pid, signal.SIGKILL)
-        (run / "events.json").write_text(json.dumps({"killed_at": clock.now()}))
+        killed_at = clock.now()
         _wait_sim_time(clock, RESTART_AT, procs)
         _start_robot(run, launch_config, REBORN, procs)
         restarted_at = clock.now()
         assert finished.wait(DURATION * 3), "\n".join(sim_lines[-20:])
-        events = {"killed_at": json.loads((run / "events.json").read_text())["killed_at"]}
-        events["restarted_at"] = restarted_at
+        events = {"killed_at": killed_at, "restarted_at": restarted_at}
         (run / "events.json").write_text(json.dumps(events))
     finally:
-        clock.close()
-        session.close()
+        if clock is not None:
+            clock.close()
+        if session is not None:
+            session.close()
         codes = procs.terminate(20.0)  # SIGTERM the robots, then sim_hw
         for proc in (*procs.robots.values(), procs.sim):  # belt and braces: no leaks
             if proc.poll() is None:
@@ -235,10 +238,8 @@ def test_no_double_counting_after_the_restart(run_dir: Path) -> None:
     before = [n for t, _, n in survivor if 2.0 <= t < killed]
     after = [n for t, _, n in survivor if t > first + 1.0]
     assert len(before) >= 3 * len(COMMON) and len(after) >= 3 * len(COMMON)
-    assert np.mean(after) < max(2.0 * np.mean(before), 0.5 * NEES_BOUND), (
-        np.mean(before),
-        np.mean(after),
-    )
+    mean_before, mean_after = float(np.mean(before)), float(np.mean(after))
+    assert mean_after < max(2.0 * mean_before, 0.5 * NEES_BOUND), (mean_before, mean_after)
     assert first > restarted - 1e-6
 
 
