@@ -17,7 +17,6 @@ import argparse
 import json
 import math
 import os
-import platform
 import shutil
 import subprocess
 import sys
@@ -29,35 +28,19 @@ from typing import Any
 import _paths  # noqa: F401  (before any project import: see _paths.py)
 import numpy as np
 
+from estimation.fusion.messages import FusionMessage
+from estimation.fusion.wire import decode
+from field.clock import SimClockFollower
+from field.config import load_robot_config
+from field.journal import CLOSE_ROUND, MEASUREMENT
+from field.machine import machine
+from field.recorder import from_ros_time, read_log, read_metadata
+
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-from estimation.fusion.messages import FusionMessage  # noqa: E402
-from estimation.fusion.wire import decode  # noqa: E402
-from field.clock import SimClockFollower  # noqa: E402
-from field.config import load_robot_config  # noqa: E402
-from field.journal import CLOSE_ROUND, MEASUREMENT  # noqa: E402
-from field.recorder import from_ros_time, read_log, read_metadata  # noqa: E402
-
 RESULTS = ROOT / "benchmarks" / "results"
 ROBOTS = ("husky1", "husky2")
 TICK = os.sysconf("SC_CLK_TCK")
 EPS = 1e-9
-
-
-def machine() -> dict[str, object]:
-    cpu = platform.processor() or "unknown"
-    for line in Path("/proc/cpuinfo").read_text().splitlines():
-        if line.startswith("model name"):
-            cpu = line.split(":", 1)[1].strip()
-            break
-    return {
-        "cpu": cpu,
-        "cores": os.cpu_count(),
-        "python": platform.python_version(),
-        "platform": platform.platform(),
-        "load_avg_1m_at_start": os.getloadavg()[0],
-    }
 
 
 # ---------------------------------------------------------------------- live sampling
@@ -315,7 +298,7 @@ def markdown(report: dict[str, Any]) -> str:
         "# Field runtime: two-robot emulation (`field sim`, default fleet)",
         "",
         f"Machine: {m['cpu']}, {m['cores']} cores (shared), Python {m['python']}, "
-        f"{m['platform']}; 1-min load at start {m['load_avg_1m_at_start']:.2f}.",
+        f"{m['platform']}; 1-min load at start {m['load_avg_1m']:.2f}.",
         "",
         "| speed | sim s | RTF | robot | CPU (cores) | queue max | lag p50 / max (s) "
         "| keeps up | scans skipped | det→fused p50 / p99 (ms wall) "
