@@ -4,12 +4,15 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
+import sys
 from pathlib import Path
 
 BENCH = Path(__file__).resolve().parents[2] / "benchmarks" / "fusion_accuracy.py"
 
 
 def _load_bench():  # benchmarks/ is a script directory, not a package
+    if str(BENCH.parent) not in sys.path:
+        sys.path.append(str(BENCH.parent))  # for its ``import _paths`` (see benchmarks/)
     spec = importlib.util.spec_from_file_location("fusion_accuracy", BENCH)
     if spec is None or spec.loader is None:
         raise FileNotFoundError(BENCH)
