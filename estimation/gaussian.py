@@ -393,9 +393,5 @@ class InfoGaussian:
         if sorted(other.names) != sorted(self.names):
             raise UnknownVariableError(f"variables differ: {self.names} vs {other.names}")
         o = other.reorder(self.names)
-        return float(
-            max(
-                np.max(np.abs(self._lam - o._lam), initial=0.0),
-                np.max(np.abs(self._eta - o._eta), initial=0.0),
-            )
-        )
+        lam, eta = np.abs(self._lam - o._lam), np.abs(self._eta - o._eta)
+        return float(max(np.max(lam, initial=0.0), np.max(eta, initial=0.0)))
