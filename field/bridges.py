@@ -27,8 +27,7 @@ from __future__ import annotations
 import dataclasses
 import os
 import threading
-from collections import Counter
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -38,7 +37,9 @@ import numpy as np
 from estimation.geodesy import LocalTangentPlane
 from estimation.slam.base import SlamEngine, SlamError
 from estimation.types import FloatArray, PoseEstimate
+from field.bridge_inputs import CommandForwarder, DetectionForwarder, Inject
 from field.config import BridgeConfig, ConfigError, RobotConfig, SlamConfig, SlamEngineName
+from field.devices import ROS2_DETECTIONS
 from field.outputs import EstimateSink
 
 if TYPE_CHECKING:
@@ -79,47 +80,6 @@ def check_bridges(config: RobotConfig, source: str | Path = "<config>") -> None:
             f"missing, but {key} needs a ROS 1 master",
             "set bridge.ros1_master_uri, e.g. http://127.0.0.1:11311",
         )  # fmt: skip
-
-
-# ---------------------------------------------------------------------------- inputs
-class CommandForwarder:
-    """``cmd_vel`` (v, omega) from a bridge to the base driver, until ``close``.
-
-    Called on the bridge's thread; failures of the driver are counted by type."""
-
-    def __init__(self) -> None:
-        self._lock = threading.Lock()
-        self._base: Any = None
-        self._closed = False
-        self.counts: Counter[str] = Counter()
-
-    def attach(self, base: Any) -> None:
-        with self._lock:
-            self._base = base
-
-    def __call__(self, v: float, omega: float) -> None:
-        with self._lock:
-            if self._closed or self._base is None:
-                self.counts["ignored: no base attached"] += 1
-                return
-            try:
-                self._base.command_velocity(v, omega)
-            except Exception as exc:  # e.g. HuskyBusError: counted, shown in diagnostics
-                self.counts[f"failed: {type(exc).__name__}"] += 1
-                return
-            self.counts["forwarded"] += 1
-
-    def close(self) -> None:
-        """No more commands; a base that was commanded is stopped (once)."""
-        with self._lock:
-            if self._closed:
-                return
-            self._closed = True
-            if self._base is not None and self.counts["forwarded"]:
-                try:
-                    self._base.stop()
-                except Exception as exc:  # the base may be gone already
-                    self.counts[f"stop failed: {type(exc).__name__}"] += 1
 
 
 # ---------------------------------------------------------------------------- sinks
@@ -178,6 +138,7 @@ class _PublishingSink:
     poses_missing: int = 0
     closed: bool = False
     extra: dict[str, dict[str, object]] = field(default_factory=dict)
+    detections: DetectionForwarder | None = None
 
     def estimates(self, stamp: float, est: RobotEstimator) -> None:
         pose = _current_pose(est)
@@ -200,9 +161,10 @@ class _PublishingSink:
         cmd: dict[str, object] = {"message": self.cmd_vel_note}
         if self.commands is not None:
             cmd.update(self.commands.counts)
-        self.publisher.publish_health(
-            stamp, {**_levelled(components), **self.extra, "cmd_vel": cmd}
-        )
+        extra = dict(self.extra)
+        if self.detections is not None:
+            extra[self.detections.device] = dict(self.detections.counts)
+        self.publisher.publish_health(stamp, {**_levelled(components), **extra, "cmd_vel": cmd})
 
     def close(self) -> None:
         if not self.closed:
@@ -336,16 +298,25 @@ class Bridges:
 
     sinks: list[EstimateSink] = field(default_factory=list)
     commands: CommandForwarder | None = None
+    detections: DetectionForwarder | None = None
 
     def attach_base(self, base: Any) -> None:
         """Forward cmd_vel to ``base`` from now on (when a bridge takes cmd_vel)."""
         if self.commands is not None:
             self.commands.attach(base)
 
+    def attach_node(self, inject: Inject, clock: Callable[[], float], outputs: Any) -> None:
+        """Feed bridge detections to ``inject`` (``RobotNode.inject``), recorded raw through
+        ``outputs.raw_sink``, stamped with ``clock``, from now on."""
+        if self.detections is not None:
+            self.detections.attach(inject, clock, outputs.raw_sink(self.detections.device))
+
     def stop_inputs(self) -> None:
-        """No more cmd_vel to the base (before the node closes its drivers)."""
+        """No more cmd_vel or detections (before the node closes its drivers)."""
         if self.commands is not None:
             self.commands.close()
+        if self.detections is not None:
+            self.detections.close()
 
     def close(self) -> None:
         """Close the sinks (idempotent: ``Outputs.close`` may have) and rospy."""
@@ -370,9 +341,11 @@ def start_bridges(config: RobotConfig, source: str | Path = "<config>") -> Bridg
         from bridge.ros2.publisher import Ros2Bridge, Ros2Frames
 
         commands = CommandForwarder() if takes_commands else None
+        detections = DetectionForwarder(config.id, ROS2_DETECTIONS)
         publisher = Ros2Bridge(
             b.ros2_namespace or f"/{config.id}",
             on_cmd_vel=commands,
+            on_detection=detections,
             frames=Ros2Frames(
                 odom=f"{config.id}/odom",
                 base=f"{config.id}/base_link",
@@ -380,8 +353,8 @@ def start_bridges(config: RobotConfig, source: str | Path = "<config>") -> Bridg
             ),
             node_name=f"fieldstack_{config.id}",
         )
-        bridges.commands = commands
-        bridges.sinks.append(_PublishingSink(publisher, commands, note))
+        bridges.commands, bridges.detections = commands, detections
+        bridges.sinks.append(_PublishingSink(publisher, commands, note, detections=detections))
     if b.ros1:
         assert b.ros1_master_uri is not None  # check_bridges
         ros1_node(b.ros1_master_uri, config.id)

@@ -14,6 +14,8 @@ from typing import Any, Protocol
 from drivers.raw import RawSink
 
 DEVICE_KINDS = ("base", "autopilot", "lidar", "detections")
+#: the bridge-fed device of the ROS 2 ``detections`` topic (replay only, no live driver)
+ROS2_DETECTIONS = "ros2_detections"
 
 #: Message rates the node asks of an autopilot (Hz): IMU at the rate the lidar-inertial
 #: engine integrates, GPS and attitude as SITL streams them (hardware-protocols.md §5.2).
@@ -99,8 +101,9 @@ def replay_device(kind: str, frames: Iterable[tuple[str, float, bytes]], robot_i
         from drivers.velodyne import VelodyneDriver
 
         return VelodyneDriver.from_recording(frames)
-    if kind == "detections":
+    if kind in ("detections", ROS2_DETECTIONS):
         from drivers.detections import DetectionBus
 
         return DetectionBus.from_recording(frames, robot_id=robot_id)
-    raise DeviceError(f"unknown device kind {kind!r}; known: {', '.join(DEVICE_KINDS)}")
+    known = ", ".join((*DEVICE_KINDS, ROS2_DETECTIONS))
+    raise DeviceError(f"unknown device kind {kind!r}; known: {known}")

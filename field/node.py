@@ -79,6 +79,7 @@ class RobotNode:
         self.journal = Journal(outputs.record_journal)
         self.counts: Counter[str] = Counter()
         self._pending_scans = 0
+        self._injected: Counter[str] = Counter()  # per-device index of inject()
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
@@ -158,6 +159,21 @@ class RobotNode:
         self.stop()
 
     # ------------------------------------------------------------------ readers
+    def inject(self, device: str, value: Any) -> int:
+        """Queue ``value`` as the next measurement of a bridge-fed ``device`` (any thread).
+
+        For devices without a driver here (e.g. ``ros2_detections``, ``field.bridge_inputs``);
+        journalled like a driver's, so ``field replay`` needs ``device``'s raw recording.
+        Returns the measurement's index.
+        """
+        if device in self.drivers:
+            raise ValueError(f"{device!r} is a driver of this node; inject another name")
+        with self._lock:
+            index = self._injected[device]
+            self._injected[device] += 1
+        self.events.put(MeasurementEvent(device, index, value))
+        return index
+
     def _read(self, name: str, driver: Driver) -> None:
         prepare_device(name, driver, self._stop.is_set)
         index = 0

@@ -1,7 +1,9 @@
 """Robot side of ``test_bridges.py``: sim_hw in-process (husky2 of the default scenario
 only) and ``field.run.start_robot`` with ``bridge.ros2`` on, until stdin closes.
 
-Prints one JSON summary (cmd_vel forwarding counts, sink errors, node error).
+Prints one JSON summary (cmd_vel forwarding and ROS 2 detection counts, sink errors, node
+error). Target ``t9`` is tracked but not in the scenario: only the probe's ROS 2
+detections see it.
 Usage: bridges_robot_proc.py RUN_DIR ROS2_NAMESPACE
 """
 
@@ -39,7 +41,7 @@ def main() -> None:
                 "id": ROBOT, "clock": "sim",
                 "devices": {"base": "auto", "autopilot": "auto", "detections": "auto"},
                 "slam": {"engine": "wheel_gps"},
-                "tracking": {"targets": ["t1", "t2", "t4", "t5"], "dt_s": 0.5},
+                "tracking": {"targets": ["t1", "t2", "t4", "t5", "t9"], "dt_s": 0.5},
                 "bridge": {"ros2": True, "ros2_namespace": namespace},
             }
         )  # fmt: skip
@@ -48,10 +50,11 @@ def main() -> None:
         try:
             sys.stdin.read()  # the test closes stdin when the probe is done
         finally:
-            commands = run.bridges.commands
+            commands, detections = run.bridges.commands, run.bridges.detections
             run.close()
         summary = {
             "forwarded": dict(commands.counts) if commands is not None else None,
+            "detections": dict(detections.counts) if detections is not None else None,
             "sink_errors": dict(run.outputs.sink_errors),
             "node_error": repr(run.node.error) if run.node.error else None,
             "shutdown_problems": run.node.shutdown_problems,

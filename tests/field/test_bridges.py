@@ -4,7 +4,9 @@
   ``bridge.ros2``) and an independent plain-rclpy probe process, FastRTPS on loopback
   (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, a domain id of this run); the probe checks
   the robot's SLAM Odometry, target estimates with covariance, ellipses and diagnostics,
-  and drives the robot through ``cmd_vel``.
+  and drives the robot through ``cmd_vel``, then publishes detections of a target only it
+  sees (``t9``) on ``detections``: the robot fuses them as device ``ros2_detections``, and
+  ``field replay`` of its run directory gives the same estimates.
 - ROS 1: ``slam.engine: lio_sam`` builds ``LioSamEngine`` against the LIO-SAM double of
   tests/bridge on a real roscore.
 - Config errors: ROS 1 and ROS 2 in one process, missing master URI / datum / params.
@@ -53,14 +55,16 @@ def ros2_run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[dict, d
     )  # fmt: skip
     try:
         probe = subprocess.run(
-            [sys.executable, str(HERE / "bridges_probe_proc.py"), NS],
+            [sys.executable, str(HERE / "bridges_probe_proc.py"), NS, "husky2"],
             env=env, capture_output=True, text=True, timeout=90,
         )  # fmt: skip
     finally:
         out, err = robot.communicate(input="", timeout=60)
     assert probe.returncode == 0, f"probe failed: {probe.stderr}"
     assert robot.returncode == 0, f"robot failed: {err[-3000:]}"
-    yield _last_json(probe.stdout), _last_json(out)
+    summary = _last_json(out)
+    summary["run_dir"] = str(run_dir / "husky2")
+    yield _last_json(probe.stdout), summary
 
 
 def test_slam_pose_published_in_map_with_documented_covariance(ros2_run: tuple) -> None:
@@ -83,7 +87,7 @@ def test_slam_pose_published_in_map_with_documented_covariance(ros2_run: tuple) 
 def test_target_estimates_arrive_with_covariance(ros2_run: tuple) -> None:
     probe, _ = ros2_run
     targets = probe["targets"]
-    assert set(targets) == {"t1", "t2", "t4", "t5"}, sorted(targets)
+    assert set(targets) == {"t1", "t2", "t4", "t5", "t9"}, sorted(targets)
     seen = 0
     for tid, t in targets.items():
         assert t["frame"] == "map"
@@ -94,7 +98,7 @@ def test_target_estimates_arrive_with_covariance(ros2_run: tuple) -> None:
             assert np.linalg.eigvalsh(block).min() > 0.0, tid
         seen += int(np.trace(pos) < 2 * 100.0)  # detections shrank it below the prior
     assert seen >= 2, targets  # t1, t2, t5 start inside husky2's detector range
-    assert len(probe["markers"]) == 4, probe["markers"]
+    assert len(probe["markers"]) == 5, probe["markers"]
 
 
 def test_diagnostics_carry_the_run_health(ros2_run: tuple) -> None:
@@ -116,6 +120,37 @@ def test_cmd_vel_drives_the_base(ros2_run: tuple) -> None:
     assert 1.0 < moved < 3.5, moved  # 0.5 m/s for 4 s, from the SLAM pose
     cmd = probe["diagnostics"][f"{NS}/cmd_vel"]
     assert cmd["message"] == "forwarded to the base"
+
+
+def test_ros2_detections_are_fused(ros2_run: tuple) -> None:
+    probe, robot = ros2_run
+    sent = probe["detections_sent"]
+    assert sent >= 15, probe  # 4 Hz for 5 s
+    # every valid one was recorded and injected; the wrong-frame one never reached the node
+    assert robot["detections"] == {"injected": sent}, robot["detections"]
+    bridge = probe["diagnostics"][f"{NS}/ros2_bridge"]["values"]
+    assert bridge["rejected detections: frame 'map' is not 'husky2/base_link_enu'"] == "1"
+    track = probe["t9_track"]
+    before, after = track[probe["t9_before"] - 1], track[-1]
+    assert before[2] > 50.0  # still the prior (variance 100 per axis by default)
+    assert math.dist(after[:2], probe["target_world"]) < 0.5, (after, probe["target_world"])
+    # fused ~20 times at R = 0.04 per axis: what is left is mostly the robot's own pose
+    # uncertainty (GPS-anchored wheel odometry) and the conservative model's process noise
+    assert after[2] < min(5.0, 0.05 * before[2]), (before, after)
+
+
+def test_replay_of_the_ros2_run_is_exact(ros2_run: tuple) -> None:
+    from field.recorder import read_log
+    from field.replay import replay
+
+    _, robot = ros2_run
+    run_dir = Path(robot["run_dir"])
+    raw = [m for m in read_log(run_dir / "run.mcap", {"/husky2/raw/ros2_detections/detections"})]
+    assert len(raw) == robot["detections"]["injected"]
+    result = replay(run_dir)
+    assert result.diverged == []
+    assert len(result.estimates) > 0 and result.max_difference() == 0.0
+    assert any(tid == "t9" and np.trace(c[::2, ::2]) < 5.0 for _, tid, _, c in result.estimates)
 
 
 # ---------------------------------------------------------------------------- ROS 1
