@@ -16,7 +16,14 @@ Mappings (REP-103 frames, REP-105 names; covariances row-major 6x6 over
   (``child_frame_id`` = target id) in a frame centred on the robot with world-aligned
   axes (``header.frame_id`` must be that frame); so ``pose.position`` is target minus
   robot, and ``TargetDetection.relative_position`` (robot minus target, paper eq. 9) is
-  its negation; covariance[0:2, 0:2] is R.
+  its negation; covariance[0:2, 0:2] is R (m², symmetric positive definite).
+  ``header.stamp`` is the detection time on the *robot's* clock (the sim clock under
+  ``clock: sim``): a detection older than the robot's tracking time is dropped as late.
+  Unused: ``pose.position.z``, the orientation, the rest of the covariance and the twist.
+  In a ``field run`` (frame ``<robot>/base_link_enu``) they become the device
+  ``ros2_detections`` (field/bridge_inputs.py):
+  its raw log form is the detection re-encoded as the stack's version-1 JSON
+  (drivers/detections.py), not the DDS CDR bytes, so ``field replay`` re-decodes it.
 - **Velocity command** (input) <- ``geometry_msgs/Twist``: ``linear.x`` (m/s) and
   ``angular.z`` (rad/s); a skid-steer base uses nothing else.
 """

@@ -13,7 +13,9 @@ Topics (relative to the robot namespace, e.g. ``/husky1/...``; mappings in
   extra alone TF is not published and ``diagnostics`` says so |
 | out | ``/diagnostics`` | diagnostic_msgs/DiagnosticArray |
 | in | ``cmd_vel`` | geometry_msgs/Twist -> ``on_cmd_vel(v, omega)`` |
-| in | ``detections`` | nav_msgs/Odometry -> ``on_detection(TargetDetection)`` |
+| in | ``detections`` | nav_msgs/Odometry -> ``on_detection(TargetDetection)``: target pose
+  in ``frames.detection`` (robot-centred, world-aligned axes), child frame = target id
+  (``messages.detection_from_odometry``) |
 
 The node spins in its own thread and its own rclpy ``Context``. Callbacks run on that
 thread and must not block: pass e.g. ``queue.put_nowait``. Invalid input messages are
