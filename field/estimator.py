@@ -21,13 +21,17 @@ Events and the order they must come in:
   acknowledgements update our CF copies.
 - ``close_round()``: neighbours that sent nothing for the round are marked missed
   (their HS-CF link degrades to HS-CI, ddf-math §8) and held detections resume.
+
+After any of these, ``take_released()`` names the detections processed since the
+last call: the tracking belief already includes them (and everything fused so far),
+so the node can publish target estimates right away instead of at the round close.
 """
 
 from __future__ import annotations
 
 import heapq
 import math
-from collections import Counter
+from collections import Counter, deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -44,6 +48,9 @@ from estimation.types import TargetDetection
 
 #: Stamps this close are the same round (s).
 STAMP_EPS = 1e-9
+
+#: Processed detections kept for ``take_released()`` (older ones are forgotten).
+MAX_RELEASED = 256
 
 
 @dataclass(frozen=True)
@@ -115,6 +122,9 @@ class RobotEstimator:
         self._rounds = 0  # rounds closed; round r is at start + (r + 1) · fusion_period
         self._round: _Round | None = None
         self._early: list[FusionMessage] = []
+        #: detections processed, not yet taken (bounded: a caller that never takes,
+        #: like ``field replay``, keeps only the newest)
+        self._released: deque[TargetDetection] = deque(maxlen=MAX_RELEASED)
 
     # ------------------------------------------------------------------ helpers
     def _prior(self, names: Sequence[str]) -> InfoGaussian:
@@ -177,6 +187,7 @@ class RobotEstimator:
                 self.counts[f"detection_rejected:{type(exc).__name__}"] += 1
                 continue
             self.counts["detections_used"] += 1
+            self._released.append(det)
             try:
                 self.tracking.send_pose_information()  # steps 7-8
             except (SlamError, GaussianError) as exc:
@@ -257,9 +268,22 @@ class RobotEstimator:
         self.agent.peer_restarted(peer, epoch)
 
     # ------------------------------------------------------------------ outputs
-    def target_estimates(self) -> list[TargetEstimate]:
+    def take_released(self) -> list[TargetDetection]:
+        """The detections processed since the last call (grid-snapped), oldest first.
+
+        Reading them changes no estimate: replay, which never calls this, stays exact.
+        """
+        out = list(self._released)
+        self._released.clear()
+        return out
+
+    def target_estimates(self, targets: Sequence[str] | None = None) -> list[TargetEstimate]:
+        """Mean and covariance of ``targets`` (default: all) at the tracking time.
+
+        Pure: the belief is an immutable ``InfoGaussian``; nothing here touches SLAM.
+        """
         out = []
-        for target in self.tracking.targets:
+        for target in self.tracking.targets if targets is None else targets:
             mean, cov = self.tracking.target_estimate(target)
             out.append(TargetEstimate(target, self.tracking.time, mean, cov))
         return out

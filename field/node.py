@@ -11,6 +11,10 @@ Threads (all stopped by ``stop()``; the node closes what it opened):
   the estimator — and journals what it consumed, so ``field replay`` can feed the
   same events in the same order (``field.journal``).
 
+Estimates: right after a batch of held detections is processed, the detected targets'
+estimates go out (``Outputs.after_detections``: they already include everything fused
+so far); the full estimates (targets and SLAM pose) at every round close.
+
 Rounds: when the estimator says a fusion round is due, its frames go out on the
 links; the round closes when every neighbour's message was fused or after
 ``fusion.ack_timeout_s`` on the node's clock (then the missing links degrade).
@@ -220,8 +224,16 @@ class RobotNode:
                 self._measurement(event)
             elif isinstance(event, LinkEvent):
                 self._link_event(event)
+            self._after_detections()
             self._rounds()
+            self._after_detections()  # a round's open or close releases held detections
             self._periodic_health()
+
+    def _after_detections(self) -> None:
+        """Publish the detected targets' estimates as soon as their detections are in."""
+        released = self.estimator.take_released()
+        if released:
+            self.outputs.after_detections(self.clock.now(), self.estimator, released)
 
     def _measurement(self, event: MeasurementEvent) -> None:
         if isinstance(event.value, LidarScan):

@@ -3,7 +3,12 @@
 Everything the node reports passes through here, so the node itself holds no
 formatting and the recorder stays the single writer of the run log.
 Published keys (DESIGN.md section 6): ``fleet/<robot>/estimate/targets`` and
-``fleet/<robot>/estimate/pose`` (versioned JSON), for dashboards and the bridges.
+``fleet/<robot>/estimate/pose`` (versioned JSON) at every round close, for dashboards
+and the bridges; ``fleet/<robot>/estimate/targets_fast`` right after each batch of
+detections was processed (the detected targets only, plus the detections included;
+recorded on ``/<robot>/targets_fast`` with mode ``after_detection``). The fast output
+only reads the tracking belief, never SLAM, so ``field replay`` (which does not
+produce it) stays exact.
 Extra ``EstimateSink`` objects (the ROS bridges, ``field.bridges``) get the same
 estimates and a health summary at every fusion round close; a sink that raises is
 counted (``sink_errors``, in the final health record) and never stops the node.
@@ -17,20 +22,26 @@ from collections import Counter
 from collections.abc import Mapping, Sequence
 from typing import TYPE_CHECKING, Any, Protocol
 
+import numpy as np
+
 from drivers.raw import RawSink
 from estimation.fusion.accounting import homogeneous_bytes
 from estimation.fusion.messages import FusionMessage
 from estimation.fusion.wire import Ack, encode
 from estimation.slam.base import SlamError
+from estimation.types import TargetDetection
 from field.journal import JournalEntry
 from field.log_types import typestore
 from field.recorder import RunRecorder, to_ros_time
 
 if TYPE_CHECKING:
-    from field.estimator import RobotEstimator
+    from field.estimator import RobotEstimator, TargetEstimate
     from field.node import RobotNode
 
 ESTIMATE_VERSION = 1
+
+#: ``mode`` of the estimates published right after detections (``after_detection``)
+FAST_MODE = "after_detection"
 
 
 class EstimateSink(Protocol):
@@ -67,10 +78,11 @@ class Outputs:
         self.device_health: dict[str, Any] = {}
         self.bytes_out = 0
         self.bytes_homogeneous_out = 0
-        self._pub_targets = self._pub_pose = None
+        self._pub_targets = self._pub_pose = self._pub_fast = None
         if session is not None:
             self._pub_targets = session.declare_publisher(f"fleet/{robot}/estimate/targets")
             self._pub_pose = session.declare_publisher(f"fleet/{robot}/estimate/pose")
+            self._pub_fast = session.declare_publisher(f"fleet/{robot}/estimate/targets_fast")
 
     # ------------------------------------------------------------------ inputs
     def raw_sink(self, device: str) -> RawSink | None:
@@ -169,15 +181,7 @@ class Outputs:
                         "version": ESTIMATE_VERSION,
                         "robot": self.robot,
                         "stamp": stamp,
-                        "targets": [
-                            {
-                                "id": t.target_id,
-                                "stamp": t.stamp,
-                                "mean": t.mean.tolist(),
-                                "covariance": t.covariance.tolist(),
-                            }
-                            for t in targets
-                        ],
+                        "targets": [_target_json(t) for t in targets],
                     }
                 ).encode()
             )
@@ -196,6 +200,39 @@ class Outputs:
         if self.sinks:
             self._to_sinks("estimates", stamp, est)
             self._to_sinks("health", stamp, self._round_health(est))
+
+    def after_detections(
+        self, stamp: float, est: RobotEstimator, detections: Sequence[TargetDetection]
+    ) -> None:
+        """Estimates of the targets just detected, with everything fused so far.
+
+        Reads only the tracking belief (immutable): no SLAM call, no estimator change.
+        """
+        if not detections or (self.recorder is None and self._pub_fast is None):
+            return
+        targets = est.target_estimates(list(dict.fromkeys(d.target_id for d in detections)))
+        if self._pub_fast is not None:
+            payload = {
+                "version": ESTIMATE_VERSION,
+                "robot": self.robot,
+                "stamp": stamp,
+                "mode": FAST_MODE,
+                "detections": [{"id": d.target_id, "stamp": d.stamp} for d in detections],
+                "targets": [_target_json(t) for t in targets],
+            }
+            self._pub_fast.put(json.dumps(payload).encode())
+        if self.recorder is not None:  # message stamp: the state's time; log time: now
+            msgtype = "fieldstack_msgs/msg/TargetEstimate"
+            for t in targets:
+                msg = typestore().types[msgtype](
+                    stamp=to_ros_time(t.stamp),
+                    robot=self.robot,
+                    target_id=t.target_id,
+                    state=np.asarray(t.mean, dtype=np.float64).reshape(4),
+                    covariance=np.asarray(t.covariance, dtype=np.float64).reshape(16),
+                    mode=FAST_MODE,
+                )
+                self.recorder.write(f"/{self.robot}/targets_fast", msgtype, stamp, msg)
 
     def _round_health(self, est: RobotEstimator) -> dict[str, dict[str, object]]:
         """Health for the sinks at a round close: SLAM, tracking, links, devices."""
@@ -256,13 +293,20 @@ class Outputs:
         sinks, self.sinks = self.sinks, []
         for sink in sinks:
             sink.close()
-        for pub in (self._pub_targets, self._pub_pose):
+        for pub in (self._pub_targets, self._pub_pose, self._pub_fast):
             if pub is not None:
                 pub.undeclare()
-        self._pub_targets = self._pub_pose = None
+        self._pub_targets = self._pub_pose = self._pub_fast = None
+
+
+def _target_json(t: TargetEstimate) -> dict[str, Any]:
+    return {
+        "id": t.target_id,
+        "stamp": t.stamp,
+        "mean": t.mean.tolist(),
+        "covariance": t.covariance.tolist(),
+    }
 
 
 def _u8(data: bytes) -> Any:
-    import numpy as np
-
     return np.frombuffer(data, dtype=np.uint8)
