@@ -4,9 +4,10 @@ Runs ``field sim`` (default fleet: husky1 lidar-inertial, husky2 wheel-GPS, ever
 device at full rate) at several speeds and measures the real-time factor (on
 ``sim/clock``), each node's backlog (its periodic ``backlog`` health record,
 ``field.node``), CPU per process (``/proc/<pid>/stat``), bytes/s per link
-(``summary.json``) and the detection-to-fused-estimate latency (raw-tap arrival
-stamps and the journal's round closes). ``DEFINITIONS`` below says exactly what
-each number is; it is printed with the table.
+(``summary.json``) and the detection-to-fused-estimate latency (detections and
+after-detection estimates seen on Zenoh by this process; raw-tap arrival stamps,
+``/<robot>/targets_fast`` records and the journal's round closes in the run log).
+``DEFINITIONS`` below says exactly what each number is; it is printed with the table.
 
 ``.venv/bin/python benchmarks/field.py [--quick]`` writes benchmarks/results/field.{json,md}.
 """
@@ -14,6 +15,7 @@ each number is; it is printed with the table.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import math
 import os
@@ -80,6 +82,8 @@ class Sampler:
         self.sim_pid, self.run_dir = sim_pid, run_dir
         self.clock_samples: list[tuple[float, float]] = []  # (wall, sim)
         self.cpu: dict[str, list[tuple[float, float]]] = {}  # name -> (wall, cpu s)
+        self.samples: list[tuple[float, str, str, Any]] = []  # (wall, robot, kind, payload)
+        self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
         self._thread.start()
@@ -89,15 +93,25 @@ class Sampler:
 
         from drivers.zenoh_config import zenoh_config
 
-        launch = self.run_dir / "husky1" / "launch.yaml"
-        while not launch.exists() and not self._stop.wait(0.1):
+        launches = [self.run_dir / robot / "launch.yaml" for robot in ROBOTS]
+        while not all(p.exists() for p in launches) and not self._stop.wait(0.1):
             pass
         if self._stop.is_set():
             return
         time.sleep(0.2)  # written in one go by field.sim; let it finish
-        endpoint = load_robot_config(launch).zenoh.connect[0]
-        session = zenoh.open(zenoh_config(connect=[endpoint]))
+        configs = [load_robot_config(p).zenoh for p in launches]
+        # sim_hw (clock, detections) and each robot (its estimates): peers do not route
+        endpoints = [configs[0].connect[0], *(e for z in configs for e in z.listen)]
+        session = zenoh.open(zenoh_config(connect=endpoints))
         clock = SimClockFollower(session)
+        subs = [
+            session.declare_subscriber(key, functools.partial(self._on_sample, robot, kind))
+            for robot in ROBOTS
+            for kind, key in (
+                ("det", f"fleet/{robot}/detections"),
+                ("fast", f"fleet/{robot}/estimate/targets_fast"),
+            )
+        ]
         try:
             while not self._stop.wait(0.25):
                 now = time.monotonic()
@@ -107,8 +121,20 @@ class Sampler:
                     if name is not None and cpu is not None:
                         self.cpu.setdefault(name, []).append((now, cpu))
         finally:
+            for sub in subs:
+                sub.undeclare()
             clock.close()
             session.close()
+
+    def _on_sample(self, robot: str, kind: str, sample: Any) -> None:
+        """Wall arrival (monotonic) of a detection or a fast estimate, on Zenoh's thread."""
+        now = time.monotonic()
+        try:
+            payload = json.loads(sample.payload.to_bytes())
+        except ValueError:
+            return
+        with self._lock:
+            self.samples.append((now, robot, kind, payload))
 
     def stop(self) -> None:
         self._stop.set()
@@ -132,6 +158,24 @@ class Sampler:
         if len(rows) < 2:
             return math.nan
         return (rows[-1][1] - rows[0][1]) / (rows[-1][0] - rows[0][0])
+
+    def fast_wall_latency(self, robot: str, dt: float) -> dict[str, Any]:
+        """Detection on Zenoh → first ``targets_fast`` listing it on Zenoh (wall s)."""
+        with self._lock:
+            samples = list(self.samples)
+        waiting: dict[tuple[str, int], float] = {}  # (target, grid index) -> wall arrival
+        delays: list[float] = []
+        for wall, r, kind, payload in samples:
+            if r != robot:
+                continue
+            if kind == "det":
+                waiting.setdefault((payload["target_id"], round(payload["stamp"] / dt)), wall)
+            else:
+                for d in payload.get("detections", []):
+                    arrived = waiting.pop((d["id"], round(d["stamp"] / dt)), None)
+                    if arrived is not None:
+                        delays.append(wall - arrived)
+        return {"matched": len(delays), "unmatched": len(waiting), **_percentiles(delays)}
 
 
 # ---------------------------------------------------------------------- log analysis
@@ -166,9 +210,19 @@ def latency(robot_dir: Path, robot: str) -> dict[str, Any]:
     dt, period = config.tracking.dt_s, config.fusion.period_s
     start = float(read_metadata(log)["run"]["start"])
     arrivals: list[tuple[float, float]] = []  # (arrival stamp, detection stamp) by index
+    target_ids: list[str] = []
     for m in read_log(log, {f"/{robot}/raw/detections/detections"}, file_order=True):
         sent = json.loads(bytes(m.message.data))
         arrivals.append((float(m.message.stamp_s), float(sent["stamp"])))
+        target_ids.append(str(sent["target_id"]))
+    fast: dict[str, list[tuple[float, float]]] = {}  # target -> (publication, state stamp)
+    for m in read_log(log, {f"/{robot}/targets_fast"}):
+        fast.setdefault(m.message.target_id, []).append(
+            (m.log_time, from_ros_time(m.message.stamp))
+        )
+    used: list[tuple[str, float, float]] = []  # (target, snapped stamp, arrival)
+    watermark_wait: list[float] = []
+    above_watermark: list[tuple[float, float]] = []  # (snapped, arrival): SLAM not there yet
     pending: list[tuple[float, float]] = []  # (snapped stamp, arrival) waiting for a round
     det_latency, round_latency = [], []
     watermark, tracking_time, closed, late, unmatched = -math.inf, -math.inf, 0, 0, 0
@@ -190,8 +244,16 @@ def latency(robot_dir: Path, robot: str) -> dict[str, Any]:
                 continue
             tracking_time = max(tracking_time, min(snapped, round_stamp(closed)))
             pending.append((snapped, arrivals[index][0]))
+            used.append((target_ids[index], snapped, arrivals[index][0]))
+            if snapped <= watermark + EPS:
+                watermark_wait.append(0.0)
+            else:
+                above_watermark.append((snapped, arrivals[index][0]))
         elif e.kind == MEASUREMENT:
             watermark = max(watermark, t)
+            passed = [(sn, a) for sn, a in above_watermark if sn <= watermark + EPS]
+            watermark_wait += [max(0.0, t - a) for _, a in passed]
+            above_watermark = [(sn, a) for sn, a in above_watermark if sn > watermark + EPS]
             if watermark >= round_stamp(closed):
                 tracking_time = max(tracking_time, round_stamp(closed))  # the round opened
         elif e.kind == CLOSE_ROUND:
@@ -214,8 +276,26 @@ def latency(robot_dir: Path, robot: str) -> dict[str, Any]:
             if isinstance(msg, FusionMessage):
                 sends.setdefault(round(msg.stamp, 6), m.log_time)
     send_delay = [t - stamp for stamp, t in sends.items()]
+    fast_latency, fast_missing = [], 0
+    for target, snapped, arrival in used:
+        first = next(
+            (
+                pub
+                for pub, state in fast.get(target, [])
+                if state >= snapped - EPS and pub >= arrival - EPS
+            ),
+            None,
+        )
+        if first is None:
+            fast_missing += 1
+        else:
+            fast_latency.append(first - arrival)
     return {
         "detections_used": len(det_latency),
+        "detections_fast": len(fast_latency),
+        "detections_fast_missing": fast_missing,
+        "fast_sim_s": _percentiles(fast_latency),
+        "watermark_wait_sim_s": _percentiles(watermark_wait),
         "detections_late": late,
         "detections_unmatched": unmatched,
         "detection_sim_s": _percentiles(det_latency),
@@ -272,10 +352,16 @@ def run_once(speed: float, duration: float, work: Path) -> dict[str, Any]:
     for robot in ROBOTS:
         robot_dir = run_dir / robot
         lat = latency(robot_dir, robot)
-        for key in ("detection_sim_s", "round_close_sim_s", "round_send_sim_s"):
+        keys = ("detection_sim_s", "round_close_sim_s", "round_send_sim_s", "fast_sim_s")
+        for key in (*keys, "watermark_wait_sim_s"):
             lat[key.replace("sim_s", "wall_ms")] = {
                 k: 1000 * v / speed for k, v in lat[key].items()
             }
+        dt = load_robot_config(robot_dir / "config.yaml").tracking.dt_s
+        wall = sampler.fast_wall_latency(robot, dt)
+        lat["fast_zenoh_wall_ms"] = {
+            k: (1000 * v if k in ("p50", "p99", "max") else v) for k, v in wall.items()
+        }
         result["robots"][robot] = {
             "backlog": backlog(robot_dir / "run.mcap", robot),
             "latency": lat,
@@ -301,21 +387,25 @@ def markdown(report: dict[str, Any]) -> str:
         f"{m['platform']}; 1-min load at start {m['load_avg_1m']:.2f}.",
         "",
         "| speed | sim s | RTF | robot | CPU (cores) | queue max | lag p50 / max (s) "
-        "| keeps up | scans skipped | det→fused p50 / p99 (ms wall) "
-        "| round send / close p50, p99 (ms) "
+        "| keeps up | scans skipped | det→fused p50 / p99 / max (ms wall, Zenoh) "
+        "| det→fused p50 / p99 (ms, log) | watermark wait p50 / p99 (ms) "
+        "| det→round close p50 / p99 (ms) | round send / close p50, p99 (ms) "
         "| NEES common |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in report["runs"]:
         for robot, row in r["robots"].items():
             b, lat = row["backlog"], row["latency"]
             d, c = lat["detection_wall_ms"], lat["round_close_wall_ms"]
-            o = lat["round_send_wall_ms"]
+            o, z = lat["round_send_wall_ms"], lat["fast_zenoh_wall_ms"]
+            f, w = lat["fast_wall_ms"], lat["watermark_wait_wall_ms"]
             lines.append(
                 f"| {r['speed']:g} | {r['sim_s']:.0f} | {r['real_time_factor']:.3f} | {robot} "
                 f"| {r['cpu_core_share'][robot]:.2f} | {b['queue_max']} "
                 f"| {b['lag_s_p50']:.3f} / {b['lag_s_max']:.3f} | {keeps_up(b)} "
-                f"| {b['scans_skipped']} | {d['p50']:.0f} / {d['p99']:.0f} "
+                f"| {b['scans_skipped']} | {z['p50']:.1f} / {z['p99']:.1f} / {z['max']:.1f} "
+                f"| {f['p50']:.0f} / {f['p99']:.0f} | {w['p50']:.0f} / {w['p99']:.0f} "
+                f"| {d['p50']:.0f} / {d['p99']:.0f} "
                 f"| {o['p50']:.0f} / {c['p50']:.0f}, {o['p99']:.0f} / {c['p99']:.0f} "
                 f"| {row['nees_mean_common']:.2f} |"
             )
@@ -341,10 +431,23 @@ DEFINITIONS = (
     "node time minus the SLAM watermark). keeps up: no lidar scan skipped, lag < 0.5 s "
     "(one fusion period) and the queue not growing (last quarter vs first, > 50 events). "
     "scans skipped: lidar scans dropped by the reader (at most 2 pending; 10 Hz input). "
-    "det→fused: wall time from a detection's receive "
-    "stamp to the close of the first fusion round whose estimate includes it (sim-clock "
-    "stamps, 10 ms resolution, divided by the speed); it includes the wait for the round "
-    "(rounds every 0.5 s on the detection grid). round send: round stamp to our message "
+    "det→fused (the latency goal, p99 <= 20 ms): wall time from a detection's receive to "
+    "the publication of the first estimate that includes it, i.e. the first "
+    "`fleet/<robot>/estimate/targets_fast` message (published by the node right after a "
+    "batch of held detections was processed: SLAM marginal, detection factor and "
+    "everything fused so far) that lists the detection. 'Zenoh': measured by the "
+    "benchmark process, which subscribes to `fleet/<robot>/detections` and to that key "
+    "and takes `time.monotonic()` in both callbacks (same process, same Zenoh router: "
+    "the delivery delay mostly cancels; it includes the node's queueing behind other "
+    "events, the watermark wait and the JSON publication). 'log': the same from the run "
+    "log, raw-tap receive stamp to the `/<robot>/targets_fast` record's log time "
+    "(sim-clock stamps, 10 ms resolution, divided by the speed). watermark wait: "
+    "receive stamp to the stamp of the first SLAM measurement the estimator consumed "
+    "that reaches the detection's (grid-snapped) stamp, 0 when SLAM was already there "
+    "(sim-clock stamps, 10 ms resolution). det→round close (the old definition, kept "
+    "for comparison): receive stamp to the close of the first fusion round whose "
+    "estimate includes it; it includes the wait for the round (rounds every 0.5 s on "
+    "the detection grid) and for the neighbour's message. round send: round stamp to our message "
     "for it leaving (local work: held detections, prediction, message); round close: round "
     "stamp to its close (the neighbour's message fused, or the 0.5 s ack timeout)."
 )
