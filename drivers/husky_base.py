@@ -322,7 +322,12 @@ class HuskyBase:
             return
         expected = j.velocity * dt
         jump = travel - previous
-        if abs(jump - expected) > self.config.reset_tolerance_rad + 0.25 * abs(expected):
+        # Receive stamps are not send times: on a loaded host two feedback frames can
+        # arrive together (dt ~ 0) or late. Up to two feedback periods of motion at the
+        # reported speed are therefore always explainable, never a power reset.
+        slack = 2.0 * abs(j.velocity) / self.config.feedback_hz
+        limit = self.config.reset_tolerance_rad + 0.25 * abs(expected) + slack
+        if abs(jump - expected) > limit:
             self._power_reset(j, now)
             j.accum += expected  # bridge the gap; this cycle's odometry is withheld
             return

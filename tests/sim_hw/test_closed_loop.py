@@ -63,6 +63,7 @@ def test_cmd_vel_moves_the_robot_and_odometry_and_gps_agree_with_truth() -> None
                 if isinstance(value := base.recv(0.02), WheelOdometry):
                     odometry.append(value)
             base.stop()
+            health = base.health()
             t_settle = world.now() + 1.0
             while world.now() < t_settle:
                 if isinstance(value := base.recv(0.02), WheelOdometry):
@@ -96,7 +97,11 @@ def test_cmd_vel_moves_the_robot_and_odometry_and_gps_agree_with_truth() -> None
     chord_over_arc = math.sin(yaw_change / 2) / (yaw_change / 2)
     predicted_chord = odo_arc * true_arc_per_odo * chord_over_arc
     # (a 1.1 % radius error alone would exceed this bound)
-    assert abs(travelled - predicted_chord) < 0.004 * travelled + 0.005
+    resets = {j: health.joint(j).power_resets for j in (101, 102, 103, 104)}
+    assert abs(travelled - predicted_chord) < 0.004 * travelled + 0.005, (
+        f"odometry chord {predicted_chord:.4f} m vs truth {travelled:.4f} m; "
+        f"power resets seen {resets}, rejected {dict(health.rejected)}"
+    )
     assert abs(last.v) < 0.05 and abs(last.omega) < 0.05  # stopped
 
     # GPS: mean of 10 fixes of the stopped robot vs truth (datum = world origin)
