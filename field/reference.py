@@ -21,7 +21,7 @@ from field.config import load_robot_config
 from field.devices import replay_device
 from field.engines import make_slam_engine
 from field.journal import MEASUREMENT
-from field.replay import Measurements, journal, raw_frames
+from field.replay import Measurements, device_of, journal, raw_frames
 
 
 def robot_input(run_dir: Path) -> tuple[RobotInput, float, float]:
@@ -37,7 +37,7 @@ def robot_input(run_dir: Path) -> tuple[RobotInput, float, float]:
     for entry in journal(log, config.id):
         if entry.kind != MEASUREMENT:
             continue
-        value = devices[entry.source].get(int(entry.index))
+        value = device_of(devices, entry.source, log).get(int(entry.index))
         if isinstance(value, TargetDetection):
             detections.append(value)
         else:

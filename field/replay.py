@@ -77,6 +77,17 @@ class Measurements:
                 raise ReplayError(f"measurement {index} was already passed")
 
 
+def device_of(devices: dict[str, Measurements], name: str, log: Path) -> Measurements:
+    """The replayed device ``name``; a clear error when the log holds none of its bytes."""
+    try:
+        return devices[name]
+    except KeyError:
+        raise ReplayError(
+            f"{log}: the journal uses device {name!r} but the log has no raw frames for it "
+            f"(was logging.record_raw false?); it cannot be replayed"
+        ) from None
+
+
 def raw_frames(log: Path, robot: str) -> dict[str, list[tuple[str, float, bytes]]]:
     prefix = f"/{robot}/raw/"
     frames: dict[str, list[tuple[str, float, bytes]]] = defaultdict(list)
@@ -122,7 +133,7 @@ def replay(run_dir: str | Path) -> ReplayResult:
     for entry in journal(log, config.id):
         result.events += 1
         if entry.kind == MEASUREMENT:
-            value = devices[entry.source].get(int(entry.index))
+            value = device_of(devices, entry.source, log).get(int(entry.index))
             if len(entry.data) and bytes(entry.data) != digest(value):
                 raise ReplayError(
                     f"{entry.source} measurement {entry.index} re-decodes differently from "
