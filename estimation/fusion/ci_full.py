@@ -55,15 +55,9 @@ from collections.abc import Sequence
 import numpy as np
 from scipy.optimize import minimize_scalar
 
-from estimation.fusion.hs_ci import OMEGA_XATOL
-from estimation.fusion.messages import (
-    FusionMessage,
-    MessageKind,
-    MessageNotPsdError,
-    MessageRoutingError,
-    MessageVariableError,
-)
-from estimation.gaussian import FloatArray, InfoGaussian, NotPositiveDefiniteError
+from estimation.fusion.hs_ci import OMEGA_XATOL, validated_marginals
+from estimation.fusion.messages import FusionMessage, require_fused_pd
+from estimation.gaussian import FloatArray, InfoGaussian
 
 
 def _joint_logdet(omega: float, lam_i: FloatArray, lam_j: FloatArray, n_local: int) -> float:
@@ -107,22 +101,9 @@ def fuse_ci_full_message(
     Validates the message exactly as HS-CI does (kind ``HS_CI``, routing, the link's
     common variables, PSD); ``joint`` is untouched and nothing changes on error.
     """
-    if message.kind is not MessageKind.HS_CI:
-        raise MessageRoutingError(f"expected an HS-CI (marginal) message, got {message.kind}")
-    names = sorted(common)
-    for name in names:
-        if name not in joint:
-            raise MessageVariableError(f"receiver joint does not hold {name!r}")
-    message.validate(
-        recipient=receiver, sender=sender, variables={n: joint.dim_of(n) for n in names}
-    )
-    theirs = message.to_gaussian().reorder(names)
-    mine = joint.marginal(names)
+    mine, theirs = validated_marginals(joint, message, common, receiver, sender)
     n_local = joint.dim - mine.dim
     omega = ci_full_weight(mine.information, theirs.information, n_local)
     fused = joint.scaled(omega).add(theirs.scaled(1.0 - omega))
-    try:
-        fused.require_pd("full-joint CI fused joint")
-    except NotPositiveDefiniteError as exc:
-        raise MessageNotPsdError(str(exc)) from exc
+    require_fused_pd(fused, "full-joint CI fused joint")
     return fused, omega

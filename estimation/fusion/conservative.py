@@ -139,7 +139,10 @@ def _split_factors(
         return -(common_weight * ci.size * np.log(b) + li.size * np.log(a_max(b)))
 
     res = minimize_scalar(
-        cost, bounds=(1e-3 * b_hi, b_hi), method="bounded", options={"xatol": 1e-6},
+        cost,
+        bounds=(1e-3 * b_hi, b_hi),
+        method="bounded",
+        options={"xatol": 1e-6},
     )
     b = float(res.x)
     # stay strictly inside the feasible set despite the search's rounding

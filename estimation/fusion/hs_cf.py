@@ -29,12 +29,12 @@ from estimation.channel import ChannelFilter
 from estimation.fusion.messages import (
     FusionMessage,
     MessageKind,
-    MessageNotPsdError,
     MessageRoutingError,
     MessageVariableError,
+    require_fused_pd,
     require_psd,
 )
-from estimation.gaussian import InfoGaussian, NotPositiveDefiniteError
+from estimation.gaussian import InfoGaussian
 
 
 def common_variables(mine: Iterable[str], theirs: Iterable[str]) -> tuple[str, ...]:
@@ -75,9 +75,7 @@ def validate_cf_message(
     """
     if message.kind is not MessageKind.HS_CF:
         raise MessageRoutingError(f"expected an HS-CF message, got {message.kind}")
-    message.validate(
-        recipient=receiver, sender=sender, variables=dict(cf.state.blocks)
-    )
+    message.validate(recipient=receiver, sender=sender, variables=dict(cf.state.blocks))
     delta = message.to_gaussian().reorder(list(cf.variables))
     require_psd(cf.state.add(delta).information, "sender marginal CF + m")
     return delta
@@ -102,10 +100,7 @@ def fuse_cf_message(
         if name not in joint or joint.dim_of(name) != dim:
             raise MessageVariableError(f"receiver joint does not hold {name!r} with dim {dim}")
     fused = joint.add(delta)
-    try:
-        fused.require_pd("fused joint")
-    except NotPositiveDefiniteError as exc:
-        raise MessageNotPsdError(str(exc)) from exc
+    require_fused_pd(fused, "fused joint")
     return fused
 
 

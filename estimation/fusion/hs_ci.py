@@ -37,11 +37,11 @@ from scipy.optimize import minimize_scalar
 from estimation.fusion.messages import (
     FusionMessage,
     MessageKind,
-    MessageNotPsdError,
     MessageRoutingError,
     MessageVariableError,
+    require_fused_pd,
 )
-from estimation.gaussian import FloatArray, InfoGaussian, NotPositiveDefiniteError
+from estimation.gaussian import FloatArray, InfoGaussian
 
 #: ω tolerance of the bounded scalar search (ddf-math §7).
 OMEGA_XATOL = 1e-4
@@ -91,6 +91,27 @@ def ci_weight(lam_i: FloatArray, lam_j: FloatArray) -> float:
     return min(candidates, key=lambda w: candidates[w])
 
 
+def validated_marginals(
+    joint: InfoGaussian,
+    message: FusionMessage,
+    common: Sequence[str],
+    receiver: str,
+    sender: str | None,
+) -> tuple[InfoGaussian, InfoGaussian]:
+    """Check a marginal (HS-CI kind) message against the receiver; return the receiver's
+    current marginal over ``common`` and the message's, both in sorted order (§7)."""
+    if message.kind is not MessageKind.HS_CI:
+        raise MessageRoutingError(f"expected an HS-CI (marginal) message, got {message.kind}")
+    names = sorted(common)
+    for name in names:
+        if name not in joint:
+            raise MessageVariableError(f"receiver joint does not hold {name!r}")
+    message.validate(
+        recipient=receiver, sender=sender, variables={n: joint.dim_of(n) for n in names}
+    )
+    return joint.marginal(names), message.to_gaussian().reorder(names)
+
+
 def fuse_ci_message(
     joint: InfoGaussian,
     message: FusionMessage,
@@ -100,17 +121,7 @@ def fuse_ci_message(
     sender: str | None = None,
 ) -> tuple[InfoGaussian, float]:
     """HS-CI fusion at the receiver: returns (new joint, ω*); ``joint`` is untouched."""
-    if message.kind is not MessageKind.HS_CI:
-        raise MessageRoutingError(f"expected an HS-CI message, got {message.kind}")
-    names = sorted(common)
-    for name in names:
-        if name not in joint:
-            raise MessageVariableError(f"receiver joint does not hold {name!r}")
-    message.validate(
-        recipient=receiver, sender=sender, variables={n: joint.dim_of(n) for n in names}
-    )
-    theirs = message.to_gaussian().reorder(names)
-    mine = joint.marginal(names)
+    mine, theirs = validated_marginals(joint, message, common, receiver, sender)
     omega = ci_weight(mine.information, theirs.information)
     combined = InfoGaussian(
         mine.blocks,
@@ -118,8 +129,5 @@ def fuse_ci_message(
         omega * mine.information_vector + (1.0 - omega) * theirs.information_vector,
     )
     fused = joint.add(combined.subtract(mine))
-    try:
-        fused.require_pd("HS-CI fused joint")
-    except NotPositiveDefiniteError as exc:
-        raise MessageNotPsdError(str(exc)) from exc
+    require_fused_pd(fused, "HS-CI fused joint")
     return fused, omega

@@ -140,8 +140,16 @@ class FusionMessage:
         if np.max(np.abs(lam - lam.T), initial=0.0) > SYMMETRY_RTOL * scale:
             raise MessageNotSymmetricError("information matrix is not symmetric")
         vec = np.asarray(vector, dtype=np.float64).reshape(-1)
-        return cls(sender, recipient, seq, epoch, MessageKind(kind),
-                   tuple((str(b), int(d)) for b, d in blocks), _upper(lam), vec)
+        return cls(
+            sender,
+            recipient,
+            seq,
+            epoch,
+            MessageKind(kind),
+            tuple((str(b), int(d)) for b, d in blocks),
+            _upper(lam),
+            vec,
+        )
 
     # ------------------------------------------------------------------ content
     @property
@@ -218,3 +226,12 @@ def require_psd(matrix: FloatArray, what: str) -> None:
     eig = np.linalg.eigvalsh(matrix)
     if eig.min() < -PSD_RTOL * max(1.0, float(np.abs(eig).max())):
         raise MessageNotPsdError(f"{what} is indefinite (min eigenvalue {eig.min():.3e})")
+
+
+def require_fused_pd(fused: InfoGaussian, what: str) -> InfoGaussian:
+    """``fused`` if positive definite, else :class:`MessageNotPsdError` (the message is
+    rejected and the receiver keeps its state)."""
+    try:
+        return fused.require_pd(what)
+    except NotPositiveDefiniteError as exc:
+        raise MessageNotPsdError(str(exc)) from exc

@@ -35,12 +35,18 @@ def add_prediction_factors(
     pair = model.prediction_factor("past", "next")
     d = pair.dim // 2
     eye = np.eye(len(targets))
-    lam = np.block([
-        [np.kron(eye, pair.information[:d, :d]), np.kron(eye, pair.information[:d, d:])],
-        [np.kron(eye, pair.information[d:, :d]), np.kron(eye, pair.information[d:, d:])],
-    ])
-    eta = np.concatenate([np.tile(pair.information_vector[:d], len(targets)),
-                          np.tile(pair.information_vector[d:], len(targets))])
+    lam = np.block(
+        [
+            [np.kron(eye, pair.information[:d, :d]), np.kron(eye, pair.information[:d, d:])],
+            [np.kron(eye, pair.information[d:, :d]), np.kron(eye, pair.information[d:, d:])],
+        ]
+    )
+    eta = np.concatenate(
+        [
+            np.tile(pair.information_vector[:d], len(targets)),
+            np.tile(pair.information_vector[d:], len(targets)),
+        ]
+    )
     blocks = [(t, d) for t in targets] + [(scratch[t], d) for t in targets]
     out = joint.add(InfoGaussian(blocks, lam, eta))
     return out, scratch
