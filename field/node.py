@@ -282,6 +282,7 @@ class RobotNode:
                 self._round_deadline = self.clock.monotonic() + self.config.fusion.ack_timeout_s
                 self.counts["rounds"] += 1
                 self.outputs.round_opened(stamp)
+                self._after_detections()  # opening released the detections up to its stamp
             if not est.round_open:
                 return
             deadline = self._round_deadline
@@ -292,6 +293,7 @@ class RobotNode:
             est.close_round()
             self._round_deadline = None
             self.outputs.estimates(self.clock.now(), est)
+            self._after_detections()  # closing released the held detections after it
 
     def _peer_alive(self, peer: str) -> bool:
         link = self._links.get(peer)
