@@ -93,12 +93,7 @@ class LandmarkSmoother(SlamEngine):
     # ------------------------------------------------------------------ SlamEngine
     def ingest(self, measurement: Any) -> bool:
         if isinstance(measurement, OdometryStep):
-            edge = OdometryEdge(
-                stamp_ns(measurement.start_stamp),
-                stamp_ns(measurement.stamp),
-                measurement.displacement,
-                measurement.covariance,
-            )
+            edge = OdometryEdge.from_step(measurement)
             self._chain.append(edge)
             self._add_edge(edge)
             return True

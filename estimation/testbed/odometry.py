@@ -21,7 +21,8 @@ import numpy as np
 from estimation.gaussian import FloatArray, InfoGaussian
 from estimation.models import POSITION_DIM, linear_measurement_factor
 from estimation.slam.base import SlamError
-from estimation.slam.pose_factors import NS_PER_SECOND, pose_name
+from estimation.slam.pose_factors import NS_PER_SECOND, pose_name, stamp_ns
+from estimation.testbed.measurements import OdometryStep
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -32,6 +33,13 @@ class OdometryEdge:
     end_ns: int
     displacement: FloatArray
     covariance: FloatArray
+
+    @classmethod
+    def from_step(cls, step: OdometryStep) -> OdometryEdge:
+        """The edge an ``OdometryStep`` measures (stamps as integer nanoseconds)."""
+        return cls(
+            stamp_ns(step.start_stamp), stamp_ns(step.stamp), step.displacement, step.covariance
+        )
 
     def factor(self, prefix: str = "") -> InfoGaussian:
         eye = np.eye(POSITION_DIM)
