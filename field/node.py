@@ -32,7 +32,7 @@ from typing import Any
 
 import zenoh
 
-from estimation.fusion.messages import FusionMessage, MessageKind
+from estimation.fusion.messages import FusionMessage
 from estimation.fusion.wire import Ack, encode
 from estimation.types import GpsFix, ImuSample, LidarScan, TargetDetection, WheelOdometry
 from field.clock import Clock
@@ -274,14 +274,12 @@ class RobotNode:
         est = self.estimator
         while True:
             if est.round_due():
-                stamp = est.next_round_stamp
                 for frame in est.open_round():
                     if isinstance(frame, FusionMessage) and not self._peer_alive(frame.recipient):
                         continue  # nobody to talk to: the round will mark it missed
                     self._send(frame)
                 self._round_deadline = self.clock.monotonic() + self.config.fusion.ack_timeout_s
                 self.counts["rounds"] += 1
-                self.outputs.round_opened(stamp)
                 self._after_detections()  # opening released the detections up to its stamp
             if not est.round_open:
                 return
@@ -358,9 +356,3 @@ class RobotNode:
             "shutdown_problems": "; ".join(self.shutdown_problems),
         }
 
-
-def configured_rule(config: RobotConfig, peer: str) -> MessageKind:
-    for n in config.neighbours:
-        if n.id == peer:
-            return MessageKind(n.rule.value)
-    raise KeyError(peer)

@@ -152,8 +152,6 @@ class Outputs:
                 self.robot, stamp, {f"link/{peer}": {"ok": state != "peer_lost", "reason": state}}
             )
 
-    def round_opened(self, stamp: float) -> None:
-        """Hook for progress reporting (nothing is recorded per round opening)."""
 
     # ------------------------------------------------------------------ estimates
     def estimates(self, stamp: float, est: RobotEstimator) -> None:

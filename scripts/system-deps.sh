@@ -3,7 +3,7 @@
 # Non-root machines must install them by hand; the list is printed instead.
 set -euo pipefail
 # ROS 1 from Debian for bridge/ros1 (ros-zenoh-integration.md section 4).
-PKGS=(socat iproute2 ros-core python3-rospy python3-rosbag python3-nav-msgs python3-sensor-msgs
+PKGS=(ros-core python3-rospy python3-rosbag python3-nav-msgs python3-sensor-msgs
   python3-geometry-msgs python3-visualization-msgs python3-diagnostic-msgs python3-tf2-msgs)
 missing=()
 for p in "${PKGS[@]}"; do

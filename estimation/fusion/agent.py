@@ -117,7 +117,7 @@ class FusionAgent:
             belief = predict_targets(belief, targets, self.model)
         for link in self.links.values():
             if link.cf is not None:
-                link.cf.replace(predict_targets(link.cf.state, list(link.common), self.model))
+                link.cf.predict(self.model, link.common)
                 if scale != 1.0:
                     link.cf.deflate(scale)
         return belief, local

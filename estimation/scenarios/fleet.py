@@ -161,8 +161,8 @@ def sum_factors(blocks: Sequence[tuple[str, int]], factors: Sequence[InfoGaussia
 
 
 def _predict_cf(cf: ChannelFilter, model: ConstantVelocityModel, targets: Sequence[str]) -> None:
-    """CF prediction with the robots' model and u = 0 (batch form of ``ChannelFilter.predict``)."""
-    cf.replace(predict_targets(cf.state, [v for v in cf.variables if v in set(targets)], model))
+    """CF prediction with the robots' model and u = 0, for the CF's own targets."""
+    cf.predict(model, [v for v in cf.variables if v in set(targets)])
 
 
 @dataclass
