@@ -156,13 +156,25 @@ class PoseFactor:
         return POSITION_DIM * len(self.stamps)
 
 
+#: Index order of ``PoseEstimate.covariance``: nav_msgs/Odometry ``pose.covariance``
+#: (ROS REP-103 world frame): position x, y, z, then rotation about world x, y, z.
+POSE_COVARIANCE_ORDER = ("x", "y", "z", "rx", "ry", "rz")
+
+
 @dataclass(frozen=True, slots=True, eq=False)
 class PoseEstimate:
-    """A SLAM engine's estimate of the robot's pose at a stamp (ENU world, FLU body)."""
+    """A SLAM engine's estimate of the robot's pose at a stamp (ENU world, FLU body).
+
+    ``covariance`` is the 6x6 pose covariance in the world frame (ENU), in the order
+    of :data:`POSE_COVARIANCE_ORDER` as nav_msgs/Odometry ``pose.covariance`` wants it
+    (row-major flattening gives the ROS array), or ``None`` when the engine gives none.
+    Each engine's ``pose`` documents what exactly its covariance describes.
+    """
 
     stamp: float
     position: FloatArray
     orientation_xyzw: FloatArray
+    covariance: FloatArray | None = None
 
 
 Measurement = WheelOdometry | ImuSample | GpsFix | LidarScan | TargetDetection
