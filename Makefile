@@ -6,10 +6,11 @@ STAMP  := $(VENV)/.installed
 
 .PHONY: demo test lint typecheck bench clean system-deps
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml scripts/build-ros2-interfaces.sh $(wildcard bridge/ros2/interfaces/*/*)
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[dev,ros2]'
+	bash scripts/build-ros2-interfaces.sh $(VENV)
 	@touch $(STAMP)
 
 # Debian packages the tests need (installed only where we are root and they are missing).
