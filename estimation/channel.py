@@ -19,8 +19,51 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+import numpy as np
+
 from estimation.gaussian import GaussianError, InfoGaussian
 from estimation.models import ConstantVelocityModel, predict
+
+#: Eigenvalues of marginal − CF within this fraction of the operands' scale of zero
+#: are roundoff of the subtraction (see ``without_roundoff``).
+ROUNDOFF_RTOL = 1e-9
+
+
+def without_roundoff(delta: InfoGaussian, scale: float) -> InfoGaussian:
+    """``delta`` with the cancellation noise of a subtraction of size ``scale`` removed.
+
+    ``marginal − CF`` is positive semidefinite in exact arithmetic (the CF is
+    information the marginal already holds), and it is often singular: detections
+    inform a robot's poses only in some directions. Computed in floating point from
+    operands whose eigenvalues reach ``scale`` (1e7-1e8 for lidar poses, condition
+    numbers near 1e6), its zero eigenvalues come out as ±1e-8 to ±5e-4 (measured in
+    field runs: about 2e-11 · scale), and a PSD check relative to the small result
+    rejects it. Eigenvalues with |λ| <= ROUNDOFF_RTOL · scale are set to 0 and η's
+    component along their eigenvectors is removed (η = Λx lies in Λ's range). This
+    changes the receiver's information (which includes the operands) by at most
+    1e-9 of its largest eigenvalue; larger negative eigenvalues are kept, so a
+    genuinely indefinite result still fails the receiver's check.
+    """
+    lam = delta.information
+    if lam.size == 0:
+        return delta
+    tol = ROUNDOFF_RTOL * scale
+    try:  # every eigenvalue above the tolerance: nothing to clean
+        np.linalg.cholesky(lam - tol * np.eye(lam.shape[0]))
+        return delta
+    except np.linalg.LinAlgError:
+        pass
+    w, v = np.linalg.eigh(lam)
+    keep = np.abs(w) > tol
+    vk = v[:, keep]
+    lam_clean = (vk * w[keep]) @ vk.T
+    eta_clean = vk @ (vk.T @ delta.information_vector)
+    return InfoGaussian(delta.blocks, lam_clean, eta_clean)
+
+
+def _scale(*gs: InfoGaussian) -> float:
+    """Largest diagonal entry of the operands' information (an eigenvalue-size bound)."""
+    return max((float(np.max(np.abs(np.diag(g.information)))) for g in gs if g.dim), default=0.0)
 
 
 class ChannelFilter:
@@ -43,9 +86,11 @@ class ChannelFilter:
         return self._state.names
 
     def new_information(self, marginal: InfoGaussian) -> InfoGaussian:
-        """What ``marginal`` adds to the common information: marginal − CF (eq. 4/6)."""
+        """What ``marginal`` adds to the common information: marginal − CF (eq. 4/6),
+        without the subtraction's roundoff (``without_roundoff``)."""
         self._require_same_variables(marginal)
-        return marginal.reorder(self.variables).subtract(self._state)
+        delta = marginal.reorder(self.variables).subtract(self._state)
+        return without_roundoff(delta, _scale(marginal, self._state))
 
     def absorb(self, delta: InfoGaussian) -> None:
         """Add information that has now been shared (CF ← CF + δ)."""
