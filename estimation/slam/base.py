@@ -31,7 +31,13 @@ class SlamEngine(ABC):
       stamps where none exist;
     - ``add_pose_factor(factor)`` adds the tracking module's information exactly
       once, as one factor over the named stamps;
-    - ``pose(stamp)`` returns the current estimate at a stamp already ingested.
+    - ``pose(stamp)`` returns the current estimate at a stamp already ingested;
+      it is read-only (creates no node, changes no later answer);
+    - ``horizon()`` is the newest stamp ``s`` for which ``pose_marginal([s])`` and
+      ``add_pose_factor`` over ``s`` can be answered from the data ingested so far;
+      ``-inf`` before the engine can answer anything; it never decreases and depends
+      only on what was ingested (no clock). A caller holding a request until
+      ``horizon() >= s`` is never refused for lack of data.
     """
 
     name: str = "slam"
@@ -51,6 +57,13 @@ class SlamEngine(ABC):
     @abstractmethod
     def pose(self, stamp: float) -> PoseEstimate:
         """Current estimate of the pose at ``stamp``."""
+
+    def horizon(self) -> float:
+        """Newest stamp the engine can answer for (see the class docstring)."""
+        raise NotImplementedError(
+            f"{type(self).__name__} does not report horizon(): implement it (the newest "
+            "stamp pose_marginal can answer from the data ingested so far)"
+        )
 
     def trajectory(self) -> list[PoseEstimate]:
         """The estimated trajectory at the engine's own pose nodes (for publishing)."""

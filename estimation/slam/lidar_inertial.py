@@ -297,6 +297,23 @@ class LidarInertialEngine(SlamEngine):
             if s > newest:
                 raise SlamError(f"stamp {s} is after the newest measurement")
 
+    def horizon(self) -> float:
+        """Newest stamp answerable from the data: the last IMU sample's stamp.
+
+        ``_check_stamps`` would also accept stamps up to ``max_extrapolation`` past the
+        newest measurement (and wheel stamps past the IMU), but a node there gets an
+        IMU edge filled with a constant-velocity guess that stays degraded even when
+        the IMU samples for that interval arrive later; at 200 Hz waiting for the IMU
+        costs at most 5 ms, so the horizon leaves extrapolation out. ``-inf`` until the
+        first keyframe exists and the IMU reaches it. Pose nodes created by queries do
+        not move it (it depends on the ingested data only). During an IMU outage it
+        stalls, which ``health()['imu']`` reports.
+        """
+        chain, last_imu = self.states.chain, self.states.imu.last_stamp
+        if not chain.nodes or last_imu < chain.nodes[0].stamp - 1e-9:
+            return -np.inf
+        return last_imu
+
     def _node_at(self, stamp: float) -> Node:
         self._check_stamps([stamp])
         return self.states.ensure_node(float(stamp))

@@ -274,6 +274,16 @@ class WheelGpsEngine(SlamEngine):
         self._batch.add(position_measurement_factor(key, "pose2", z, R), ("gps", stamp))
 
     # ------------------------------------------------------------------ SlamEngine queries
+    def horizon(self) -> float:
+        """Newest stamp answerable from the data: the last wheel odometry stamp.
+
+        Nodes need the wheel motion log to cover their stamp (``PoseChain.ensure_node``);
+        IMU and GPS data alone do not extend it. ``-inf`` until the first node exists
+        (the first odometry sample and, without ``initial_pose``, a GPS fix).
+        """
+        end = self.motion.end
+        return end if end is not None and len(self.chain.registry) else -math.inf
+
     def _keys_for(self, stamps: Sequence[float]) -> list[int]:
         if not len(self.chain.registry):
             raise SlamError("the engine has no pose yet")

@@ -122,6 +122,10 @@ class GpsLagFilter(SlamEngine):
         self._joint = self._joint.add(to_gaussian(factor, names))
         self._ledger.record(factor)
 
+    def horizon(self) -> float:
+        """The newest odometry node (stamps past it are refused; it starts at the prior)."""
+        return seconds(self._chain.last)
+
     def pose(self, stamp: float) -> PoseEstimate:
         ns = stamp_ns(stamp)
         if ns < self._chain.first:

@@ -127,6 +127,10 @@ class LandmarkSmoother(SlamEngine):
         self._add(to_gaussian(factor, names))
         self._ledger.record(factor)
 
+    def horizon(self) -> float:
+        """The newest odometry node (stamps past it are refused; it starts at the prior)."""
+        return seconds(self._chain.last)
+
     def pose(self, stamp: float) -> PoseEstimate:
         ns = stamp_ns(stamp)
         bracket = self._chain.neighbours(ns)

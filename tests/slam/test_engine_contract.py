@@ -7,16 +7,16 @@ must report ``health()['state']`` and ``health()['factors']`` (active graph fact
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 import pytest
-from lio_runs import planar_truth
-from lio_runs import run as lio_run
+from lio_runs import config_for, planar_truth, stream
 from synthetic import DATUM, make_run
 
 from estimation.slam.base import SlamEngine, SlamError
+from estimation.slam.lidar_inertial import LidarInertialEngine
 from estimation.slam.wheel_gps import WheelGpsConfig, WheelGpsEngine
 from estimation.types import PoseFactor
 
@@ -28,19 +28,44 @@ class Scenario:
     first: float  # stamp of the first pose
     last: float  # newest ingested stamp
     unused: object  # a measurement this engine does not use
+    #: how far past ``horizon()`` the engine still answers by design (extrapolation)
+    answers_past_horizon: float
+    fresh: Callable[[], SlamEngine]  # a new engine that has ingested nothing
+    measurements: Sequence[object]  # what ``engine`` ingested, in order
+
+
+def _ingested(fresh: Callable[[], SlamEngine], measurements: Sequence[object]) -> SlamEngine:
+    engine = fresh()
+    for m in measurements:
+        engine.ingest(m)
+    return engine
 
 
 def _wheel_gps() -> Scenario:
     run = make_run(11, duration=5.0)
-    engine = WheelGpsEngine(WheelGpsConfig(datum=DATUM, initial_pose=run.initial_pose))
-    for m in run.measurements:
-        engine.ingest(m)
-    return Scenario(engine, lambda t: run.truth_at(t)[:2], 0.0, 5.0, object())
+
+    def fresh() -> SlamEngine:
+        return WheelGpsEngine(WheelGpsConfig(datum=DATUM, initial_pose=run.initial_pose))
+
+    engine = _ingested(fresh, run.measurements)
+    truth = run.truth_at
+    return Scenario(
+        engine, lambda t: truth(t)[:2], 0.0, 5.0, object(), 0.0, fresh, run.measurements
+    )
 
 
 def _lidar_inertial() -> Scenario:
-    engine = lio_run(4.0, seed=3)
-    return Scenario(engine, lambda t: planar_truth([t]), 0.0, 4.0, object())
+    config = config_for(3)
+    measurements = stream(4.0, 3)
+
+    def fresh() -> SlamEngine:
+        return LidarInertialEngine(config)
+
+    engine = _ingested(fresh, measurements)
+    return Scenario(
+        engine, lambda t: planar_truth([t]), 0.0, 4.0, object(), config.max_extrapolation,
+        fresh, measurements,
+    )
 
 
 #: The linear reference engines (estimation/slam/linear.py) have their own contract test
@@ -118,3 +143,44 @@ class TestSlamEngineContract:
         health = scenario.engine.health()
         assert health["state"] in {"ok", "degraded"}
         assert isinstance(health["factors"], int)
+
+    def test_the_horizon_is_answered_and_stamps_past_it_are_refused(
+        self, scenario: Scenario
+    ) -> None:
+        engine = scenario.engine
+        h = engine.horizon()
+        assert scenario.first <= h <= scenario.last + 0.2
+        f = engine.pose_marginal([h])
+        assert f.stamps == (h,) and np.linalg.eigvalsh(f.information).min() > 0
+        nodes = engine.health()["nodes"]
+        past = h + scenario.answers_past_horizon + 0.05
+        with pytest.raises(SlamError):
+            engine.pose_marginal([past])
+        with pytest.raises(SlamError):
+            engine.add_pose_factor(PoseFactor((past,), np.eye(2), np.zeros(2)))
+        assert engine.health()["nodes"] == nodes  # refused requests create nothing
+        assert engine.horizon() == h  # queries do not move it
+
+    def test_the_horizon_never_decreases_and_is_always_answerable(
+        self, scenario: Scenario
+    ) -> None:
+        """Ingest the run again, one measurement at a time: ``-inf`` until the engine can
+        answer, then non-decreasing; about every 0.5 s a marginal and a pose factor at
+        the horizon are accepted (what the field estimator does with held detections)."""
+        engine = scenario.fresh()
+        assert engine.horizon() == -np.inf
+        previous, checked, next_check = -np.inf, 0, scenario.first + 0.25
+        for m in scenario.measurements:
+            engine.ingest(m)
+            h = engine.horizon()
+            assert h >= previous
+            previous = h
+            if h >= next_check:
+                f = engine.pose_marginal([h])
+                mean = np.linalg.solve(f.information, f.information_vector)
+                engine.add_pose_factor(PoseFactor((h,), 0.01 * np.eye(2), 0.01 * mean))
+                assert engine.horizon() == h
+                checked += 1
+                next_check = h + 0.5
+        assert checked >= 6 and previous >= scenario.last - 0.05
+        assert int(engine.health()["pose_factors"]) == checked
