@@ -19,7 +19,7 @@ from tf2_msgs.msg import TFMessage
 from visualization_msgs.msg import Marker, MarkerArray
 
 from bridge.ros1.messages import UNKNOWN_VARIANCE, path_message, ros_time
-from bridge.ros2.geometry import ellipse_axes, rep105_transforms
+from bridge.ros2.geometry import ellipse_axes, pose_covariance, rep105_transforms
 from estimation.types import FloatArray, PoseEstimate
 
 TARGET_RGBA = (1.0, 0.4, 0.0, 0.6)
@@ -71,7 +71,8 @@ class Ros1Outputs:
         p, q = msg.pose.pose.position, msg.pose.pose.orientation
         p.x, p.y, p.z = (float(v) for v in pose.position)
         q.x, q.y, q.z, q.w = (float(v) for v in pose.orientation_xyzw)
-        msg.pose.covariance = _cov6(planar_covariance)
+        cov = pose_covariance(pose, planar_covariance, UNKNOWN_VARIANCE)  # full 6x6 if given
+        msg.pose.covariance = [float(v) for v in cov.reshape(36)]
         msg.twist.covariance = _cov6(None)
         self._pose.publish(msg)
         (t_mo, q_mo), (t_ob, q_ob) = rep105_transforms(pose, odom_pose)

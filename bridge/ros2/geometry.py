@@ -2,6 +2,8 @@
 
 REP-105: map -> odom -> base_link; map -> odom carries the SLAM correction of the
 continuous odometry. Ellipses: the 95 % region of a 2-D Gaussian, chi-square(2) = 5.991.
+Pose covariances: 6x6 over ``estimation.types.POSE_COVARIANCE_ORDER`` (x, y, z, rotation
+about world x, y, z), the nav_msgs/Odometry ``pose.covariance`` order of ROS 1 and ROS 2.
 """
 
 from __future__ import annotations
@@ -24,6 +26,35 @@ def ellipse_axes(covariance: FloatArray) -> tuple[float, float, float]:
     major = 2.0 * math.sqrt(ELLIPSE_CHI2 * values[1])
     minor = 2.0 * math.sqrt(ELLIPSE_CHI2 * values[0])
     return major, minor, yaw
+
+
+def pose_covariance(
+    pose: PoseEstimate, planar: FloatArray | None, unknown_variance: float
+) -> FloatArray:
+    """The 6x6 covariance an Odometry message carries for ``pose``.
+
+    ``pose.covariance`` (the engine's full 6x6, world frame) when the pose has one;
+    otherwise ``unknown_variance`` on the diagonal with the 2x2 ``planar`` position
+    covariance, if given, in rows/cols 0-1. ``ValueError`` for a covariance that is not
+    a finite symmetric 6x6 (or 2x2) matrix.
+    """
+    if pose.covariance is not None:
+        return _checked(pose.covariance, 6, "PoseEstimate.covariance")
+    cov = np.diag([float(unknown_variance)] * 6)
+    if planar is not None:
+        cov[:2, :2] = _checked(planar, 2, "planar covariance")
+    return cov
+
+
+def _checked(matrix: FloatArray, n: int, what: str) -> FloatArray:
+    m = np.asarray(matrix, dtype=np.float64)
+    if m.shape != (n, n):
+        raise ValueError(f"{what} must be {n}x{n}, got shape {m.shape}")
+    if not np.all(np.isfinite(m)):
+        raise ValueError(f"{what} has non-finite entries")
+    if not np.allclose(m, m.T, rtol=1e-9, atol=1e-12):
+        raise ValueError(f"{what} is not symmetric")
+    return m
 
 
 def rep105_transforms(
