@@ -8,13 +8,15 @@ the same order give bit-identical estimates, which is what ``field replay`` reli
 
 Events and the order they must come in:
 
-- ``ingest(measurement)``: SLAM measurements go to the engine (step 2) and move the
-  SLAM *watermark* (the newest stamp SLAM has data for). Detections are snapped to
-  the tracking grid (k·dt, paper eq. 8 is discrete) and held until the watermark
-  passes them, so the pose marginal is asked of a SLAM engine that has the data
-  around the stamp (steps 3-5); after each detection the tracking module sends its
-  pose information back to SLAM (steps 7-8).
-- ``open_round()``: once the watermark passes the next fusion stamp, the tracking
+- ``ingest(measurement)``: SLAM measurements go to the engine (step 2). Detections
+  are snapped to the tracking grid (k·dt, paper eq. 8 is discrete) and held until
+  SLAM can answer for their stamp (``ready_until``: the engine's ``horizon()``), so
+  the pose marginal is asked of an engine that has the motion data up to the stamp
+  (steps 3-5). The detections of one stamp are processed together; then
+  ``on_released`` (if set) runs — the belief already includes them, so the node
+  publishes right there — and then the tracking module sends its pose information
+  back to SLAM once for the batch (steps 7-8), which does not change the belief.
+- ``open_round()``: once SLAM is ready up to the next fusion stamp, the tracking
   state is advanced to it and one message per link is returned (step 6).
 - ``receive(frame)``: neighbours' messages for the open round are fused
   (messages for later rounds wait, for earlier ones are late and rejected);
@@ -22,9 +24,16 @@ Events and the order they must come in:
 - ``close_round()``: neighbours that sent nothing for the round are marked missed
   (their HS-CF link degrades to HS-CI, ddf-math §8) and held detections resume.
 
-After any of these, ``take_released()`` names the detections processed since the
-last call: the tracking belief already includes them (and everything fused so far),
-so the node can publish target estimates right away instead of at the round close.
+After any of these (and inside ``on_released``), ``take_released()`` names the
+detections processed since the last call: the tracking belief already includes them
+(and everything fused so far), so the node can publish target estimates right away
+instead of at the round close. Neither the hook nor ``take_released`` changes an
+estimate, so a replay that sets no hook computes the same numbers.
+
+A SLAM engine that stops moving its horizon (a dead wheel odometry) must not stall
+tracking and fusion: ``ready_until`` is at least the newest SLAM measurement stamp
+(the *watermark*) minus ``EstimatorSpec.slam_wait``; detections released that way
+are refused by SLAM and counted.
 """
 
 from __future__ import annotations
@@ -32,7 +41,7 @@ from __future__ import annotations
 import heapq
 import math
 from collections import Counter, deque
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -76,6 +85,8 @@ class EstimatorSpec:
     max_poses: int | None = 8
     start: float = 0.0
     epoch: int = 0
+    #: measurement time (s) to wait for SLAM's horizon before processing anyway
+    slam_wait: float = 0.5
 
 
 @dataclass
@@ -125,6 +136,9 @@ class RobotEstimator:
         #: detections processed, not yet taken (bounded: a caller that never takes,
         #: like ``field replay``, keeps only the newest)
         self._released: deque[TargetDetection] = deque(maxlen=MAX_RELEASED)
+        #: called after each batch of detections, before their pose information goes
+        #: back to SLAM (the node publishes there); must not change the estimator
+        self.on_released: Callable[[], None] | None = None
 
     # ------------------------------------------------------------------ helpers
     def _prior(self, names: Sequence[str]) -> InfoGaussian:
@@ -140,6 +154,10 @@ class RobotEstimator:
     @property
     def round_open(self) -> bool:
         return self._round is not None
+
+    def ready_until(self) -> float:
+        """Newest stamp detections and rounds may be processed up to (module docstring)."""
+        return max(self.slam.horizon(), self.watermark - self.spec.slam_wait)
 
     @property
     def next_round_stamp(self) -> float:
@@ -173,31 +191,39 @@ class RobotEstimator:
         self._held_seq += 1
 
     def _release(self) -> None:
-        """Process held detections SLAM can answer for, oldest first.
+        """Process held detections SLAM can answer for, oldest stamp first.
 
         None passes an open round (its messages are fused at the round stamp, before
         tracking may move on), nor the next round's stamp (the round comes first).
         """
-        limit = self._round.stamp if self._round else min(self.watermark, self.next_round_stamp)
+        limit = self._round.stamp if self._round else min(self.ready_until(), self.next_round_stamp)
         while self._held and self._held[0][0] <= limit:
-            _, _, det = heapq.heappop(self._held)
-            try:
-                self.tracking.on_detection(det)
-            except (TrackingError, SlamError, GaussianError) as exc:
-                self.counts[f"detection_rejected:{type(exc).__name__}"] += 1
+            stamp = self._held[0][0]
+            used = 0
+            while self._held and self._held[0][0] <= stamp + STAMP_EPS:
+                _, _, det = heapq.heappop(self._held)
+                try:
+                    self.tracking.on_detection(det)
+                except (TrackingError, SlamError, GaussianError) as exc:
+                    self.counts[f"detection_rejected:{type(exc).__name__}"] += 1
+                    continue
+                self.counts["detections_used"] += 1
+                self._released.append(det)
+                used += 1
+            if not used:
                 continue
-            self.counts["detections_used"] += 1
-            self._released.append(det)
+            if self.on_released is not None:
+                self.on_released()
             try:
-                self.tracking.send_pose_information()  # steps 7-8
+                self.tracking.send_pose_information()  # steps 7-8, once per batch
             except (SlamError, GaussianError) as exc:
                 self.counts[f"pose_factor_rejected:{type(exc).__name__}"] += 1
                 self.tracking.forget_old_poses()
 
     # ------------------------------------------------------------------ step 6
     def round_due(self) -> bool:
-        """True when SLAM data reached the next fusion stamp and no round is open."""
-        return self._round is None and self.watermark >= self.next_round_stamp
+        """True when SLAM is ready up to the next fusion stamp and no round is open."""
+        return self._round is None and self.ready_until() >= self.next_round_stamp
 
     def open_round(self) -> list[FusionMessage | Ack]:
         """Advance tracking to the round stamp; the frames to send: one message per link,
@@ -303,6 +329,7 @@ class RobotEstimator:
         return {
             "tracking_time": self.tracking.time,
             "watermark": self.watermark,
+            "slam_horizon": self.slam.horizon(),
             "held_detections": len(self._held),
             "counts": dict(self.counts),
             "links": links,

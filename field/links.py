@@ -18,12 +18,11 @@ receiver's fusion step: :meth:`estimation.fusion.messages.FusionMessage.validate
 
 from __future__ import annotations
 
-import queue
 import threading
 from collections import Counter
 from dataclasses import dataclass
 from enum import StrEnum
-from typing import Any
+from typing import Any, Protocol
 
 import zenoh
 
@@ -54,6 +53,12 @@ class LinkEvent:
     frame: FusionMessage | Ack | None = None
 
 
+class EventSink(Protocol):
+    """Where a link puts its events (the node's queue); must not block."""
+
+    def put(self, event: LinkEvent) -> None: ...
+
+
 class ZenohLink:
     """One neighbour's fusion traffic: publish ours, validate and enqueue theirs."""
 
@@ -63,7 +68,7 @@ class ZenohLink:
         me: str,
         peer: str,
         epoch: int,
-        events: queue.Queue[LinkEvent],
+        events: EventSink,
     ) -> None:
         self.me, self.peer, self.epoch = me, peer, epoch
         self._events = events

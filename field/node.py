@@ -5,15 +5,20 @@ Threads (all stopped by ``stop()``; the node closes what it opened):
 - one reader per device: ``recv`` → the event queue. Backpressure policy: IMU, CAN
   and GPS values are never dropped (the queue is unbounded for them; a backlog shows
   in ``health()['queue']``); a lidar scan is skipped, and counted, when
-  ``max_pending_scans`` scans are already waiting;
+  ``max_pending_scans`` scans are already waiting. Lidar scans are the one slow
+  event (tens of ms of registration): every other event waiting overtakes them
+  (``EventQueue``), so a detection and the IMU/odometry it waits for are not stuck
+  behind a scan; SLAM engines accept a scan after later IMU data and nodes;
 - Zenoh's callback threads put link events (frames, liveliness) in the same queue;
 - one estimator thread consumes the queue in order — the only thread that touches
   the estimator — and journals what it consumed, so ``field replay`` can feed the
   same events in the same order (``field.journal``).
 
-Estimates: right after a batch of held detections is processed, the detected targets'
-estimates go out (``Outputs.after_detections``: they already include everything fused
-so far); the full estimates (targets and SLAM pose) at every round close.
+Estimates: right after a batch of held detections is processed, before their pose
+information goes back to SLAM, the detected targets' estimates go out
+(``RobotEstimator.on_released`` → ``Outputs.after_detections``: they already include
+everything fused so far); the full estimates (targets and SLAM pose) at every round
+close.
 
 Rounds: when the estimator says a fusion round is due, its frames go out on the
 links; the round closes when every neighbour's message was fused or after
@@ -23,6 +28,7 @@ links; the round closes when every neighbour's message was fused or after
 from __future__ import annotations
 
 import functools
+import itertools
 import queue
 import threading
 from collections import Counter
@@ -56,6 +62,32 @@ class MeasurementEvent:
     value: Any
 
 
+Event = MeasurementEvent | LinkEvent
+
+
+class EventQueue:
+    """The node's event queue: first in, first out, except that lidar scans wait
+    until no other event does (the order the estimator consumed is journalled, so
+    replay does not depend on it). Thread-safe; ``put`` never blocks."""
+
+    def __init__(self) -> None:
+        self._queue: queue.PriorityQueue[tuple[int, int, Event]] = queue.PriorityQueue()
+        self._seq = itertools.count()  # next() is atomic under the GIL
+
+    def put(self, event: Event) -> None:
+        slow = isinstance(event, MeasurementEvent) and isinstance(event.value, LidarScan)
+        self._queue.put((int(slow), next(self._seq), event))
+
+    def get(self, timeout: float) -> Event | None:
+        try:
+            return self._queue.get(timeout=timeout)[2]
+        except queue.Empty:
+            return None
+
+    def qsize(self) -> int:
+        return self._queue.qsize()
+
+
 class RobotNode:
     """Runs one robot: ``start()``, then ``stop()`` (or use it as a context manager)."""
 
@@ -79,7 +111,7 @@ class RobotNode:
         self.outputs = outputs
         self.epoch = epoch
         self.max_pending_scans = max_pending_scans
-        self.events: queue.Queue[MeasurementEvent | LinkEvent] = queue.Queue()
+        self.events = EventQueue()
         self.journal = Journal(outputs.record_journal)
         self.counts: Counter[str] = Counter()
         self._pending_scans = 0
@@ -103,10 +135,11 @@ class RobotNode:
                 self.config.id,
                 n.id,
                 self.epoch,
-                self.events,  # type: ignore[arg-type]
+                self.events,
             )
         for name, driver in self.drivers.items():
             self._spawn(f"{name}-reader", functools.partial(self._read, name, driver))
+        self.estimator.on_released = self._after_detections
         self._spawn("estimator", self._estimate)
         if self.config.drive and "base" in self.drivers:
             self._spawn("drive", self._drive)
@@ -216,21 +249,17 @@ class RobotNode:
     # ------------------------------------------------------------------ estimator
     def _estimate(self) -> None:
         while not self._stop.is_set():
-            try:
-                event = self.events.get(timeout=0.05)
-            except queue.Empty:
-                event = None
+            event = self.events.get(timeout=0.05)
             if isinstance(event, MeasurementEvent):
                 self._measurement(event)
             elif isinstance(event, LinkEvent):
                 self._link_event(event)
-            self._after_detections()
             self._rounds()
-            self._after_detections()  # a round's open or close releases held detections
             self._periodic_health()
 
     def _after_detections(self) -> None:
-        """Publish the detected targets' estimates as soon as their detections are in."""
+        """Publish the detected targets' estimates as soon as their detections are in
+        (the estimator's ``on_released`` hook: ingest, a round's open or close)."""
         released = self.estimator.take_released()
         if released:
             self.outputs.after_detections(self.clock.now(), self.estimator, released)
@@ -280,7 +309,6 @@ class RobotNode:
                     self._send(frame)
                 self._round_deadline = self.clock.monotonic() + self.config.fusion.ack_timeout_s
                 self.counts["rounds"] += 1
-                self._after_detections()  # opening released the detections up to its stamp
             if not est.round_open:
                 return
             deadline = self._round_deadline
@@ -291,7 +319,6 @@ class RobotNode:
             est.close_round()
             self._round_deadline = None
             self.outputs.estimates(self.clock.now(), est)
-            self._after_detections()  # closing released the held detections after it
 
     def _peer_alive(self, peer: str) -> bool:
         link = self._links.get(peer)
@@ -355,4 +382,3 @@ class RobotNode:
             "error": repr(self.error) if self.error else "",
             "shutdown_problems": "; ".join(self.shutdown_problems),
         }
-

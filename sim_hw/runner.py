@@ -139,7 +139,9 @@ class Runner:
         self._closers.append(self._session.close)
         pub = self._session.declare_publisher(CLOCK_KEY)
         self._closers.append(pub.undeclare)
-        self.clock = SimClock(self.speed, publish=pub.put, stop_event=self._stop)
+        self.clock = SimClock(
+            self.speed, publish=pub.put, publish_period_s=self.tick_s, stop_event=self._stop
+        )
         self._publish_clock = pub.put
         self.endpoints.append(Endpoint("*", "clock", self._zenoh_url(CLOCK_KEY)))
         if not self._release.is_set():
