@@ -152,7 +152,6 @@ class Outputs:
                 self.robot, stamp, {f"link/{peer}": {"ok": state != "peer_lost", "reason": state}}
             )
 
-
     # ------------------------------------------------------------------ estimates
     def estimates(self, stamp: float, est: RobotEstimator) -> None:
         targets = est.target_estimates()
