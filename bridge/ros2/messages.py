@@ -4,9 +4,12 @@ Mappings (REP-103 frames, REP-105 names; covariances row-major 6x6 over
 ``[x, y, z, rot_x, rot_y, rot_z]``):
 
 - **SLAM pose** -> ``nav_msgs/Odometry``: ``header.frame_id`` = map (the stack's ENU
-  world), ``child_frame_id`` = base_link; pose covariance rows/cols 0-1 carry the planar
-  position covariance of ``pose_marginal``; components the stack does not estimate get
-  ``UNKNOWN_VARIANCE``.
+  world), ``child_frame_id`` = base_link; pose covariance = ``PoseEstimate.covariance``
+  (6x6, world frame) when the engine gives one, else rows/cols 0-1 carry the planar
+  position covariance of ``pose_marginal`` if known, and components the stack does not
+  estimate get ``UNKNOWN_VARIANCE`` (``geometry.pose_covariance``).
+- **TF** -> ``tf2_msgs/TFMessage`` (REP-105 map -> odom -> base_link): one
+  ``TransformStamped`` per edge, parent in ``header.frame_id``, stamped with the pose.
 - **Target estimate** ``[X, Ẋ, Y, Ẏ]`` with 4x4 covariance -> ``nav_msgs/Odometry``:
   ``child_frame_id`` = target id, a frame with world-aligned axes, so that
   ``pose.position`` = (X, Y, 0), ``twist.linear`` = (Ẋ, Ẏ, 0), pose covariance[0:2, 0:2]
@@ -40,8 +43,16 @@ from geometry_msgs.msg import TransformStamped, Twist
 from nav_msgs.msg import Odometry
 from visualization_msgs.msg import Marker, MarkerArray
 
-from bridge.ros2.geometry import ellipse_axes
+from bridge.ros2.geometry import ellipse_axes, pose_covariance
 from estimation.types import FloatArray, PoseEstimate, TargetDetection
+
+try:
+    from tf2_msgs.msg import TFMessage
+except ImportError as _err:  # generated, not a wheel: bridge/ros2/interfaces/tf2_msgs
+    raise ImportError(
+        "tf2_msgs is not importable: it has no PyPI wheel and is built into the venv by "
+        "`bash scripts/build-ros2-interfaces.sh` (make's install step runs it)"
+    ) from _err
 
 #: Variance for components a message must carry but the stack does not estimate.
 UNKNOWN_VARIANCE = 1e6
@@ -73,6 +84,7 @@ def _covariance6(planar: FloatArray | None) -> np.ndarray:
 def slam_odometry(
     pose: PoseEstimate, planar_covariance: FloatArray | None, map_frame: str, base_frame: str
 ) -> Odometry:
+    """The SLAM pose as Odometry (module docstring); ``ValueError`` for a bad covariance."""
     msg = Odometry()
     msg.header.stamp = to_time(pose.stamp)
     msg.header.frame_id = map_frame
@@ -81,7 +93,7 @@ def slam_odometry(
     p.position.x, p.position.y, p.position.z = (float(v) for v in pose.position)
     q = pose.orientation_xyzw
     p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w = (float(v) for v in q)
-    msg.pose.covariance = _covariance6(planar_covariance)
+    msg.pose.covariance = pose_covariance(pose, planar_covariance, UNKNOWN_VARIANCE).reshape(36)
     msg.twist.covariance = _covariance6(None)
     return msg
 
@@ -156,6 +168,10 @@ def transform(
     r = msg.transform.rotation
     r.x, r.y, r.z, r.w = (float(v) for v in xyzw)
     return msg
+
+
+def tf_message(transforms: Sequence[TransformStamped]) -> TFMessage:
+    return TFMessage(transforms=list(transforms))
 
 
 def ellipse_marker(

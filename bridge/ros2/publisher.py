@@ -5,17 +5,27 @@ Topics (relative to the robot namespace, e.g. ``/husky1/...``; mappings in
 
 | dir | topic | type |
 |---|---|---|
-| out | ``slam/odometry`` | nav_msgs/Odometry (map -> base_link, planar covariance) |
+| out | ``slam/odometry`` | nav_msgs/Odometry (map -> base_link, pose covariance) |
 | out | ``targets/estimates`` | nav_msgs/Odometry, one message per target |
 | out | ``targets/markers`` | visualization_msgs/MarkerArray, 95 % covariance ellipses |
-| out | ``/tf`` | tf2_msgs/TFMessage map -> odom -> base_link (REP-105), *only if tf2_msgs
-  is importable*: no ``ros-jazzy-tf2-msgs`` wheel exists on PyPI, so with the ``ros2``
-  extra alone TF is not published and ``diagnostics`` says so |
+| out | ``/tf_static`` | tf2_msgs/TFMessage map -> odom, the identity, once (latched) |
+| out | ``/tf`` | tf2_msgs/TFMessage odom -> base_link = the SLAM pose, at every pose |
 | out | ``/diagnostics`` | diagnostic_msgs/DiagnosticArray |
 | in | ``cmd_vel`` | geometry_msgs/Twist -> ``on_cmd_vel(v, omega)`` |
 | in | ``detections`` | nav_msgs/Odometry -> ``on_detection(TargetDetection)``: target pose
   in ``frames.detection`` (robot-centred, world-aligned axes), child frame = target id
   (``messages.detection_from_odometry``) |
+
+TF follows REP-105 with the frame names of ``Ros2Frames`` (``field.bridges`` prefixes
+odom and base_link with the robot id, so that robots share ``map`` and the global
+``/tf``). The stack's engines estimate one pose, in map, and no separate continuous
+odometry, so map -> odom is the identity (as LIO-SAM publishes it) and goes on
+``/tf_static`` (transient local: late subscribers get it), and odom -> base_link carries
+the SLAM pose, stamped with it. A caller that has a continuous odometry estimate creates
+the bridge with ``static_map_odom=False`` and passes ``odom_pose``: then both edges go on
+``/tf`` (map -> odom = the SLAM correction, ``geometry.rep105_transforms``).
+``tf2_msgs`` has no PyPI wheel: it is generated into the venv by
+``scripts/build-ros2-interfaces.sh`` (``bridge.ros2.messages`` says so when it is missing).
 
 The node spins in its own thread and its own rclpy ``Context``. Callbacks run on that
 thread and must not block: pass e.g. ``queue.put_nowait``. Invalid input messages are
@@ -35,19 +45,20 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from visualization_msgs.msg import MarkerArray
 
 from bridge.ros2 import messages
 from bridge.ros2.geometry import rep105_transforms
+from bridge.ros2.messages import TFMessage
 from estimation.types import FloatArray, PoseEstimate, TargetDetection
 
-try:  # not on PyPI; present where a full ROS 2 install provides it
-    from tf2_msgs.msg import TFMessage
-except ImportError:  # pragma: no cover - depends on the install
-    TFMessage = None
-
-TF_AVAILABLE = TFMessage is not None
 TARGET_RGBA = (1.0, 0.4, 0.0, 0.6)
+#: tf2's broadcaster profiles: /tf keeps the last 100, /tf_static the last one, latched
+TF_QOS = QoSProfile(depth=100)
+TF_STATIC_QOS = QoSProfile(
+    depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL, reliability=ReliabilityPolicy.RELIABLE
+)
 
 
 @dataclass(frozen=True)
@@ -72,8 +83,11 @@ class Ros2Bridge:
         frames: Ros2Frames | None = None,
         node_name: str = "fieldstack_bridge",
         domain_id: int | None = None,
+        static_map_odom: bool = True,
     ) -> None:
         self.frames = frames or Ros2Frames()
+        self.static_map_odom = static_map_odom
+        self._static_sent = False
         self.namespace = namespace
         self._on_cmd_vel = on_cmd_vel
         self._on_detection = on_detection
@@ -85,7 +99,8 @@ class Ros2Bridge:
         self._pub_pose = self.node.create_publisher(Odometry, "slam/odometry", 10)
         self._pub_targets = self.node.create_publisher(Odometry, "targets/estimates", 10)
         self._pub_markers = self.node.create_publisher(MarkerArray, "targets/markers", 10)
-        self._pub_tf = self.node.create_publisher(TFMessage, "/tf", 10) if TF_AVAILABLE else None
+        self._pub_tf = self.node.create_publisher(TFMessage, "/tf", TF_QOS)
+        self._pub_tf_static = self.node.create_publisher(TFMessage, "/tf_static", TF_STATIC_QOS)
         self._pub_diag = self.node.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.node.create_subscription(Twist, "cmd_vel", self._cmd_vel, 10)
         self.node.create_subscription(Odometry, "detections", self._detection, 10)
@@ -128,24 +143,27 @@ class Ros2Bridge:
         planar_covariance: FloatArray | None = None,
         odom_pose: PoseEstimate | None = None,
     ) -> None:
-        """SLAM pose in map, and TF map -> odom -> base_link (REP-105).
+        """SLAM pose in map, and TF map -> odom -> base_link (REP-105, module docstring).
 
-        ``odom_pose`` is the continuous odometry estimate of base_link in odom; without it
-        odom coincides with map (map -> odom identity), as LIO-SAM does.
+        The Odometry covariance is ``pose.covariance`` when given, else ``planar_covariance``
+        in the position block (``messages.slam_odometry``). ``odom_pose`` is the continuous
+        odometry estimate of base_link in odom, only for ``static_map_odom=False``;
+        ``ValueError`` otherwise, or for a malformed covariance (nothing is published then).
         """
+        if self.static_map_odom and odom_pose is not None:
+            raise ValueError("odom_pose given, but this bridge publishes map -> odom static")
         f = self.frames
-        self._pub_pose.publish(messages.slam_odometry(pose, planar_covariance, f.map, f.base))
-        if self._pub_tf is None:
-            return
-        transforms = rep105_transforms(pose, odom_pose)
-        self._pub_tf.publish(
-            TFMessage(
-                transforms=[
-                    messages.transform(pose.stamp, f.map, f.odom, *transforms[0]),
-                    messages.transform(pose.stamp, f.odom, f.base, *transforms[1]),
-                ]
-            )
-        )
+        odometry = messages.slam_odometry(pose, planar_covariance, f.map, f.base)
+        map_odom, odom_base = rep105_transforms(pose, odom_pose)
+        edges = [messages.transform(pose.stamp, f.odom, f.base, *odom_base)]
+        if not self.static_map_odom:
+            edges.insert(0, messages.transform(pose.stamp, f.map, f.odom, *map_odom))
+        elif not self._static_sent:
+            static = messages.transform(pose.stamp, f.map, f.odom, *map_odom)
+            self._pub_tf_static.publish(messages.tf_message([static]))
+            self._static_sent = True
+        self._pub_pose.publish(odometry)
+        self._pub_tf.publish(messages.tf_message(edges))
 
     def publish_targets(
         self, stamp: float, estimates: Mapping[str, tuple[FloatArray, FloatArray]]
@@ -173,10 +191,14 @@ class Ros2Bridge:
             rest = {k: v for k, v in values.items() if k not in ("level", "message")}
             level = int(values.get("level", 0))  # type: ignore[call-overload]
             statuses[f"{self.namespace}/{name}"] = (level, str(values.get("message", "")), rest)
-        own = {**{f"accepted {k}": v for k, v in self.accepted.items()},
-               **{f"rejected {k}": v for k, v in self.rejected.items()}}  # fmt: skip
-        tf_note = "tf published" if TF_AVAILABLE else "tf not published: no tf2_msgs package"
-        statuses[f"{self.namespace}/ros2_bridge"] = (0 if TF_AVAILABLE else 1, tf_note, own)
+        own: dict[str, object] = {f"accepted {k}": v for k, v in self.accepted.items()}
+        own.update({f"rejected {k}": v for k, v in self.rejected.items()})
+        map_odom = "/tf_static identity" if self.static_map_odom else "/tf from odom_pose"
+        own["tf"] = (
+            f"{self.frames.map} -> {self.frames.odom}: {map_odom}; "
+            f"{self.frames.odom} -> {self.frames.base}: /tf SLAM pose"
+        )
+        statuses[f"{self.namespace}/ros2_bridge"] = (0, "ok", own)
         self._pub_diag.publish(messages.diagnostics(stamp, statuses, self.namespace))
 
     def close(self) -> None:

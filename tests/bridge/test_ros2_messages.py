@@ -1,4 +1,5 @@
-"""Pure ROS 2 conversions and REP-105 geometry (bridge.ros2.messages / geometry)."""
+"""Pure ROS 2 conversions, REP-105 geometry and pose covariances (bridge.ros2.messages /
+geometry); TFMessage through real CDR (rclpy serialization of the generated tf2_msgs)."""
 
 from __future__ import annotations
 
@@ -7,9 +8,11 @@ import math
 import numpy as np
 import pytest
 from nav_msgs.msg import Odometry
+from rclpy.serialization import deserialize_message, serialize_message
+from tf2_msgs.msg import TFMessage
 
 from bridge.ros2 import messages
-from bridge.ros2.geometry import _quaternion, _rotation, rep105_transforms
+from bridge.ros2.geometry import _quaternion, _rotation, pose_covariance, rep105_transforms
 from estimation.types import PoseEstimate
 
 
@@ -72,3 +75,48 @@ def test_rep105_chain_composes_to_the_slam_pose() -> None:
     identity, body = rep105_transforms(slam, None)
     np.testing.assert_array_equal(identity[0], np.zeros(3))
     np.testing.assert_array_equal(body[0], slam.position)
+
+
+def test_slam_odometry_covariance_full_or_planar() -> None:
+    q = quat(np.array([0.0, 0.0, 1.0]), 0.7)
+    planar = np.array([[0.5, 0.1], [0.1, 0.8]])
+    msg = messages.slam_odometry(PoseEstimate(3.0, np.ones(3), q), planar, "map", "base_link")
+    cov = np.asarray(msg.pose.covariance).reshape(6, 6)
+    np.testing.assert_array_equal(cov[:2, :2], planar)
+    np.testing.assert_array_equal(np.diag(cov)[2:], [messages.UNKNOWN_VARIANCE] * 4)
+    full = np.diag(np.arange(1.0, 7.0))
+    full[0, 5] = full[5, 0] = 0.25  # x / rotation about z: the ROS order is kept
+    msg = messages.slam_odometry(PoseEstimate(3.0, np.ones(3), q, full), planar, "map", "b")
+    np.testing.assert_array_equal(np.asarray(msg.pose.covariance), full.reshape(36))
+
+
+@pytest.mark.parametrize(
+    ("cov", "planar", "match"),
+    [
+        (np.eye(6) + np.triu(np.ones((6, 6)), 1), None, "not symmetric"),
+        (np.diag([1.0, 1, 1, 1, 1, np.nan]), None, "non-finite"),
+        (None, np.eye(3), "planar covariance must be 2x2"),
+    ],
+)
+def test_pose_covariance_refuses_malformed(
+    cov: np.ndarray | None, planar: np.ndarray | None, match: str
+) -> None:
+    pose = PoseEstimate(1.0, np.zeros(3), np.array([0.0, 0, 0, 1]), cov)
+    with pytest.raises(ValueError, match=match):
+        pose_covariance(pose, planar, messages.UNKNOWN_VARIANCE)
+
+
+def test_tf_message_survives_cdr() -> None:
+    q = quat(np.array([0.2, -0.1, 1.0]), 0.9)
+    edges = [
+        messages.transform(7.25, "map", "r1/odom", np.zeros(3), np.array([0.0, 0, 0, 1])),
+        messages.transform(7.25, "r1/odom", "r1/base_link", np.array([1.0, -2.0, 0.5]), q),
+    ]
+    back = deserialize_message(serialize_message(messages.tf_message(edges)), TFMessage)
+    assert [(t.header.frame_id, t.child_frame_id) for t in back.transforms] == [
+        ("map", "r1/odom"), ("r1/odom", "r1/base_link")
+    ]  # fmt: skip
+    t = back.transforms[1]
+    assert messages.from_time(t.header.stamp) == 7.25
+    r = t.transform.rotation
+    np.testing.assert_array_equal([r.x, r.y, r.z, r.w], q)
