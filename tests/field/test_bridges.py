@@ -108,7 +108,7 @@ def test_diagnostics_carry_the_run_health(ros2_run: tuple) -> None:
     assert float(diag[f"{NS}/tracking"]["values"]["tracking_time"]) > 0.0
     assert any(name.startswith(f"{NS}/device/") for name in diag)
     bridge_status = diag[f"{NS}/ros2_bridge"]
-    assert bridge_status["level"] == 1 and "tf not published" in bridge_status["message"]
+    assert bridge_status["level"] == 0 and "/tf_static" in bridge_status["values"]["tf"]
 
 
 def test_cmd_vel_drives_the_base(ros2_run: tuple) -> None:
