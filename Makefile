@@ -6,7 +6,9 @@ STAMP  := $(VENV)/.installed
 
 .PHONY: demo test lint typecheck bench clean system-deps
 
-$(STAMP): pyproject.toml scripts/build-ros2-interfaces.sh $(wildcard bridge/ros2/interfaces/*/*)
+ROS2_IFACES := $(wildcard bridge/ros2/interfaces/*/*.* bridge/ros2/interfaces/*/msg/*.msg)
+
+$(STAMP): pyproject.toml scripts/build-ros2-interfaces.sh $(ROS2_IFACES)
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[dev,ros2]'
