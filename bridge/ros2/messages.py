@@ -15,18 +15,12 @@ Mappings (REP-103 frames, REP-105 names; covariances row-major 6x6 over
   ``pose.position`` = (X, Y, 0), ``twist.linear`` = (Ẋ, Ẏ, 0), pose covariance[0:2, 0:2]
   = cov(X, Y), twist covariance[0:2, 0:2] = cov(Ẋ, Ẏ). The position-velocity cross terms
   do not fit in Odometry; the full 4x4 is in the run log (``TargetEstimate``).
-- **Detection** (input) <- ``nav_msgs/Odometry``: the pose of the target frame
-  (``child_frame_id`` = target id) in a frame centred on the robot with world-aligned
-  axes (``header.frame_id`` must be that frame); so ``pose.position`` is target minus
-  robot, and ``TargetDetection.relative_position`` (robot minus target, paper eq. 9) is
-  its negation; covariance[0:2, 0:2] is R (m², symmetric positive definite).
-  ``header.stamp`` is the detection time on the *robot's* clock (the sim clock under
-  ``clock: sim``): a detection older than the robot's tracking time is dropped as late.
-  Unused: ``pose.position.z``, the orientation, the rest of the covariance and the twist.
+- **Detection** (input) <- ``nav_msgs/Odometry``: the mapping shared with ROS 1,
+  ``bridge.detections`` (frame, target id, position, R, stamp on the robot's clock).
   In a ``field run`` (frame ``<robot>/base_link_enu``) they become the device
-  ``ros2_detections`` (field/bridge_inputs.py):
-  its raw log form is the detection re-encoded as the stack's version-1 JSON
-  (drivers/detections.py), not the DDS CDR bytes, so ``field replay`` re-decodes it.
+  ``ros2_detections`` (field/bridge_inputs.py): its raw log form is the detection
+  re-encoded as the stack's version-1 JSON (drivers/detections.py), not the DDS CDR
+  bytes, so ``field replay`` re-decodes it.
 - **Velocity command** (input) <- ``geometry_msgs/Twist``: ``linear.x`` (m/s) and
   ``angular.z`` (rad/s); a skid-steer base uses nothing else.
 """
@@ -43,6 +37,8 @@ from geometry_msgs.msg import TransformStamped, Twist
 from nav_msgs.msg import Odometry
 from visualization_msgs.msg import Marker, MarkerArray
 
+from bridge import detections
+from bridge.detections import MessageError
 from bridge.ros2.geometry import ellipse_axes, pose_covariance
 from estimation.types import FloatArray, PoseEstimate, TargetDetection
 
@@ -56,10 +52,6 @@ except ImportError as _err:  # generated, not a wheel: bridge/ros2/interfaces/tf
 
 #: Variance for components a message must carry but the stack does not estimate.
 UNKNOWN_VARIANCE = 1e6
-
-
-class MessageError(ValueError):
-    """An incoming message cannot become a stack value (the reason is the message)."""
 
 
 def to_time(stamp: float) -> Time:
@@ -133,19 +125,9 @@ def target_from_odometry(msg: Odometry) -> tuple[str, FloatArray, FloatArray]:
 
 
 def detection_from_odometry(msg: Odometry, expected_frame: str) -> TargetDetection:
-    """A ``TargetDetection`` from a detection message; ``MessageError`` says why not."""
-    if msg.header.frame_id != expected_frame:
-        raise MessageError(f"frame '{msg.header.frame_id}' is not '{expected_frame}'")
-    if not msg.child_frame_id:
-        raise MessageError("child_frame_id (the target id) is empty")
-    p = msg.pose.pose.position
-    cov = np.asarray(msg.pose.covariance, dtype=np.float64).reshape(6, 6)[:2, :2]
-    try:
-        return TargetDetection.create(
-            from_time(msg.header.stamp), msg.child_frame_id, [-p.x, -p.y], cov
-        )
-    except ValueError as err:
-        raise MessageError(str(err)) from err
+    """A ``TargetDetection`` from a detection message (``bridge.detections``);
+    ``MessageError`` says why not."""
+    return detections.detection_from_odometry(msg, from_time(msg.header.stamp), expected_frame)
 
 
 def command_from_twist(msg: Twist) -> tuple[float, float]:
