@@ -112,6 +112,11 @@ class IsamGraph:
     def has_tag(self, tag: Hashable) -> bool:
         return tag in self._index_of_tag
 
+    def tagged(self, tag: Hashable) -> gtsam.NonlinearFactor | None:
+        """The live factor committed with ``tag`` (``None`` if there is none)."""
+        index = self._index_of_tag.get(tag)
+        return None if index is None else self._live[index]
+
     @property
     def active_factors(self) -> int:
         """Factors added minus factors removed, by this ledger's count."""

@@ -14,6 +14,7 @@ commits with one ``ISAM2.update`` (only new factors per update).
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Sequence
 from typing import Any
 
@@ -128,20 +129,58 @@ class InertialGraph:
         self.batch.values.insert(X(node.index), pose)
         self.batch.values.insert(V(node.index), np.asarray(vel, dtype=float))
         if keyframe:
-            ic = self.imu_config
-            dt = max(stamp - self._bias_stamps[last.bias_index], 1e-3)
-            sig = np.array([ic.accel_bias_rw] * 3 + [ic.gyro_bias_rw] * 3) * np.sqrt(dt)
-            self.batch.values.insert(B(node.bias_index), self.value("b", last.bias_index))
-            self.batch.add(
-                gtsam.BetweenFactorConstantBias(
-                    B(last.bias_index),
-                    B(node.bias_index),
-                    Bias(),
-                    gtsam.noiseModel.Diagonal.Sigmas(sig),
-                )
-            )
+            self._add_bias_node(last.bias_index, node.bias_index, stamp)
         self._add_edge(last, node)
         return node
+
+    def add_keyframe(self, stamp: float, pose: gtsam.Pose3, vel: Any) -> Node:
+        """A keyframe at ``stamp``, after the newest keyframe, with its own bias node.
+
+        After the newest node it is appended. Before it (a scan stamped at its sweep
+        start arrives after queries created nodes up to the sweep end), the keyframe
+        takes the node a query created at ``stamp`` or splits the edge around it; the
+        keyframe and every node after it then start their edges on the new bias, so
+        the edges are what they would have been had the scan come first.
+        """
+        if stamp > self.chain.last.stamp + 1e-9:
+            return self.append(stamp, pose, vel, keyframe=True)
+        if stamp <= self._bias_stamps[-1] + 1e-9:
+            raise SlamError(f"stamp {stamp} is not after the newest keyframe")
+        previous_bias = self.chain.last.bias_index
+        node = self.chain.find(stamp)
+        if node is None:
+            before, _ = self.chain.bracket(stamp)
+            assert before is not None  # stamp is after the newest keyframe
+            self._remove_edge(before)
+            node = self._new_node(stamp, keyframe=True)
+            self.batch.values.insert(X(node.index), pose)
+            self.batch.values.insert(V(node.index), np.asarray(vel, dtype=float))
+            self._add_bias_node(previous_bias, node.bias_index, stamp)
+            self._add_edge(before, node)
+            self.splits += 1
+        else:
+            node.keyframe = True
+            node.bias_index = len(self._bias_stamps)
+            self._bias_stamps.append(stamp)
+            self._add_bias_node(previous_bias, node.bias_index, stamp)
+        later = self.chain.nodes[self.chain.nodes.index(node) :]
+        for start, end in itertools.pairwise(later):
+            end.bias_index = node.bias_index
+            self._remove_edge(start)
+            self._add_edge(start, end)
+        return node
+
+    def _add_bias_node(self, previous: int, index: int, stamp: float) -> None:
+        """``B(index)`` at ``stamp``, a random walk from ``B(previous)``."""
+        ic = self.imu_config
+        dt = max(stamp - self._bias_stamps[previous], 1e-3)
+        sig = np.array([ic.accel_bias_rw] * 3 + [ic.gyro_bias_rw] * 3) * np.sqrt(dt)
+        self.batch.values.insert(B(index), self.value("b", previous))
+        self.batch.add(
+            gtsam.BetweenFactorConstantBias(
+                B(previous), B(index), Bias(), gtsam.noiseModel.Diagonal.Sigmas(sig)
+            )
+        )
 
     def ensure_node(self, stamp: float) -> Node:
         """The node at ``stamp``, created by appending or by splitting an edge.

@@ -11,6 +11,13 @@ robot moved more than ``keyframe_distance`` / ``keyframe_angle`` (LIO-SAM's 1 m 
 GICP fit (not LIO-SAM's constants, section 2.4). Optional factors: wheel odometry
 on every edge, GPS fixes (ENU via estimation/geodesy.py) gated as below.
 
+Late scans: a scan is stamped at its sweep start and arrives after the sweep, when
+the tracking module may already have asked for poses up to the sweep end. A scan
+after the newest keyframe is registered as usual even if query nodes lie beyond its
+stamp; as a keyframe it takes the node at its stamp or splits the edge there
+(``InertialGraph.add_keyframe``, counted in ``keyframes_late``). Only scans at or
+before the newest keyframe are ``scans_out_of_order``.
+
 GPS gate (replacing LIO-SAM's covariance thresholds, section 2.3): a fix is used if
 it is a 3-D fix, its horizontal covariance is finite, PD and below
 ``gps_max_variance``, it is at least ``gps_min_interval`` after the last used fix,
@@ -27,7 +34,6 @@ new factors and values (gtsam_support.UpdateBatch / IsamGraph).
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
 from typing import Any
 
 import gtsam
@@ -35,70 +41,18 @@ import numpy as np
 from gtsam.symbol_shorthand import X
 from scipy.spatial.transform import Rotation
 
-from estimation.geodesy import LocalTangentPlane
 from estimation.slam import gtsam_support as gs
 from estimation.slam import position_factors as pf
 from estimation.slam.base import SlamEngine, SlamError
 from estimation.slam.deskew import Sweep
-from estimation.slam.imu_chain import ImuBuffer, ImuConfig, Node, WheelBuffer, WheelConfig
+from estimation.slam.imu_chain import ImuBuffer, Node, WheelBuffer
 from estimation.slam.inertial_graph import Bias, InertialGraph
-from estimation.slam.lidar_registration import LocalMap, RegistrationConfig, RegistrationError
+from estimation.slam.lidar_inertial_config import COUNTERS, LioConfig
+from estimation.slam.lidar_registration import LocalMap, RegistrationError
 from estimation.slam.pose_factors import PoseFactorLedger, check_pose_factor
 from estimation.types import GpsFix, ImuSample, LidarScan, PoseEstimate, PoseFactor, WheelOdometry
 
-
-@dataclass(frozen=True)
-class LioConfig:
-    """Configuration of :class:`LidarInertialEngine` (SI units, ENU world)."""
-
-    imu: ImuConfig = field(default_factory=ImuConfig)
-    registration: RegistrationConfig = field(default_factory=RegistrationConfig)
-    wheel: WheelConfig = field(default_factory=WheelConfig)
-    use_wheel: bool = True
-    keyframe_distance: float = 1.0
-    keyframe_angle: float = 0.2
-    keyframe_interval: float = 1.0
-    scan_resolution: float = 0.3
-    min_range: float = 0.5
-    max_range: float = 100.0
-    min_scan_points: int = 300
-    T_body_lidar: tuple[tuple[float, ...], ...] = tuple(map(tuple, np.eye(4)))
-    initial_position: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    initial_yaw: float = 0.0
-    initial_position_sigma: float = 0.01
-    initial_yaw_sigma: float = 0.01
-    initial_tilt_sigma: float = 0.02
-    initial_velocity_sigma: float = 2.0
-    initial_accel_bias_sigma: float = 0.1
-    initial_gyro_bias_sigma: float = 0.01
-    datum: LocalTangentPlane | None = None
-    gps_max_variance: float = 25.0
-    gps_min_interval: float = 1.0
-    gps_gate_chi2: float = 13.82
-    max_extrapolation: float = 0.5
-    redeskew_velocity: float = 0.02
-    use_imu_orientation: bool = True
-    #: Factor k on the covariance ``pose_marginal`` reports; measured on sim_hw emulated
-    #: runs (NEES ~2.2x its dimension at k = 1, inside the bound at k = 2; see
-    #: tests/slam/test_emulated_engines.py). Pose factors are added at face value.
-    marginal_inflation: float = 1.0
-
-
-_COUNTERS = (
-    "scans",
-    "keyframes",
-    "scans_few_points",
-    "scans_out_of_order",
-    "registration_failures",
-    "imu_samples",
-    "imu_rejected",
-    "wheel_rejected",
-    "gps_used",
-    "gps_rejected",
-    "gps_gated_out",
-    "pose_factors",
-    "rejected_measurements",
-)
+__all__ = ["LidarInertialEngine", "LioConfig"]
 
 
 class LidarInertialEngine(SlamEngine):
@@ -120,7 +74,7 @@ class LidarInertialEngine(SlamEngine):
         self._orientation: np.ndarray | None = None
         self._last_gps_stamp = -np.inf
         self._latest_stamp = -np.inf
-        self._counts = dict.fromkeys(_COUNTERS, 0)
+        self._counts = dict.fromkeys(COUNTERS, 0)
         self._flags: dict[str, str] = {"lidar": "ok", "gps": "none"}
 
     @property
@@ -175,8 +129,8 @@ class LidarInertialEngine(SlamEngine):
             self._flags["lidar"] = "few points" if len(states.imu) else "waiting for imu"
             return False
         stamp = float(scan.stamp)
-        started = bool(states.chain.nodes)
-        if started and stamp <= states.chain.last.stamp:
+        started = self._last_keyframe is not None
+        if self._last_keyframe is not None and stamp <= self._last_keyframe.stamp + 1e-9:
             self._counts["scans_out_of_order"] += 1
             return False
         nav, bias = states.predict(stamp) if started else (self._initial_state(stamp), Bias())
@@ -208,7 +162,9 @@ class LidarInertialEngine(SlamEngine):
             and (elapsed < cfg.keyframe_interval)
         ):
             return True
-        node = states.append(stamp, T_reg, nav.velocity(), keyframe=True)
+        late = stamp <= states.chain.last.stamp + 1e-9
+        node = states.add_keyframe(stamp, T_reg, nav.velocity())
+        self._counts["keyframes_late"] += int(late)
         noise = gtsam.noiseModel.Gaussian.Covariance(reg.covariance)
         states.batch.add(
             gtsam.BetweenFactorPose3(X(self._last_keyframe.index), X(node.index), rel, noise)

@@ -1,0 +1,70 @@
+"""Configuration and health counters of the lidar-inertial engine (lidar_inertial.py).
+
+Defaults follow LIO-SAM where it has them (ros-zenoh-integration.md section 2:
+keyframes every 1 m / 0.2 rad) and the measurements cited on each field otherwise.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from estimation.geodesy import LocalTangentPlane
+from estimation.slam.imu_chain import ImuConfig, WheelConfig
+from estimation.slam.lidar_registration import RegistrationConfig
+
+
+@dataclass(frozen=True)
+class LioConfig:
+    """Configuration of :class:`LidarInertialEngine` (SI units, ENU world)."""
+
+    imu: ImuConfig = field(default_factory=ImuConfig)
+    registration: RegistrationConfig = field(default_factory=RegistrationConfig)
+    wheel: WheelConfig = field(default_factory=WheelConfig)
+    use_wheel: bool = True
+    keyframe_distance: float = 1.0
+    keyframe_angle: float = 0.2
+    keyframe_interval: float = 1.0
+    scan_resolution: float = 0.3
+    min_range: float = 0.5
+    max_range: float = 100.0
+    min_scan_points: int = 300
+    T_body_lidar: tuple[tuple[float, ...], ...] = tuple(map(tuple, np.eye(4)))
+    initial_position: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    initial_yaw: float = 0.0
+    initial_position_sigma: float = 0.01
+    initial_yaw_sigma: float = 0.01
+    initial_tilt_sigma: float = 0.02
+    initial_velocity_sigma: float = 2.0
+    initial_accel_bias_sigma: float = 0.1
+    initial_gyro_bias_sigma: float = 0.01
+    datum: LocalTangentPlane | None = None
+    gps_max_variance: float = 25.0
+    gps_min_interval: float = 1.0
+    gps_gate_chi2: float = 13.82
+    max_extrapolation: float = 0.5
+    redeskew_velocity: float = 0.02
+    use_imu_orientation: bool = True
+    #: Factor k on the covariance ``pose_marginal`` reports; measured on sim_hw emulated
+    #: runs (NEES ~2.2x its dimension at k = 1, inside the bound at k = 2; see
+    #: tests/slam/test_emulated_engines.py). Pose factors are added at face value.
+    marginal_inflation: float = 1.0
+
+
+COUNTERS = (
+    "scans",
+    "keyframes",
+    "keyframes_late",
+    "scans_few_points",
+    "scans_out_of_order",
+    "registration_failures",
+    "imu_samples",
+    "imu_rejected",
+    "wheel_rejected",
+    "gps_used",
+    "gps_rejected",
+    "gps_gated_out",
+    "pose_factors",
+    "rejected_measurements",
+)
