@@ -14,8 +14,20 @@ VENV="$(cd "${1:-.venv}" && pwd)"
 PY="$VENV/bin/python"
 PACKAGES=(tf2_msgs)
 
+if ! command -v cmake >/dev/null || ! command -v cc >/dev/null || ! command -v c++ >/dev/null; then
+  if [ "$(id -u)" -eq 0 ] && command -v apt-get >/dev/null; then
+    echo "build-ros2-interfaces: installing cmake and a C/C++ compiler (Debian)"
+    apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends \
+      cmake gcc g++ make >/dev/null
+  fi
+fi
 for tool in cmake cc c++; do
-  command -v "$tool" >/dev/null || { echo "build-ros2-interfaces: $tool not found" >&2; exit 1; }
+  command -v "$tool" >/dev/null || {
+    echo "build-ros2-interfaces: $tool not found: install cmake and gcc/g++ (as root:" \
+      "apt-get install cmake gcc g++ make)" >&2
+    exit 1
+  }
 done
 "$PY" -c "import rosidl_generator_py, ament_package, catkin_pkg" 2>/dev/null || {
   echo "build-ros2-interfaces: the rosidl build wheels are missing: pip install -e '.[ros2]'" >&2
