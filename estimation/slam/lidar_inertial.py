@@ -49,6 +49,7 @@ from estimation.slam.imu_chain import ImuBuffer, Node, WheelBuffer
 from estimation.slam.inertial_graph import Bias, InertialGraph
 from estimation.slam.lidar_inertial_config import COUNTERS, LioConfig
 from estimation.slam.lidar_registration import LocalMap, RegistrationError
+from estimation.slam.pose_covariance import pose3_world_covariance
 from estimation.slam.pose_factors import PoseFactorLedger, check_pose_factor
 from estimation.types import GpsFix, ImuSample, LidarScan, PoseEstimate, PoseFactor, WheelOdometry
 
@@ -313,9 +314,26 @@ class LidarInertialEngine(SlamEngine):
 
     def pose(self, stamp: float) -> PoseEstimate:
         """Estimate at ``stamp``: the node's value, or the IMU prediction from the node
-        before it (no node is created)."""
+        before it. Read-only: no node is created, the graph and iSAM2 are untouched.
+
+        ``covariance`` is the marginal covariance of the pose node at or before
+        ``stamp`` (``ISAM2.marginalCovariance`` turned into the world frame, ROS order,
+        estimation/slam/pose_covariance.py) times ``marginal_inflation``, as
+        ``pose_marginal`` applies it. The uncertainty the IMU prediction adds from
+        that node to ``stamp`` is not included. ``None`` while that node is not in iSAM2.
+        """
         self._check_stamps([stamp])
-        return _estimate(stamp, self.states.predict(float(stamp))[0].pose())
+        pose = self.states.predict(float(stamp))[0].pose()
+        return _estimate(stamp, pose, self._node_covariance(float(stamp)))
+
+    def _node_covariance(self, stamp: float) -> np.ndarray | None:
+        before, _ = self.states.chain.bracket(stamp + 1e-9)
+        isam = self.graph.isam
+        if before is None or not isam.valueExists(X(before.index)):
+            return None
+        key = X(before.index)
+        tangent = self.config.marginal_inflation * isam.marginalCovariance(key)
+        return pose3_world_covariance(isam.calculateEstimatePose3(key), tangent)
 
     def trajectory(self) -> list[PoseEstimate]:
         return [
@@ -352,6 +370,9 @@ def _horizontal_covariance(fix: GpsFix) -> np.ndarray | None:
     return Rh
 
 
-def _estimate(stamp: float, pose: gtsam.Pose3) -> PoseEstimate:
+def _estimate(
+    stamp: float, pose: gtsam.Pose3, covariance: np.ndarray | None = None
+) -> PoseEstimate:
     xyzw = Rotation.from_matrix(pose.rotation().matrix()).as_quat()
-    return PoseEstimate(float(stamp), np.asarray(pose.translation(), dtype=float), xyzw)
+    position = np.asarray(pose.translation(), dtype=float)
+    return PoseEstimate(float(stamp), position, xyzw, covariance)

@@ -26,16 +26,16 @@ import hashlib
 import itertools
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
 from typing import Any
 
 import gtsam
 import numpy as np
 
-from estimation.geodesy import GeodesyError, LocalTangentPlane
+from estimation.geodesy import GeodesyError
 from estimation.slam.base import SlamEngine, SlamError
 from estimation.slam.gtsam_support import IsamGraph, SlamGraphExport, UpdateBatch
 from estimation.slam.pose_chain import PoseChain
+from estimation.slam.pose_covariance import compose_pose2_covariance, pose2_world_covariance
 from estimation.slam.position_factors import (
     joint_position_marginal,
     pose_factor_from_moments,
@@ -44,37 +44,11 @@ from estimation.slam.position_factors import (
     position_measurement_factor,
     yaw_factor,
 )
-from estimation.slam.wheel_gps_motion import PlanarMotionLog, WheelNoise
+from estimation.slam.wheel_gps_config import WheelGpsConfig
+from estimation.slam.wheel_gps_motion import PlanarMotionLog
 from estimation.types import GpsFix, ImuSample, PoseEstimate, PoseFactor, WheelOdometry
 
-CHI2_2DOF_999 = 13.815510557964274
-
-
-@dataclass(frozen=True)
-class WheelGpsConfig:
-    """Parameters of :class:`WheelGpsEngine` (units: m, rad, s)."""
-
-    datum: LocalTangentPlane
-    initial_pose: tuple[float, float, float] | None = None
-    initial_sigma: tuple[float, float] = (0.1, 0.05)  # (xy m, yaw rad)
-    unknown_yaw_sigma: float = math.pi
-    noise: WheelNoise = field(default_factory=WheelNoise)
-    imu_gap_s: float = 0.05
-    use_imu_attitude: bool = False
-    attitude_interval_s: float = 1.0
-    default_attitude_sigma: float = 0.05
-    gps_gate_chi2: float = CHI2_2DOF_999
-    gps_reacquire_after: int = 30
-    gps_min_fix_type: int = 2
-    gps_outage_s: float = 2.0
-    max_keyframe_gap_s: float = 0.5
-    stamp_tolerance: float = 1e-6
-    #: Factor k on the covariance ``pose_marginal`` reports (information / k); 1 = none.
-    #: Explicit and measured, never hidden: on sim_hw emulated runs (wheel radius, track
-    #: and slip differ from nominal, unmodelled gyro bias) the NEES of k = 1 is about
-    #: 2.2x its dimension, k = 2 brings it inside the chi-square bound
-    #: (tests/slam/test_emulated_engines.py). Pose factors are added at face value.
-    marginal_inflation: float = 1.0
+__all__ = ["WheelGpsConfig", "WheelGpsEngine"]
 
 
 def _yaw_of(q: np.ndarray) -> float:
@@ -82,13 +56,15 @@ def _yaw_of(q: np.ndarray) -> float:
     return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
-def _estimate(stamp: float, pose: gtsam.Pose2) -> PoseEstimate:
+def _estimate(
+    stamp: float, pose: gtsam.Pose2, covariance: np.ndarray | None = None
+) -> PoseEstimate:
     half = 0.5 * pose.theta()
     position = np.array([pose.x(), pose.y(), 0.0])
     orientation = np.array([0.0, 0.0, math.sin(half), math.cos(half)])
     position.setflags(write=False)
     orientation.setflags(write=False)
-    return PoseEstimate(stamp, position, orientation)
+    return PoseEstimate(stamp, position, orientation, covariance)
 
 
 class WheelGpsEngine(SlamEngine):
@@ -332,18 +308,37 @@ class WheelGpsEngine(SlamEngine):
         self.counts["pose_factors"] += 1
 
     def pose(self, stamp: float) -> PoseEstimate:
+        """Estimate at ``stamp``: the node's value, or the node before it composed with
+        the wheel/gyro motion to ``stamp``. Read-only: no node is created, the graph and
+        iSAM2 are untouched.
+
+        ``covariance`` (world frame, ROS order, estimation/slam/pose_covariance.py) is
+        ``marginal_inflation`` times the iSAM2 marginal of the node at or before
+        ``stamp`` composed with the motion covariance from that node to ``stamp``
+        (``compose_pose2_covariance``): what a node appended at ``stamp`` would get;
+        between two nodes the later one's information is left out, so it is
+        conservative there. x, y, yaw only; z, roll and pitch are not estimated and
+        carry ``UNOBSERVED_VARIANCE``.
+        """
         reg = self.chain.registry
         if not len(reg):
             raise SlamError("the engine has no pose yet")
         found = reg.find(stamp)
-        if found is not None:
-            return _estimate(stamp, self.graph.isam.calculateEstimatePose2(found[1]))
-        before, _ = reg.bracket(stamp)
-        if before is None or not self.motion.covers(stamp):
+        before = found[0] if found is not None else reg.bracket(stamp)[0]
+        if before is None or (found is None and not self.motion.covers(stamp)):
             raise SlamError(f"stamp {stamp} is outside the ingested motion")
-        delta, _ = self.motion.relative(before, stamp)
-        start = self.graph.isam.calculateEstimatePose2(reg.key(before))
-        return _estimate(stamp, start.compose(delta))
+        key, isam = reg.key(before), self.graph.isam
+        if not isam.valueExists(key):
+            raise SlamError(f"the pose at {before} is not in the graph yet")
+        start = isam.calculateEstimatePose2(key)
+        tangent = isam.marginalCovariance(key)
+        pose = start
+        if found is None:
+            delta, delta_cov = self.motion.relative(before, stamp)
+            pose = start.compose(delta)
+            tangent = compose_pose2_covariance(tangent, delta, delta_cov)
+        k = self.config.marginal_inflation
+        return _estimate(stamp, pose, pose2_world_covariance(pose, k * tangent))
 
     def trajectory(self) -> list[PoseEstimate]:
         values = self.graph.isam.calculateEstimate()

@@ -34,7 +34,12 @@ from estimation.slam.pose_factors import (
 )
 from estimation.testbed.landmark_smoother import make_estimate
 from estimation.testbed.measurements import OdometryStep, PositionFix
-from estimation.testbed.odometry import OdometryChain, OdometryEdge, seconds
+from estimation.testbed.odometry import (
+    OdometryChain,
+    OdometryEdge,
+    position_covariance_at,
+    seconds,
+)
 from estimation.types import PoseEstimate, PoseFactor
 
 
@@ -127,17 +132,21 @@ class GpsLagFilter(SlamEngine):
         return seconds(self._chain.last)
 
     def pose(self, stamp: float) -> PoseEstimate:
+        """Estimate at ``stamp`` (read-only). Inside the lag the covariance is what
+        ``pose_marginal`` would report (odometry.position_covariance_at); positions that
+        left the window keep only their mean (covariance ``None``)."""
         ns = stamp_ns(stamp)
         if ns < self._chain.first:
             return make_estimate(stamp, self._past_position(ns))
         bracket = self._chain.neighbours(ns)
+        cov = position_covariance_at(self._joint, self._chain, ns)
         if bracket is None:
-            return make_estimate(stamp, self._joint.mean_of(pose_name("", ns)))
+            return make_estimate(stamp, self._joint.mean_of(pose_name("", ns)), cov)
         a, b = bracket
         mean = self._joint.mean()
         ia, ib = self._joint.indices([pose_name("", a)]), self._joint.indices([pose_name("", b)])
         alpha = (ns - a) / (b - a)
-        return make_estimate(stamp, (1.0 - alpha) * mean[ia] + alpha * mean[ib])
+        return make_estimate(stamp, (1.0 - alpha) * mean[ia] + alpha * mean[ib], cov)
 
     def _past_position(self, ns: int) -> FloatArray:
         """Frozen estimate of a marginalized position (interpolated between old nodes)."""

@@ -21,6 +21,7 @@ import numpy as np
 from estimation.gaussian import FloatArray, InfoGaussian, NotPositiveDefiniteError
 from estimation.models import POSITION_DIM, linear_measurement_factor, position_fix_factor
 from estimation.slam.base import SlamEngine, SlamError
+from estimation.slam.pose_covariance import planar_position_covariance
 from estimation.slam.pose_factors import (
     PoseFactorLedger,
     check_pose_factor,
@@ -31,7 +32,12 @@ from estimation.slam.pose_factors import (
     unique_stamps,
 )
 from estimation.testbed.measurements import LandmarkObservation, OdometryStep, PositionFix
-from estimation.testbed.odometry import OdometryChain, OdometryEdge, seconds
+from estimation.testbed.odometry import (
+    OdometryChain,
+    OdometryEdge,
+    position_covariance_at,
+    seconds,
+)
 from estimation.types import PoseEstimate, PoseFactor
 
 IDENTITY_XYZW = np.array([0.0, 0.0, 0.0, 1.0])
@@ -41,11 +47,16 @@ def landmark_name(landmark_id: str) -> str:
     return f"m/{landmark_id}"
 
 
-def make_estimate(stamp: float, xy: FloatArray) -> PoseEstimate:
-    """A planar testbed position as a ``PoseEstimate`` (z = 0, identity orientation)."""
+def make_estimate(
+    stamp: float, xy: FloatArray, position_covariance: FloatArray | None = None
+) -> PoseEstimate:
+    """A planar testbed position as a ``PoseEstimate`` (z = 0, identity orientation);
+    the covariance has the 2x2 position block, everything else unobserved
+    (``pose_covariance.planar_position_covariance``)."""
     position = np.array([xy[0], xy[1], 0.0])
     position.setflags(write=False)
-    return PoseEstimate(stamp, position, IDENTITY_XYZW.copy())
+    cov = None if position_covariance is None else planar_position_covariance(position_covariance)
+    return PoseEstimate(stamp, position, IDENTITY_XYZW.copy(), cov)
 
 
 class LandmarkSmoother(SlamEngine):
@@ -132,17 +143,20 @@ class LandmarkSmoother(SlamEngine):
         return seconds(self._chain.last)
 
     def pose(self, stamp: float) -> PoseEstimate:
+        """Posterior mean and covariance at ``stamp`` (read-only: no node is inserted;
+        both equal what ``pose_marginal`` reports, odometry.position_covariance_at)."""
         ns = stamp_ns(stamp)
         bracket = self._chain.neighbours(ns)
         mean = self._means()
+        cov = position_covariance_at(self._solve(), self._chain, ns)
         if bracket is None:
-            return make_estimate(stamp, mean[pose_name("", ns)])
+            return make_estimate(stamp, mean[pose_name("", ns)], cov)
         # A node at ns would hang on the two split edges only: its mean is the
         # linear interpolation of its neighbours' means (module doc of odometry.py).
         a, b = bracket
         alpha = (ns - a) / (b - a)
         xy = (1.0 - alpha) * mean[pose_name("", a)] + alpha * mean[pose_name("", b)]
-        return make_estimate(stamp, xy)
+        return make_estimate(stamp, xy, cov)
 
     def trajectory(self) -> list[PoseEstimate]:
         mean = self._means()

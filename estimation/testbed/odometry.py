@@ -65,6 +65,24 @@ def seconds(ns: int) -> float:
     return ns / NS_PER_SECOND
 
 
+def position_covariance_at(joint: InfoGaussian, chain: OdometryChain, ns: int) -> FloatArray:
+    """Posterior covariance (2x2) of the position at ``ns`` without inserting a node.
+
+    At a node it is the node's marginal. Between nodes a and b, a node at ``ns`` would
+    hang on the two half edges only (module docstring), so given x_a, x_b it is
+    N((1 − α) x_a + α x_b, α (1 − α) R): its marginal is A P_ab Aᵀ + α (1 − α) R with
+    A = [(1 − α) I, α I], exactly what ``pose_marginal`` would report after inserting it.
+    """
+    edge = chain.edge_around(ns)
+    if edge is None:
+        return joint.marginal([pose_name("", ns)]).covariance()
+    a, b = edge.start_ns, edge.end_ns
+    alpha = (ns - a) / (b - a)
+    P_ab = joint.marginal([pose_name("", a), pose_name("", b)]).covariance()
+    A = np.hstack([(1.0 - alpha) * np.eye(POSITION_DIM), alpha * np.eye(POSITION_DIM)])
+    return np.asarray(A @ P_ab @ A.T + alpha * (1.0 - alpha) * edge.covariance)
+
+
 class OdometryChain:
     """Sorted position nodes and the odometry edge between each consecutive pair."""
 

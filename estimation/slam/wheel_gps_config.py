@@ -1,0 +1,39 @@
+"""Configuration of the wheel-GPS engine (estimation/slam/wheel_gps.py)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from estimation.geodesy import LocalTangentPlane
+from estimation.slam.wheel_gps_motion import WheelNoise
+
+#: χ²₂ quantile 0.999: the default GPS gate.
+CHI2_2DOF_999 = 13.815510557964274
+
+
+@dataclass(frozen=True)
+class WheelGpsConfig:
+    """Parameters of :class:`WheelGpsEngine` (units: m, rad, s)."""
+
+    datum: LocalTangentPlane
+    initial_pose: tuple[float, float, float] | None = None
+    initial_sigma: tuple[float, float] = (0.1, 0.05)  # (xy m, yaw rad)
+    unknown_yaw_sigma: float = math.pi
+    noise: WheelNoise = field(default_factory=WheelNoise)
+    imu_gap_s: float = 0.05
+    use_imu_attitude: bool = False
+    attitude_interval_s: float = 1.0
+    default_attitude_sigma: float = 0.05
+    gps_gate_chi2: float = CHI2_2DOF_999
+    gps_reacquire_after: int = 30
+    gps_min_fix_type: int = 2
+    gps_outage_s: float = 2.0
+    max_keyframe_gap_s: float = 0.5
+    stamp_tolerance: float = 1e-6
+    #: Factor k on the covariance ``pose_marginal`` reports (information / k); 1 = none.
+    #: Explicit and measured, never hidden: on sim_hw emulated runs (wheel radius, track
+    #: and slip differ from nominal, unmodelled gyro bias) the NEES of k = 1 is about
+    #: 2.2x its dimension, k = 2 brings it inside the chi-square bound
+    #: (tests/slam/test_emulated_engines.py). Pose factors are added at face value.
+    marginal_inflation: float = 1.0
