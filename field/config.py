@@ -130,6 +130,8 @@ class BridgeConfig(_Section):
     ros2_namespace: str | None = None
     ros1: bool = False
     ros1_master_uri: str | None = None
+    #: namespace of the ROS 1 outputs and ``detections`` input (default ``/<robot id>``)
+    ros1_namespace: str | None = None
 
 
 class DriveSegment(_Section):

@@ -14,8 +14,10 @@ from typing import Any, Protocol
 from drivers.raw import RawSink
 
 DEVICE_KINDS = ("base", "autopilot", "lidar", "detections")
-#: the bridge-fed device of the ROS 2 ``detections`` topic (replay only, no live driver)
+#: the bridge-fed devices of the ROS 2 / ROS 1 ``detections`` topics (replay only, no
+#: live driver; field/bridge_inputs.py)
 ROS2_DETECTIONS = "ros2_detections"
+ROS1_DETECTIONS = "ros1_detections"
 
 #: Message rates the node asks of an autopilot (Hz): IMU at the rate the lidar-inertial
 #: engine integrates, GPS and attitude as SITL streams them (hardware-protocols.md §5.2).
@@ -101,9 +103,9 @@ def replay_device(kind: str, frames: Iterable[tuple[str, float, bytes]], robot_i
         from drivers.velodyne import VelodyneDriver
 
         return VelodyneDriver.from_recording(frames)
-    if kind in ("detections", ROS2_DETECTIONS):
+    if kind in ("detections", ROS2_DETECTIONS, ROS1_DETECTIONS):
         from drivers.detections import DetectionBus
 
         return DetectionBus.from_recording(frames, robot_id=robot_id)
-    known = ", ".join((*DEVICE_KINDS, ROS2_DETECTIONS))
+    known = ", ".join((*DEVICE_KINDS, ROS2_DETECTIONS, ROS1_DETECTIONS))
     raise DeviceError(f"unknown device kind {kind!r}; known: {known}")
