@@ -5,12 +5,16 @@
   (``slam/odometry``), the target estimates with their covariance (``targets/estimates``)
   and 95 % ellipses (``targets/markers``) and the run's health (``/diagnostics``). Its
   ``cmd_vel`` goes to the base driver (``command_velocity``) when the config has a base
-  and no ``drive`` script; otherwise ``cmd_vel`` is counted and not used. TF is not
-  published with the PyPI wheels (no ``tf2_msgs`` wheel); the diagnostics say so.
+  and no ``drive`` script; otherwise ``cmd_vel`` is counted and not used. Its
+  ``detections`` topic is the run's device ``ros2_detections`` (``field.bridge_inputs``).
 - ``bridge.ros1``: ``bridge.ros1.outputs.Ros1Outputs`` on the ROS 1 master at
-  ``bridge.ros1_master_uri``: the same outputs plus ``slam/path`` and ``/tf``.
+  ``bridge.ros1_master_uri``, under ``bridge.ros1_namespace`` (default ``/<robot>``):
+  the same outputs plus ``slam/path`` and ``/tf``; its ``detections`` topic
+  (``bridge.ros1.inputs``, the same mapping as ROS 2's, ``bridge.detections``) is the
+  device ``ros1_detections``. ROS 1 takes no ``cmd_vel``.
 - ``slam.engine: lio_sam``: ``bridge.ros1.lio_sam.LioSamEngine`` against an external
-  LIO-SAM on that master (``start_lio_sam``, called by ``field.engines``).
+  LIO-SAM on that master (``field.bridge_ros1``); LIO-SAM's outputs are the device
+  ``lio_sam``, recorded raw and injected like the detections (``Bridges.attach_node``).
 
 One process uses ROS 1 or ROS 2, never both (``bridge.ros1.ros1_path``): ``check_bridges``
 refuses such a config with a ``ConfigError`` naming both keys. Frames are prefixed by the
@@ -24,9 +28,6 @@ the diagnostics say so. LIO-SAM's marginal is read-only (shadow graph) and is pu
 
 from __future__ import annotations
 
-import dataclasses
-import os
-import threading
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -34,12 +35,14 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from estimation.geodesy import LocalTangentPlane
 from estimation.slam.base import SlamEngine, SlamError
 from estimation.types import FloatArray, PoseEstimate
-from field.bridge_inputs import CommandForwarder, DetectionForwarder, Inject
-from field.config import BridgeConfig, ConfigError, RobotConfig, SlamConfig, SlamEngineName
-from field.devices import ROS2_DETECTIONS
+from field.bridge_inputs import CommandForwarder, DetectionForwarder, Inject, InputForwarder
+from field.bridge_ros1 import BridgeError as BridgeError
+from field.bridge_ros1 import attach_lio_sam, ros1_node, ros1_shutdown
+from field.bridge_ros1 import start_lio_sam as start_lio_sam
+from field.config import ConfigError, RobotConfig, SlamEngineName
+from field.devices import ROS1_DETECTIONS, ROS2_DETECTIONS
 from field.outputs import EstimateSink
 
 if TYPE_CHECKING:
@@ -48,10 +51,6 @@ if TYPE_CHECKING:
 #: rounds between two ``slam/path`` messages on ROS 1 (a trajectory can be long)
 PATH_EVERY_ROUNDS = 10
 POSE_COVARIANCE_NOTE = "slam/odometry pose covariance unknown: pose_marginal would add nodes"
-
-
-class BridgeError(RuntimeError):
-    """A configured bridge could not start (middleware missing, master unreachable)."""
 
 
 def check_bridges(config: RobotConfig, source: str | Path = "<config>") -> None:
@@ -139,6 +138,8 @@ class _PublishingSink:
     closed: bool = False
     extra: dict[str, dict[str, object]] = field(default_factory=dict)
     detections: DetectionForwarder | None = None
+    #: the ROS 1 bridge's own input counters (component ``ros1_bridge``)
+    bridge_counts: Callable[[], dict[str, object]] | None = None
 
     def estimates(self, stamp: float, est: RobotEstimator) -> None:
         pose = _current_pose(est)
@@ -164,6 +165,8 @@ class _PublishingSink:
         extra = dict(self.extra)
         if self.detections is not None:
             extra[self.detections.device] = dict(self.detections.counts)
+        if self.bridge_counts is not None:
+            extra["ros1_bridge"] = self.bridge_counts()
         self.publisher.publish_health(stamp, {**_levelled(components), **extra, "cmd_vel": cmd})
 
     def close(self) -> None:
@@ -172,157 +175,55 @@ class _PublishingSink:
             self.publisher.close()
 
 
-# ---------------------------------------------------------------------------- ROS 1
-_ros1_lock = threading.Lock()
-_ros1_master: str | None = None
-
-
-def ros1_node(master_uri: str, robot_id: str) -> None:
-    """Init this process's rospy node on ``master_uri`` once (idempotent, same master)."""
-    global _ros1_master
-    from bridge.ros1.ros1_path import Ros1UnavailableError, enable_ros1
-
-    with _ros1_lock:
-        if _ros1_master is not None:
-            if _ros1_master != master_uri:
-                raise BridgeError(f"rospy is already on {_ros1_master}, not {master_uri}")
-            return
-        try:
-            enable_ros1()
-        except Ros1UnavailableError as err:
-            raise BridgeError(str(err)) from err
-        import rosgraph
-        import rospy
-
-        if not rosgraph.Master("/fieldstack", master_uri=master_uri).is_online():
-            raise BridgeError(f"no ROS 1 master at {master_uri} (bridge.ros1_master_uri)")
-        os.environ["ROS_MASTER_URI"] = master_uri
-        rospy.init_node(f"fieldstack_{robot_id}", disable_signals=True)
-        _ros1_master = master_uri
-
-
-def ros1_shutdown() -> None:
-    """Shut this process's rospy node down (after which it cannot be started again)."""
-    global _ros1_master
-    with _ros1_lock:
-        if _ros1_master is None:
-            return
-        import rospy
-
-        rospy.signal_shutdown("field run stopped")
-        _ros1_master = None
-
-
-@dataclass(frozen=True)
-class LioSamParams:
-    """``slam.params`` of ``slam.engine: lio_sam`` (LIO-SAM's own params.yaml keys in
-    brackets; bridge/ros1/README.md)."""
-
-    #: the robot namespace LIO-SAM's topics live under (default: the robot id)
-    namespace: str | None = None
-    gps_cov_threshold: float = 2.0  # gpsCovThreshold, m²
-    pose_cov_threshold: float = 25.0  # poseCovThreshold, m²
-    use_gps_elevation: bool = False  # useGpsElevation
-    max_extrapolation_s: float = 1.0
-    queue_size: int = 50
-    #: wait this long (wall s) for LIO-SAM to subscribe to cloud, IMU and GPS; 0: do not
-    connect_timeout_s: float = 10.0
-
-
-def start_lio_sam(
-    slam: SlamConfig, bridge: BridgeConfig, robot_id: str, source: str | Path = "<config>"
-) -> SlamEngine:
-    """``LioSamEngine`` on ``bridge.ros1_master_uri``; ``ConfigError`` for missing settings,
-    ``BridgeError`` when ROS 1 or LIO-SAM cannot be reached."""
-    if bridge.ros2:
-        raise ConfigError(
-            source, "bridge.ros2",
-            "slam.engine lio_sam talks ROS 1, which cannot share a process with bridge.ros2",
-            "set bridge.ros2: false (use bridge.ros1) or choose another slam.engine",
-        )  # fmt: skip
-    if not bridge.ros1_master_uri:
-        raise ConfigError(
-            source, "bridge.ros1_master_uri", "missing, but slam.engine lio_sam needs the ROS 1 "
-            "master LIO-SAM runs on", "set it, e.g. http://127.0.0.1:11311",
-        )  # fmt: skip
-    if slam.datum is None:
-        raise ConfigError(
-            source, "slam.datum", "missing, but lio_sam sends GPS fixes as ENU about it",
-            "give the fleet's datum (latitude_deg, longitude_deg, altitude_m)",
-        )  # fmt: skip
-    known = {f.name for f in dataclasses.fields(LioSamParams)}
-    unknown = sorted(set(slam.params) - known)
-    if unknown:
-        raise ConfigError(
-            source, f"slam.params.{unknown[0]}", "not a parameter of lio_sam",
-            f"use one of: {', '.join(sorted(known))}",
-        )  # fmt: skip
-    try:
-        params = LioSamParams(**slam.params)
-    except TypeError as exc:
-        raise ConfigError(source, "slam.params", str(exc), "check the values") from None
-    ros1_node(bridge.ros1_master_uri, robot_id)
-    from bridge.ros1.lio_sam import LioSamEngine
-    from bridge.ros1.lio_sam_gating import GateParams
-
-    d = slam.datum
-    namespace = params.namespace if params.namespace is not None else robot_id
-    engine = LioSamEngine(
-        LocalTangentPlane(d.latitude_deg, d.longitude_deg, d.altitude_m),
-        namespace=namespace,
-        gate=GateParams(
-            params.gps_cov_threshold, params.pose_cov_threshold, params.use_gps_elevation
-        ),
-        max_extrapolation_s=params.max_extrapolation_s,
-        queue_size=params.queue_size,
-    )
-    waited = threading.Event()
-    for _ in range(int(params.connect_timeout_s / 0.05)):
-        if engine.connected():
-            break
-        waited.wait(0.05)
-    if params.connect_timeout_s > 0 and not engine.connected():
-        engine.close()
-        raise BridgeError(
-            f"LIO-SAM did not subscribe to /{namespace.strip('/')}/points_raw, imu_correct "
-            f"and odometry/gps within {params.connect_timeout_s} s on {bridge.ros1_master_uri}; "
-            "is it running with that namespace?"
-        )
-    return engine
-
-
 # ---------------------------------------------------------------------------- lifecycle
 @dataclass
 class Bridges:
-    """The started bridges of one run: their sinks (for ``Outputs``) and cmd_vel input."""
+    """The started bridges of one run: their sinks (for ``Outputs``) and their inputs."""
 
     sinks: list[EstimateSink] = field(default_factory=list)
     commands: CommandForwarder | None = None
     detections: DetectionForwarder | None = None
+    #: LIO-SAM's outputs as device ``lio_sam`` (``slam.engine: lio_sam``, after attach_node)
+    lio_sam: InputForwarder | None = None
+    #: what to close before rospy goes down (the ROS 1 detections subscriber, LIO-SAM link)
+    ros1_closers: list[Callable[[], None]] = field(default_factory=list)
 
     def attach_base(self, base: Any) -> None:
         """Forward cmd_vel to ``base`` from now on (when a bridge takes cmd_vel)."""
         if self.commands is not None:
             self.commands.attach(base)
 
-    def attach_node(self, inject: Inject, clock: Callable[[], float], outputs: Any) -> None:
-        """Feed bridge detections to ``inject`` (``RobotNode.inject``), recorded raw through
-        ``outputs.raw_sink``, stamped with ``clock``, from now on."""
+    def attach_node(
+        self, inject: Inject, clock: Callable[[], float], outputs: Any,
+        slam: SlamEngine | None = None,
+    ) -> None:  # fmt: skip
+        """Feed bridge detections and, for ``slam.engine: lio_sam``, LIO-SAM's outputs to
+        ``inject`` (``RobotNode.inject``), recorded raw through ``outputs.raw_sink``,
+        stamped with ``clock``, from now on."""
         if self.detections is not None:
             self.detections.attach(inject, clock, outputs.raw_sink(self.detections.device))
+        if slam is not None and slam.name == SlamEngineName.LIO_SAM.value:
+            from bridge.ros1.lio_sam import LioSamEngine
+            from bridge.ros1.lio_sam_outputs import LIO_SAM_DEVICE
+
+            if isinstance(slam, LioSamEngine):
+                raw = outputs.raw_sink(LIO_SAM_DEVICE)
+                self.lio_sam = attach_lio_sam(slam, inject, clock, raw)
+                self.ros1_closers.append(slam.close)
 
     def stop_inputs(self) -> None:
-        """No more cmd_vel or detections (before the node closes its drivers)."""
-        if self.commands is not None:
-            self.commands.close()
-        if self.detections is not None:
-            self.detections.close()
+        """No more cmd_vel, detections or LIO-SAM outputs (before the node stops)."""
+        for forwarder in (self.commands, self.detections, self.lio_sam):
+            if forwarder is not None:
+                forwarder.close()
 
     def close(self) -> None:
-        """Close the sinks (idempotent: ``Outputs.close`` may have) and rospy."""
+        """Close the sinks (idempotent: ``Outputs.close`` may have), ROS 1 inputs, rospy."""
         self.stop_inputs()
         for sink in self.sinks:
             sink.close()
+        while self.ros1_closers:
+            self.ros1_closers.pop()()
         ros1_shutdown()
 
 
@@ -358,12 +259,21 @@ def start_bridges(config: RobotConfig, source: str | Path = "<config>") -> Bridg
     if b.ros1:
         assert b.ros1_master_uri is not None  # check_bridges
         ros1_node(b.ros1_master_uri, config.id)
+        from bridge.ros1.inputs import Ros1DetectionInput
         from bridge.ros1.outputs import Ros1Outputs
 
+        namespace = b.ros1_namespace or f"/{config.id}"
         outputs = Ros1Outputs(
-            config.id, odom_frame=f"{config.id}/odom", base_frame=f"{config.id}/base_link"
+            namespace, odom_frame=f"{config.id}/odom", base_frame=f"{config.id}/base_link"
         )
+        detections = DetectionForwarder(config.id, ROS1_DETECTIONS)
+        subscriber = Ros1DetectionInput(namespace, f"{config.id}/base_link_enu", detections)
+        bridges.detections = detections
+        bridges.ros1_closers.append(subscriber.close)
         bridges.sinks.append(
-            _PublishingSink(outputs, None, "not subscribed on ROS 1", PATH_EVERY_ROUNDS)
-        )
+            _PublishingSink(
+                outputs, None, "not subscribed on ROS 1", PATH_EVERY_ROUNDS,
+                detections=detections, bridge_counts=subscriber.counts,
+            )
+        )  # fmt: skip
     return bridges

@@ -8,6 +8,9 @@ stamp and epoch, and feeds it what the journal says in the order it says: the
 device's n-th measurement, a recorded link frame, a round closing, a peer restart.
 Fusion rounds open exactly when the estimator says they are due, as live. The target
 estimates after every closed round are compared with the recorded ones.
+
+``slam.engine: lio_sam``: LIO-SAM's outputs were recorded raw as device ``lio_sam`` and
+are fed in journal order like any device's; the engine sends nothing, no ROS is used.
 """
 
 from __future__ import annotations
@@ -21,7 +24,9 @@ from typing import Any
 import numpy as np
 
 from estimation.fusion.wire import decode
-from field.config import load_robot_config
+from estimation.slam.base import SlamEngine
+from field.bridge_ros1 import replay_lio_sam
+from field.config import RobotConfig, SlamEngineName, load_robot_config
 from field.devices import Driver, replay_device
 from field.engines import make_slam_engine
 from field.estimator import RobotEstimator
@@ -43,6 +48,8 @@ class ReplayResult:
     events: int = 0
     #: journal positions of round closes where the replayed belief differs from live
     diverged: list[int] = field(default_factory=list)
+    #: the replayed SLAM engine's ``health()`` after the last event
+    slam_health: dict[str, Any] = field(default_factory=dict)
 
     def max_difference(self) -> float:
         """Largest |Δ| over all recorded vs replayed target states and covariances."""
@@ -57,10 +64,12 @@ class ReplayResult:
 
 
 class Measurements:
-    """A replayed driver's measurements, addressable by the live reader's index."""
+    """A replayed driver's measurements (values of ``kinds``), addressable by the live
+    reader's index; anything else it yields (device status) is skipped, as live."""
 
-    def __init__(self, driver: Driver) -> None:
+    def __init__(self, driver: Driver, kinds: tuple[type, ...] = MEASUREMENTS) -> None:
         self._driver = driver
+        self._kinds = kinds
         self._next = 0
 
     def get(self, index: int) -> Any:
@@ -68,7 +77,7 @@ class Measurements:
             value = self._driver.recv(0.0)
             if value is None:
                 raise ReplayError(f"recording ended before measurement {index}")
-            if not isinstance(value, MEASUREMENTS):
+            if not isinstance(value, self._kinds):
                 continue
             current, self._next = self._next, self._next + 1
             if current == index:
@@ -98,6 +107,24 @@ def raw_frames(log: Path, robot: str) -> dict[str, list[tuple[str, float, bytes]
     return frames
 
 
+def replayed_device(kind: str, frames: list[tuple[str, float, bytes]], robot: str) -> Measurements:
+    """The measurements of a recorded device; ``lio_sam`` is LIO-SAM's outputs (their ROS 1
+    bytes, decoded without ROS: ``bridge.ros1.lio_sam_outputs``)."""
+    from bridge.ros1.lio_sam_outputs import LIO_SAM_DEVICE, LIO_SAM_OUTPUTS, LioSamRecording
+
+    if kind == LIO_SAM_DEVICE:
+        return Measurements(LioSamRecording(frames), LIO_SAM_OUTPUTS)
+    return Measurements(replay_device(kind, frames, robot))
+
+
+def replayed_engine(config: RobotConfig) -> SlamEngine:
+    """The run's SLAM engine; ``lio_sam`` without ROS (it sends nothing; its inputs from
+    LIO-SAM are the recorded device ``lio_sam``)."""
+    if config.slam.engine is SlamEngineName.LIO_SAM:
+        return replay_lio_sam(config.slam)
+    return make_slam_engine(config.slam)
+
+
 def journal(log: Path, robot: str) -> Iterator[Any]:
     for m in read_log(log, {f"/{robot}/journal"}, file_order=True):
         yield m.message
@@ -113,11 +140,8 @@ def replay(run_dir: str | Path) -> ReplayResult:
     if info is None:
         raise ReplayError(f"{log}: no 'run' metadata (start stamp, epoch)")
     spec = estimator_spec(config, float(info["start"]), int(info["epoch"]))
-    estimator = RobotEstimator(spec, make_slam_engine(config.slam))
-    devices = {
-        k: Measurements(replay_device(k, v, config.id))
-        for k, v in raw_frames(log, config.id).items()
-    }
+    estimator = RobotEstimator(spec, replayed_engine(config))
+    devices = {k: replayed_device(k, v, config.id) for k, v in raw_frames(log, config.id).items()}
     outputs = Outputs(config.id)  # no log, no Zenoh: the same calls into the estimator
     result = ReplayResult()
     for m in read_log(log, {f"/{config.id}/targets"}):
@@ -153,4 +177,5 @@ def replay(run_dir: str | Path) -> ReplayResult:
             estimator.peer_restarted(entry.source, int(entry.index))
         while estimator.round_due():
             estimator.open_round()
+    result.slam_health = dict(estimator.slam.health())
     return result

@@ -128,7 +128,8 @@ def start_robot(config: RobotConfig, run_dir: Path, *, clock_timeout: float = 10
         )
         node = RobotNode(config, estimator, clock, session, drivers, outputs, epoch=epoch)
         node.start()
-        bridges.attach_node(node.inject, clock.now, outputs)  # ROS 2 detections -> node
+        # bridge detections and LIO-SAM's outputs -> the node's queue
+        bridges.attach_node(node.inject, clock.now, outputs, estimator.slam)
     except BaseException:
         bridges.stop_inputs()
         for driver in drivers.values():

@@ -1,13 +1,21 @@
 """``SlamEngine`` adapter for an external LIO-SAM over ROS 1 (ros-zenoh-integration.md §2).
 
-Data flow (topic names relative to ``namespace``, LIO-SAM ``config/params.yaml`` keys):
+Data flow (LIO-SAM ``config/params.yaml`` topics, via ``lio_sam_link.Ros1LioSamLink``):
 
-- ``LidarScan`` -> ``points_raw`` (``pointCloudTopic``): sensor_msgs/PointCloud2, velodyne
-  XYZIRT, point_step 22, ``is_dense`` true (hardware-protocols.md §8);
-- ``ImuSample`` -> ``imu_correct`` (``imuTopic``): sensor_msgs/Imu with orientation
-  (9-axis); samples without orientation are counted and not used;
-- ``GpsFix`` -> ``odometry/gps`` (``gpsTopic``): nav_msgs/Odometry, ENU about ``datum``;
-- consumed: ``lio_sam/mapping/odometry`` (poses) and ``lio_sam/mapping/path`` (keyframes).
+- ``LidarScan`` -> ``points_raw``: PointCloud2, velodyne XYZIRT, point_step 22,
+  ``is_dense`` true (non-finite points dropped and counted; hardware-protocols.md §8);
+- ``ImuSample`` -> ``imu_correct``: sensor_msgs/Imu with orientation (9-axis); samples
+  without orientation are counted and not used;
+- ``GpsFix`` -> ``odometry/gps``: nav_msgs/Odometry, ENU about ``datum``;
+- consumed: ``LioSamOdometry`` (``lio_sam/mapping/odometry``, poses) and ``LioSamPath``
+  (``lio_sam/mapping/path``, keyframes), ``bridge.ros1.lio_sam_outputs``.
+
+LIO-SAM's outputs are *measurements* of this engine: ``ingest`` applies them, like any
+input, on the caller's thread and in the caller's order. In a robot run they come from
+the node's queue (recorded raw, injected as device ``lio_sam``), so the engine's state is
+a pure function of the journalled inputs and ``field replay`` reproduces it exactly. The
+engine holds no ROS: ``link`` publishes the inputs; with ``link=None`` (replay) nothing is
+sent and everything else, counters and the shadow graph included, runs the same.
 
 ``pose_marginal`` is **approximate**: LIO-SAM publishes no covariance (§1), so it is served
 from ``LioSamShadowGraph`` (LIO-SAM's constant noise model, §2.4) and every returned
@@ -17,30 +25,29 @@ from ``LioSamShadowGraph`` (LIO-SAM's constant noise model, §2.4) and every ret
 Frames: LIO-SAM's map/odometry frame is taken to be the stack's ENU world. That holds once
 GPS factors have anchored it (before the first one its x/y variance is ~1e8 m², which the
 marginal reports) and requires ``useImuHeadingInitialization: true``.
-
-rospy callbacks only append to queues; all graph work happens in the caller's thread.
 """
 
 from __future__ import annotations
 
-import queue
+import bisect
+import math
 import threading
 from collections.abc import Sequence
-from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
-import rospy
-from nav_msgs.msg import Odometry, Path
-from sensor_msgs.msg import Imu, PointCloud2
 
-from bridge.ros1 import messages
 from bridge.ros1.lio_sam_gating import STAMP_WINDOW_S, GateParams, GpsSample, sample_rejection
 from bridge.ros1.lio_sam_marginal import interpolated_factor
+from bridge.ros1.lio_sam_outputs import LioSamOdometry, LioSamPath
 from bridge.ros1.lio_sam_shadow import LioSamShadowGraph, pose3
+from bridge.ros1.ros1_wire import ros1_seconds, ros1_time
 from estimation.geodesy import LocalTangentPlane
 from estimation.slam.base import SlamEngine, SlamError
-from estimation.types import GpsFix, ImuSample, LidarScan, PoseEstimate, PoseFactor
+from estimation.types import FloatArray, GpsFix, ImuSample, LidarScan, PoseEstimate, PoseFactor
+
+#: Variance of the GPS sample components LIO-SAM does not read (z when elevation is off).
+UNKNOWN_VARIANCE = 1e6
 
 
 class PoseFactorRejectedError(SlamError):
@@ -52,99 +59,91 @@ class PoseFactorRejectedError(SlamError):
         super().__init__(f"LIO-SAM would not use this pose factor: {text}")
 
 
-@dataclass(frozen=True)
-class LioSamTopics:
-    """Topic names (relative to the adapter's namespace) as in LIO-SAM's params.yaml."""
+class LioSamLink(Protocol):
+    """Where the engine's inputs go (``lio_sam_link.Ros1LioSamLink`` on ROS 1)."""
 
-    points: str = "points_raw"
-    imu: str = "imu_correct"
-    gps: str = "odometry/gps"
-    odometry: str = "lio_sam/mapping/odometry"
-    path: str = "lio_sam/mapping/path"
+    def connected(self) -> bool: ...
 
+    def send_cloud(self, stamp: float, points: np.ndarray) -> None: ...
 
-@dataclass(frozen=True)
-class LioSamFrames:
-    odometry: str = "odom"  # odometryFrame
-    lidar: str = "velodyne"
-    imu: str = "imu_link"
-    gps: str = "gps"
+    def send_imu(self, sample: ImuSample) -> None: ...
+
+    def send_gps(self, stamp: float, position: FloatArray, covariance: FloatArray) -> None: ...
+
+    def close(self) -> None: ...
 
 
-def _name(namespace: str, topic: str) -> str:
-    ns = namespace.strip("/")
-    return f"/{ns}/{topic}" if ns else f"/{topic}"
+def finite_points(points: np.ndarray) -> np.ndarray:
+    """The points of a scan whose x, y, z, intensity and time are all finite (contiguous)."""
+    finite = np.isfinite(points["x"]) & np.isfinite(points["y"]) & np.isfinite(points["z"])
+    finite &= np.isfinite(points["intensity"]) & np.isfinite(points["time"])
+    return np.ascontiguousarray(points[finite])
 
 
 class LioSamEngine(SlamEngine):
-    """LIO-SAM as a ``SlamEngine``; needs ``rospy.init_node`` done in this process."""
+    """LIO-SAM as a ``SlamEngine``: inputs to ``link``, LIO-SAM's outputs via ``ingest``."""
 
     name = "lio_sam"
 
     def __init__(
         self,
         datum: LocalTangentPlane,
-        namespace: str = "",
+        link: LioSamLink | None = None,
         gate: GateParams | None = None,
-        topics: LioSamTopics | None = None,
-        frames: LioSamFrames | None = None,
         max_extrapolation_s: float = 1.0,
-        queue_size: int = 50,
     ) -> None:
         self.datum = datum
-        self.topics = topics or LioSamTopics()
-        self.frames = frames or LioSamFrames()
+        self.link = link
         self.gate = gate or GateParams()
         self.max_extrapolation_s = max_extrapolation_s
         self.shadow = LioSamShadowGraph(self.gate)
-        self._odometry: queue.SimpleQueue[Odometry] = queue.SimpleQueue()
-        self._paths: queue.SimpleQueue[Path] = queue.SimpleQueue()
-        self._lock = threading.Lock()
+        self._lock = threading.RLock()
         self._poses: list[PoseEstimate] = []
+        self._pose_stamps: list[float] = []
         self._keyframes: list[PoseEstimate] = []
+        self._horizon = -math.inf
         self.counters: dict[str, int] = dict.fromkeys(
             (
                 "scans_sent", "points_dropped_nonfinite", "imu_sent", "imu_rejected_no_orientation",
                 "gps_sent", "gps_rejected", "pose_factors", "pose_factor_samples_sent",
-                "pose_factor_samples_rejected", "odometry_received", "paths_received",
+                "pose_factor_samples_rejected", "odometry_received", "odometry_out_of_order",
+                "paths_received", "paths_shorter",
             ),
             0,
         )  # fmt: skip
         self.last_rejection = ""
-        ns = namespace
-        self._pub_points = rospy.Publisher(
-            _name(ns, self.topics.points), PointCloud2, queue_size=queue_size
-        )
-        self._pub_imu = rospy.Publisher(_name(ns, self.topics.imu), Imu, queue_size=queue_size * 4)
-        self._pub_gps = rospy.Publisher(_name(ns, self.topics.gps), Odometry, queue_size=queue_size)
-        self._subs = [
-            rospy.Subscriber(_name(ns, self.topics.odometry), Odometry, self._odometry.put),
-            rospy.Subscriber(_name(ns, self.topics.path), Path, self._paths.put),
-        ]
 
-    # -- inputs -----------------------------------------------------------------------
     def connected(self) -> bool:
-        """True when LIO-SAM subscribes to the cloud, IMU and GPS topics."""
-        pubs = (self._pub_points, self._pub_imu, self._pub_gps)
-        return all(p.get_num_connections() > 0 for p in pubs)
+        """True when a link is there and LIO-SAM subscribes to its inputs."""
+        return self.link is not None and self.link.connected()
 
+    # -- measurements: the stack's inputs, and LIO-SAM's outputs ------------------------
     def ingest(self, measurement: Any) -> bool:
-        if isinstance(measurement, LidarScan):
-            cloud, dropped = messages.cloud_from_scan(measurement, self.frames.lidar)
-            self._pub_points.publish(cloud)
-            self.counters["scans_sent"] += 1
-            self.counters["points_dropped_nonfinite"] += dropped
-            return True
-        if isinstance(measurement, ImuSample):
-            if measurement.orientation_xyzw is None:
-                self.counters["imu_rejected_no_orientation"] += 1
-                return False
-            self._pub_imu.publish(messages.imu_message(measurement, self.frames.imu))
-            self.counters["imu_sent"] += 1
-            return True
-        if isinstance(measurement, GpsFix):
-            return self._send_gps_fix(measurement)
-        return False
+        with self._lock:
+            if isinstance(measurement, LioSamOdometry):
+                return self._odometry(measurement)
+            if isinstance(measurement, LioSamPath):
+                return self._path(measurement)
+            if isinstance(measurement, LidarScan):
+                kept = finite_points(measurement.points)
+                if self.link is not None:
+                    self.link.send_cloud(measurement.stamp, kept)
+                self.counters["scans_sent"] += 1
+                self.counters["points_dropped_nonfinite"] += int(
+                    measurement.points.size - kept.size
+                )
+                return True
+            if isinstance(measurement, ImuSample):
+                if measurement.orientation_xyzw is None:
+                    self.counters["imu_rejected_no_orientation"] += 1
+                    return False
+                if self.link is not None:
+                    self.link.send_imu(measurement)
+                self.counters["imu_sent"] += 1
+                return True
+            if isinstance(measurement, GpsFix):
+                return self._send_gps_fix(measurement)
+            return False
 
     def _send_gps_fix(self, fix: GpsFix) -> bool:
         enu = self.datum.to_enu(fix.latitude_deg, fix.longitude_deg, fix.altitude_m)
@@ -157,72 +156,86 @@ class LioSamEngine(SlamEngine):
         return True
 
     def _send_sample(self, sample: GpsSample, covariance: np.ndarray) -> None:
-        """Publish on ``odometry/gps`` and queue in the shadow gate with the stamp exactly as
-        LIO-SAM reads it (nanosecond ``ros::Time``), so the ±0.2 s window edges agree."""
-        self._sync()
-        wire_stamp = messages.ros_time(sample.stamp).to_sec()
-        sample = GpsSample(wire_stamp, sample.position, sample.variances, sample.source)
-        self._pub_gps.publish(
-            messages.gps_odometry(
-                sample.stamp, sample.position, covariance, self.frames.odometry, self.frames.gps
-            )
-        )
-        self.shadow.push_gps(sample)
+        """Send on ``odometry/gps`` and queue in the shadow gate with the stamp as LIO-SAM
+        reads it (``ros1_time`` on the wire, ``toSec`` there), so the ±0.2 s edges agree."""
+        if self.link is not None:
+            self.link.send_gps(sample.stamp, sample.position, covariance)
+        wire = ros1_seconds(*ros1_time(sample.stamp))
+        self.shadow.push_gps(GpsSample(wire, sample.position, sample.variances, sample.source))
 
-    # -- outputs of LIO-SAM -------------------------------------------------------------
-    def _sync(self) -> None:
-        """Drain the rospy queues (caller's thread) and grow the shadow graph."""
-        with self._lock:
-            while True:
-                try:
-                    odom = self._odometry.get_nowait()
-                except queue.Empty:
-                    break
-                self._poses.append(messages.pose_from_odometry(odom))
-                self.counters["odometry_received"] += 1
-            latest: Path | None = None
-            while True:
-                try:
-                    latest = self._paths.get_nowait()
-                except queue.Empty:
-                    break
-                self.counters["paths_received"] += 1
-            if latest is None:
-                return
-            keyframes = messages.keyframes_from_path(latest)
-            for kf in keyframes[len(self.shadow.keyframes) :]:
-                self.shadow.add_keyframe(kf.stamp, pose3(kf.position, kf.orientation_xyzw))
-            self._keyframes = keyframes
+    def _odometry(self, odom: LioSamOdometry) -> bool:
+        if self._pose_stamps and odom.stamp <= self._pose_stamps[-1]:
+            self.counters["odometry_out_of_order"] += 1
+            return False
+        self._poses.append(PoseEstimate(odom.stamp, odom.position, odom.orientation_xyzw))
+        self._pose_stamps.append(odom.stamp)
+        self.counters["odometry_received"] += 1
+        self._update_horizon()
+        return True
+
+    def _path(self, path: LioSamPath) -> bool:
+        """New keyframes grow the shadow graph; the path's (corrected) poses are kept."""
+        self.counters["paths_received"] += 1
+        known = len(self.shadow.keyframes)
+        count = len(path.keyframe_stamps)
+        if count < known:  # LIO-SAM's path only grows; a shorter one is not used
+            self.counters["paths_shorter"] += 1
+            return False
+        for i in range(known, count):
+            stamp = float(path.keyframe_stamps[i])
+            self.shadow.add_keyframe(stamp, pose3(path.positions[i], path.orientations_xyzw[i]))
+        self._keyframes = [
+            PoseEstimate(float(s), p, q)
+            for s, p, q in zip(
+                path.keyframe_stamps, path.positions, path.orientations_xyzw, strict=True
+            )
+        ]
+        self._update_horizon()
+        return True
+
+    def _update_horizon(self) -> None:
+        if self._keyframes and self._pose_stamps:
+            reach = self._keyframes[-1].stamp + self.max_extrapolation_s
+            self._horizon = max(self._horizon, min(reach, self._pose_stamps[-1]))
+
+    # -- estimates ----------------------------------------------------------------------
+    def horizon(self) -> float:
+        """Newest stamp ``pose_marginal([s])`` answers from what LIO-SAM has mapped: the
+        newest ``mapping/odometry`` stamp, but at most ``max_extrapolation_s`` after the
+        last keyframe (``lio_sam_marginal`` refuses later stamps); -inf before the first
+        keyframe and odometry. Not the extrapolation limit alone: that runs ahead of the
+        data (up to ``max_extrapolation_s`` into the future), and a caller that trusts it
+        would move tracking past detections still to come. Never decreases."""
+        return self._horizon
 
     def pose(self, stamp: float) -> PoseEstimate:
         """LIO-SAM's mapped pose at ``stamp``: position interpolated between the bracketing
         ``mapping/odometry`` messages, orientation of the nearer one."""
-        self._sync()
-        poses = self._poses
-        if not poses or stamp < poses[0].stamp - 1e-6:
-            raise SlamError(f"LIO-SAM has no pose at t={stamp:.3f} yet")
-        if stamp > poses[-1].stamp + 1e-6:
-            raise SlamError(
-                f"LIO-SAM has mapped up to t={poses[-1].stamp:.3f}, not t={stamp:.3f} yet"
-            )
-        stamps = np.array([p.stamp for p in poses])
-        j = int(np.clip(np.searchsorted(stamps, stamp), 1, len(poses) - 1)) if len(poses) > 1 else 0
-        i = max(j - 1, 0)
-        span = stamps[j] - stamps[i]
-        a = 0.0 if span <= 0 else float(np.clip((stamp - stamps[i]) / span, 0.0, 1.0))
-        position = (1 - a) * poses[i].position + a * poses[j].position
-        nearer = poses[j] if a >= 0.5 else poses[i]
-        return PoseEstimate(float(stamp), position, nearer.orientation_xyzw)
+        with self._lock:
+            poses, stamps = self._poses, self._pose_stamps
+            if not poses or stamp < stamps[0] - 1e-6:
+                raise SlamError(f"LIO-SAM has no pose at t={stamp:.3f} yet")
+            if stamp > stamps[-1] + 1e-6:
+                raise SlamError(
+                    f"LIO-SAM has mapped up to t={stamps[-1]:.3f}, not t={stamp:.3f} yet"
+                )
+            j = min(max(bisect.bisect_left(stamps, stamp), 1), len(poses) - 1)
+            i = max(j - 1, 0)
+            span = stamps[j] - stamps[i]
+            a = 0.0 if span <= 0 else float(np.clip((stamp - stamps[i]) / span, 0.0, 1.0))
+            position = (1 - a) * poses[i].position + a * poses[j].position
+            nearer = poses[j] if a >= 0.5 else poses[i]
+            return PoseEstimate(float(stamp), position, nearer.orientation_xyzw)
 
     def trajectory(self) -> list[PoseEstimate]:
-        self._sync()
-        return list(self._keyframes)
+        with self._lock:
+            return list(self._keyframes)
 
     def pose_marginal(self, stamps: Sequence[float]) -> PoseFactor:
-        self._sync()
-        return interpolated_factor(
-            self.shadow, self._keyframes, [float(s) for s in stamps], self.max_extrapolation_s
-        )
+        with self._lock:
+            return interpolated_factor(
+                self.shadow, self._keyframes, [float(s) for s in stamps], self.max_extrapolation_s
+            )
 
     # -- information back into LIO-SAM ------------------------------------------------------
     def add_pose_factor(self, factor: PoseFactor) -> None:
@@ -244,7 +257,6 @@ class LioSamEngine(SlamEngine):
         every stamp's reason) when no stamp is sent; partial rejections are counted in
         ``health()`` and kept in ``last_rejection``.
         """
-        self._sync()
         mean, cov = _validated_moments(factor)
         self.counters["pose_factors"] += 1
         n = len(factor.stamps)
@@ -256,7 +268,7 @@ class LioSamEngine(SlamEngine):
             variance = float(np.linalg.eigvalsh(block).max())
             position = np.array([mean[2 * k], mean[2 * k + 1], z])
             sample = GpsSample(
-                stamp, position, np.array([variance, variance, messages.UNKNOWN_VARIANCE]),
+                stamp, position, np.array([variance, variance, UNKNOWN_VARIANCE]),
                 "pose_factor",
             )  # fmt: skip
             reason = sample_rejection(sample, self.gate)
@@ -269,7 +281,7 @@ class LioSamEngine(SlamEngine):
             if reason is not None:
                 reasons[stamp] = reason
                 continue
-            cov3 = np.diag([variance, variance, messages.UNKNOWN_VARIANCE])
+            cov3 = np.diag([variance, variance, UNKNOWN_VARIANCE])
             self._send_sample(sample, cov3)
             self.counters["pose_factor_samples_sent"] += 1
         self.counters["pose_factor_samples_rejected"] += len(reasons)
@@ -279,25 +291,26 @@ class LioSamEngine(SlamEngine):
             raise PoseFactorRejectedError(reasons)
 
     def health(self) -> dict[str, float | int | str]:
-        self._sync()
-        sources = [f.source for f in self.shadow.gps_factors]
-        var_x, var_y = self.shadow.pose_variance_xy
-        return {
-            **self.counters,
-            "keyframes": len(self.shadow.keyframes),
-            "gps_factors_predicted": sources.count("gps"),
-            "pose_factor_factors_predicted": sources.count("pose_factor"),
-            "pose_variance_x_m2": var_x,
-            "pose_variance_y_m2": var_y,
-            "covariance": "approximate: shadow graph with LIO-SAM's noise model",
-            "last_rejection": self.last_rejection,
-        }
+        with self._lock:
+            sources = [f.source for f in self.shadow.gps_factors]
+            var_x, var_y = self.shadow.pose_variance_xy
+            return {
+                **self.counters,
+                "keyframes": len(self.shadow.keyframes),
+                "mapped_until": self._pose_stamps[-1] if self._pose_stamps else -math.inf,
+                "horizon": self._horizon,
+                "gps_factors_predicted": sources.count("gps"),
+                "pose_factor_factors_predicted": sources.count("pose_factor"),
+                "pose_variance_x_m2": var_x,
+                "pose_variance_y_m2": var_y,
+                "covariance": "approximate: shadow graph with LIO-SAM's noise model",
+                "last_rejection": self.last_rejection,
+                "link": "ros1" if self.link is not None else "none (replay: nothing sent)",
+            }
 
     def close(self) -> None:
-        for sub in self._subs:
-            sub.unregister()
-        for pub in (self._pub_points, self._pub_imu, self._pub_gps):
-            pub.unregister()
+        if self.link is not None:
+            self.link.close()
 
 
 def _validated_moments(factor: PoseFactor) -> tuple[np.ndarray, np.ndarray]:

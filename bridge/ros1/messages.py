@@ -13,7 +13,8 @@ from geometry_msgs.msg import PoseStamped, Quaternion
 from nav_msgs.msg import Odometry, Path
 from sensor_msgs.msg import Imu, PointCloud2, PointField
 
-from estimation.types import LIDAR_POINT_DTYPE, FloatArray, ImuSample, LidarScan, PoseEstimate
+from bridge.ros1.ros1_wire import ros1_time
+from estimation.types import LIDAR_POINT_DTYPE, FloatArray, ImuSample, PoseEstimate
 
 #: velodyne_pointcloud XYZIRT: (name, offset, PointField datatype); point_step 22, packed.
 XYZIRT_FIELDS = (
@@ -32,30 +33,29 @@ assert LIDAR_POINT_DTYPE.itemsize == XYZIRT_POINT_STEP
 
 
 def ros_time(stamp: float) -> rospy.Time:
-    return rospy.Time.from_sec(float(stamp))
+    """``rospy.Time.from_sec`` by ``ros1_wire.ros1_time`` (the adapter predicts the wire
+    stamps LIO-SAM reads with the same function)."""
+    return rospy.Time(*ros1_time(float(stamp)))
 
 
-def cloud_from_scan(scan: LidarScan, frame_id: str) -> tuple[PointCloud2, int]:
-    """A dense XYZIRT cloud of ``scan`` and the number of non-finite points removed.
+def cloud_message(stamp: float, points: np.ndarray, frame_id: str) -> PointCloud2:
+    """A dense XYZIRT cloud of ``points`` (``LIDAR_POINT_DTYPE``, all finite).
 
-    LIO-SAM shuts down on ``is_dense == false`` (§8), so NaN/inf points are dropped.
+    LIO-SAM shuts down on ``is_dense == false`` (§8): the adapter drops non-finite
+    points first (``bridge.ros1.lio_sam.finite_points``).
     """
-    points = scan.points
-    finite = np.isfinite(points["x"]) & np.isfinite(points["y"]) & np.isfinite(points["z"])
-    finite &= np.isfinite(points["intensity"]) & np.isfinite(points["time"])
-    kept = np.ascontiguousarray(points[finite])
     msg = PointCloud2()
-    msg.header.stamp = ros_time(scan.stamp)
+    msg.header.stamp = ros_time(stamp)
     msg.header.frame_id = frame_id
     msg.height = 1
-    msg.width = int(kept.size)
+    msg.width = int(points.size)
     msg.fields = [PointField(name, offset, dtype, 1) for name, offset, dtype in XYZIRT_FIELDS]
     msg.is_bigendian = False
     msg.point_step = XYZIRT_POINT_STEP
     msg.row_step = XYZIRT_POINT_STEP * msg.width
-    msg.data = kept.astype(LIDAR_POINT_DTYPE.newbyteorder("<")).tobytes()
+    msg.data = points.astype(LIDAR_POINT_DTYPE.newbyteorder("<")).tobytes()
     msg.is_dense = True
-    return msg, int(points.size - kept.size)
+    return msg
 
 
 def _covariance9(matrix: FloatArray | None) -> list[float]:
@@ -100,23 +100,6 @@ def gps_odometry(
     cov[:3, :3] = covariance
     msg.pose.covariance = [float(v) for v in cov.reshape(36)]
     return msg
-
-
-def pose_from_stamped(stamp: float, pose: object) -> PoseEstimate:
-    """A ``PoseEstimate`` from a geometry_msgs/Pose."""
-    p, q = pose.position, pose.orientation  # type: ignore[attr-defined]
-    return PoseEstimate(
-        stamp, np.array([p.x, p.y, p.z]), np.array([q.x, q.y, q.z, q.w], dtype=np.float64)
-    )
-
-
-def pose_from_odometry(msg: Odometry) -> PoseEstimate:
-    return pose_from_stamped(msg.header.stamp.to_sec(), msg.pose.pose)
-
-
-def keyframes_from_path(msg: Path) -> list[PoseEstimate]:
-    """Keyframe poses of ``lio_sam/mapping/path`` (one PoseStamped per keyframe)."""
-    return [pose_from_stamped(p.header.stamp.to_sec(), p.pose) for p in msg.poses]
 
 
 def path_message(poses: list[PoseEstimate], frame_id: str) -> Path:

@@ -20,16 +20,9 @@ import sys
 import threading
 import time
 
-sys.path.append("/usr/lib/python3/dist-packages")
-# The venv's ROS 2 wheels shadow the ROS 1 message packages: take those from Debian.
-for _name in ("std_msgs", "geometry_msgs", "nav_msgs", "sensor_msgs", "rosgraph_msgs"):
-    import importlib.machinery
-    import importlib.util
+from debian_ros1 import use_debian_ros1
 
-    _spec = importlib.machinery.PathFinder.find_spec(_name, ["/usr/lib/python3/dist-packages"])
-    _module = importlib.util.module_from_spec(_spec)
-    sys.modules[_name] = _module
-    _spec.loader.exec_module(_module)
+use_debian_ros1(("std_msgs", "geometry_msgs", "nav_msgs", "sensor_msgs", "rosgraph_msgs"))
 
 import gtsam  # noqa: E402
 import numpy as np  # noqa: E402

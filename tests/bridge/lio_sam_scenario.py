@@ -1,5 +1,7 @@
 """Adapter side of the LIO-SAM end-to-end test: runs ``LioSamEngine`` against the double.
 
+No robot node here: LIO-SAM's outputs queue in ``PendingOutputs`` and are fed to the
+engine on this thread (``feed``) before each step, as a node's queue would.
 Prints one JSON object with what it observed; ``test_lio_sam_bridge.py`` asserts on it.
 Usage: lio_sam_scenario.py NAMESPACE (ROS_MASTER_URI/ROS_IP set by the caller).
 """
@@ -22,6 +24,8 @@ import rospy  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 
 from bridge.ros1.lio_sam import LioSamEngine, PoseFactorRejectedError  # noqa: E402
+from bridge.ros1.lio_sam_link import Ros1LioSamLink  # noqa: E402
+from bridge.ros1.lio_sam_outputs import PendingOutputs  # noqa: E402
 from estimation.geodesy import LocalTangentPlane  # noqa: E402
 from estimation.slam.base import SlamError  # noqa: E402
 from estimation.types import (  # noqa: E402
@@ -64,10 +68,22 @@ def fix(t: float) -> GpsFix:
     return GpsFix(t, float(lat), float(lon), float(alt), np.diag([0.5, 0.5, 1.0]))
 
 
-def drive(engine: LioSamEngine, t_start: float, t_end: float, with_gps: bool) -> None:
-    """Feed scans at 10 Hz, IMU at 50 Hz, GPS at 10 Hz in stamp order, ~5x real time."""
+def connect(namespace: str) -> tuple[LioSamEngine, PendingOutputs]:
+    """An engine with a ROS 1 link whose outputs queue until ``PendingOutputs.feed``."""
+    link = Ros1LioSamLink(namespace)
+    pending = PendingOutputs()
+    link.attach(pending)
+    return LioSamEngine(DATUM, link), pending
+
+
+def drive(
+    engine: LioSamEngine, pending: PendingOutputs, t_start: float, t_end: float, with_gps: bool
+) -> None:
+    """Feed scans at 10 Hz, IMU at 50 Hz, GPS at 10 Hz in stamp order, ~5x real time;
+    LIO-SAM's outputs are applied as they arrive."""
     for k in range(round((t_end - t_start) / 0.02)):
         t = round(t_start + 0.02 * k, 6)
+        pending.feed(engine)
         engine.ingest(imu(t))
         if k % 5 == 0:
             if with_gps:
@@ -76,9 +92,12 @@ def drive(engine: LioSamEngine, t_start: float, t_end: float, with_gps: bool) ->
         time.sleep(0.004)
 
 
-def wait_for(engine: LioSamEngine, stamp: float, timeout: float = 15.0) -> None:
+def wait_for(
+    engine: LioSamEngine, pending: PendingOutputs, stamp: float, timeout: float = 15.0
+) -> None:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
+        pending.feed(engine)
         try:
             engine.pose(stamp)
             return
@@ -103,14 +122,14 @@ def main() -> None:
     reports: list[dict] = []
     rospy.init_node("fieldstack_lio_sam", disable_signals=True)
     rospy.Subscriber(f"/{ns}/lio_sam_double/report", String, lambda m: reports.append(m.data))
-    engine = LioSamEngine(DATUM, namespace=ns)
+    engine, pending = connect(ns)
     deadline = time.monotonic() + 15
     while not engine.connected() and time.monotonic() < deadline:
         time.sleep(0.05)
     out: dict = {"connected": engine.connected()}
     out["imu_no_orientation_used"] = engine.ingest(ImuSample(T0 - 1, np.zeros(3), np.zeros(3)))
-    drive(engine, T0, 103.5, with_gps=False)
-    wait_for(engine, 103.1)
+    drive(engine, pending, T0, 103.5, with_gps=False)
+    wait_for(engine, pending, 103.1)
     pose = engine.pose(102.55)
     out["pose_error_m"] = float(np.linalg.norm(pose.position - truth(102.55)))
     before = engine.pose_marginal([101.0, 102.05])
@@ -127,11 +146,15 @@ def main() -> None:
     except ValueError as err:
         out["malformed"] = str(err)
     engine.add_pose_factor(factor([round(103.6 + 0.1 * k, 6) for k in range(6)], 0.04))
-    drive(engine, 103.5, 108.0, with_gps=True)
-    wait_for(engine, 107.6)
+    drive(engine, pending, 103.5, 108.0, with_gps=True)
+    wait_for(engine, pending, 107.6)
     time.sleep(0.3)
+    pending.feed(engine)
     out["marginal_after"] = marginal_var(engine, [101.0, 107.0])
     out["health"] = engine.health()
+    out["horizon"] = engine.horizon()
+    out["last_keyframe"] = engine.trajectory()[-1].stamp
+    out["undecodable"] = dict(pending.rejected)
     out["shadow_gps_factors"] = [[f.stamp, f.source] for f in engine.shadow.gps_factors]
     out["double"] = json.loads(reports[-1]) if reports else None
     engine.close()

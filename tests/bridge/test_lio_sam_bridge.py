@@ -60,6 +60,11 @@ def test_cloud_layout_and_imu_accepted_by_lio_sam(run: dict[str, Any]) -> None:
 def test_pose_follows_lio_sam_odometry(run: dict[str, Any]) -> None:
     assert run["pose_error_m"] < 1e-3
     assert run["health"]["keyframes"] == run["double"]["keyframes"] >= 10
+    assert run["undecodable"] == {} and run["health"]["odometry_out_of_order"] == 0
+    # as far as LIO-SAM mapped, and at most max_extrapolation_s (1 s) past the last keyframe
+    health = run["health"]
+    assert run["horizon"] == min(run["last_keyframe"] + 1.0, health["mapped_until"])
+    assert health["horizon"] == run["horizon"] and 107.5 < run["horizon"] < 108.0
 
 
 def test_marginal_is_labelled_and_reflects_gauge(run: dict[str, Any]) -> None:

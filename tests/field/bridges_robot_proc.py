@@ -1,39 +1,38 @@
 """Robot side of ``test_bridges.py``: sim_hw in-process (husky2 of the default scenario
-only) and ``field.run.start_robot`` with ``bridge.ros2`` on, until stdin closes.
+only) and ``field.run.start_robot`` with ``bridge.ros2`` (or ``bridge.ros1`` on the master
+of ``ROS_MASTER_URI``) on, until stdin closes.
 
-Prints one JSON summary (cmd_vel forwarding and ROS 2 detection counts, sink errors, node
-error). Target ``t9`` is tracked but not in the scenario: only the probe's ROS 2
+Prints one JSON summary (cmd_vel forwarding and bridge detection counts, sink errors, node
+error). Target ``t9`` is tracked but not in the scenario: only the probe's ROS
 detections see it.
-Usage: bridges_robot_proc.py RUN_DIR ROS2_NAMESPACE
+Usage: bridges_robot_proc.py RUN_DIR NAMESPACE [ros2|ros1]
 """
 
 from __future__ import annotations
 
 import json
+import os
 import sys
 from pathlib import Path
 
-import yaml
+from bridges_sim import one_robot_runner
 
 from field.config import FleetConfig, RobotConfig
 from field.run import start_robot
 from field.sim import robot_configs
-from sim_hw.runner import Runner
-from sim_hw.scenario import DEFAULT_SCENARIO, load_scenario
 
 ROBOT = "husky2"
 
 
 def main() -> None:
     run_dir, namespace = Path(sys.argv[1]), sys.argv[2]
-    run_dir.mkdir(parents=True, exist_ok=True)
-    scenario = yaml.safe_load(Path(DEFAULT_SCENARIO).read_text())
-    scenario["robots"] = [r for r in scenario["robots"] if r["id"] == ROBOT]
-    for key, value in scenario.items():  # e.g. gps_outages of the other robot
-        if isinstance(value, list) and value and isinstance(value[0], dict) and "robot" in value[0]:
-            scenario[key] = [v for v in value if v["robot"] == ROBOT]
-    (run_dir / "scenario.yaml").write_text(yaml.safe_dump(scenario))
-    runner = Runner(load_scenario(run_dir / "scenario.yaml"), duration_s=120.0)
+    ros = sys.argv[3] if len(sys.argv) > 3 else "ros2"
+    bridge = (
+        {"ros2": True, "ros2_namespace": namespace} if ros == "ros2"
+        else {"ros1": True, "ros1_namespace": namespace,
+              "ros1_master_uri": os.environ["ROS_MASTER_URI"]}
+    )  # fmt: skip
+    runner, scenario = one_robot_runner(run_dir, ROBOT)
     try:
         endpoints = {(e.robot, e.device): e.url for e in runner.start()}
         robot = RobotConfig.model_validate(
@@ -42,7 +41,7 @@ def main() -> None:
                 "devices": {"base": "auto", "autopilot": "auto", "detections": "auto"},
                 "slam": {"engine": "wheel_gps"},
                 "tracking": {"targets": ["t1", "t2", "t4", "t5", "t9"], "dt_s": 0.5},
-                "bridge": {"ros2": True, "ros2_namespace": namespace},
+                "bridge": bridge,
             }
         )  # fmt: skip
         config = robot_configs(FleetConfig(robots=[robot]), endpoints, scenario)[ROBOT]

@@ -7,8 +7,11 @@
   and drives the robot through ``cmd_vel``, then publishes detections of a target only it
   sees (``t9``) on ``detections``: the robot fuses them as device ``ros2_detections``, and
   ``field replay`` of its run directory gives the same estimates.
-- ROS 1: ``slam.engine: lio_sam`` builds ``LioSamEngine`` against the LIO-SAM double of
-  tests/bridge on a real roscore.
+- ROS 1, on a real roscore: the same robot with ``bridge.ros1`` and an independent rospy
+  probe that publishes detections of ``t9`` (device ``ros1_detections``: fused, replay
+  exact, stamps are the header stamps); and a lidar robot run with ``slam.engine:
+  lio_sam`` against the LIO-SAM double of tests/bridge, whose ``field replay`` (no ROS)
+  reproduces the estimates and the engine's state exactly.
 - Config errors: ROS 1 and ROS 2 in one process, missing master URI / datum / params.
 """
 
@@ -39,6 +42,27 @@ def _last_json(text: str) -> dict[str, Any]:
     return json.loads(text.strip().splitlines()[-1])  # type: ignore[no-any-return]
 
 
+def _robot_with_probe(env: dict[str, str], run_dir: Path, ns: str, ros: str) -> tuple[dict, dict]:
+    """The husky2 robot process with bridge ``ros`` and its probe: (probe, robot) summaries."""
+    probe_script = "bridges_probe_proc.py" if ros == "ros2" else "bridges_ros1_probe_proc.py"
+    robot = subprocess.Popen(
+        [sys.executable, str(HERE / "bridges_robot_proc.py"), str(run_dir), ns, ros], env=env,
+        cwd=ROOT, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        probe = subprocess.run(
+            [sys.executable, str(HERE / probe_script), ns, "husky2"],
+            env=env, capture_output=True, text=True, timeout=90,
+        )  # fmt: skip
+    finally:
+        out, err = robot.communicate(input="", timeout=60)
+    assert probe.returncode == 0, f"probe failed: {probe.stderr[-3000:]}"
+    assert robot.returncode == 0, f"robot failed: {err[-3000:]}"
+    summary = _last_json(out)
+    summary["run_dir"] = str(run_dir / "husky2")
+    return _last_json(probe.stdout), summary
+
+
 @pytest.fixture(scope="module")
 def ros2_run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[dict, dict]]:
     env = dict(os.environ)
@@ -48,23 +72,7 @@ def ros2_run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[dict, d
         PYTHONPATH=str(ROOT),
     )
     env.pop("ROS_LOCALHOST_ONLY", None)
-    run_dir = tmp_path_factory.mktemp("bridges")
-    robot = subprocess.Popen(
-        [sys.executable, str(HERE / "bridges_robot_proc.py"), str(run_dir), NS], env=env,
-        cwd=ROOT, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )  # fmt: skip
-    try:
-        probe = subprocess.run(
-            [sys.executable, str(HERE / "bridges_probe_proc.py"), NS, "husky2"],
-            env=env, capture_output=True, text=True, timeout=90,
-        )  # fmt: skip
-    finally:
-        out, err = robot.communicate(input="", timeout=60)
-    assert probe.returncode == 0, f"probe failed: {probe.stderr}"
-    assert robot.returncode == 0, f"robot failed: {err[-3000:]}"
-    summary = _last_json(out)
-    summary["run_dir"] = str(run_dir / "husky2")
-    yield _last_json(probe.stdout), summary
+    yield _robot_with_probe(env, tmp_path_factory.mktemp("bridges"), NS, "ros2")
 
 
 def test_slam_pose_published_in_map_with_documented_covariance(ros2_run: tuple) -> None:
@@ -165,34 +173,127 @@ def ros1_env(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, str
         yield env
 
 
-def test_lio_sam_engine_from_config_against_lio_sam(ros1_env: dict[str, str]) -> None:
-    sys.path.insert(0, str(BRIDGE_TESTS))
-    try:
-        from lio_sam_world import CENTROID
-    finally:
-        sys.path.remove(str(BRIDGE_TESTS))
+NS1 = "/husky2"  # this roscore is private to this module
+
+
+@pytest.fixture(scope="module")
+def ros1_run(ros1_env: dict[str, str], tmp_path_factory: pytest.TempPathFactory) -> Iterator:
     env = {**ros1_env, "PYTHONPATH": f"{ROOT}:{BRIDGE_TESTS}"}
+    yield _robot_with_probe(env, tmp_path_factory.mktemp("bridges_ros1"), NS1, "ros1")
+
+
+def test_ros1_detections_are_fused(ros1_run: tuple) -> None:
+    probe, robot = ros1_run
+    assert probe["connected"] and probe["first_pose"]["frame"] == "map", probe
+    sent = len(probe["sent_stamps"])
+    assert sent >= 15, probe  # 4 Hz for 5 s
+    # the wall-clock stamped one passed the mapping but is not on the robot's (sim) clock
+    assert robot["detections"] == {"injected": sent, "rejected: stamp not on the robot clock": 1}
+    bridge = probe["diagnostics"]["husky2/ros1_bridge"]
+    assert bridge["accepted detections"] == str(sent + 1), bridge
+    assert bridge["rejected detections: frame 'map' is not 'husky2/base_link_enu'"] == "1"
+    assert bridge["rejected detections: detection values must be finite"] == "1"
+    assert probe["diagnostics"]["husky2/ros1_detections"]["injected"] == str(sent)
+    track = probe["t9_track"]
+    assert probe["t9_before"] >= 1, probe
+    before, after = track[probe["t9_before"] - 1], track[-1]
+    assert before[2] > 50.0  # still the prior (variance 100 per axis by default)
+    assert math.dist(after[:2], probe["target_world"]) < 0.5, (after, probe["target_world"])
+    assert after[2] < min(5.0, 0.05 * before[2]), (before, after)
+    assert robot["sink_errors"] == {} and robot["node_error"] is None
+
+
+def test_replay_of_the_ros1_run_is_exact_with_the_header_stamps(ros1_run: tuple) -> None:
+    from drivers.detections import decode
+    from field.recorder import read_log
+    from field.replay import replay
+
+    probe, robot = ros1_run
+    run_dir = Path(robot["run_dir"])
+    raw = list(read_log(run_dir / "run.mcap", {"/husky2/raw/ros1_detections/detections"}))
+    assert len(raw) == robot["detections"]["injected"]
+    stamps = [decode(bytes(m.message.data))[1].stamp for m in raw]
+    np.testing.assert_allclose(stamps, probe["sent_stamps"], rtol=0.0, atol=1e-9)
+    receipt = [float(m.message.stamp_s) for m in raw]  # the raw frame: node clock at receipt
+    assert all(r < s for r, s in zip(receipt, stamps, strict=True))  # sent 1 s ahead
+    result = replay(run_dir)
+    assert result.diverged == []
+    assert len(result.estimates) > 0 and result.max_difference() == 0.0
+    assert any(tid == "t9" and np.trace(c[::2, ::2]) < 5.0 for _, tid, _, c in result.estimates)
+
+
+@pytest.fixture(scope="module")
+def lio_sam_run(ros1_env: dict[str, str], tmp_path_factory: pytest.TempPathFactory) -> dict:
+    env = {**ros1_env, "PYTHONPATH": f"{ROOT}:{BRIDGE_TESTS}"}
+    run_dir = tmp_path_factory.mktemp("lio_sam_run")
     double = subprocess.Popen(
-        [sys.executable, str(BRIDGE_TESTS / "lio_sam_double_node.py"), "husky1",
-         *(repr(float(v)) for v in CENTROID)],
+        [sys.executable, str(BRIDGE_TESTS / "lio_sam_double_node.py"), "husky1", "0", "0", "1"],
         env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
     )  # fmt: skip
     try:
         result = subprocess.run(
-            [sys.executable, str(HERE / "bridges_lio_sam_proc.py")],
-            env=env, capture_output=True, text=True, timeout=60,
+            [sys.executable, str(HERE / "bridges_lio_sam_proc.py"), str(run_dir)],
+            env=env, cwd=ROOT, capture_output=True, text=True, timeout=120,
         )  # fmt: skip
     finally:
         double.terminate()
         double_log, _ = double.communicate(timeout=10)
     assert result.returncode == 0, f"{result.stderr[-3000:]}\ndouble:\n{double_log[-2000:]}"
     out = _last_json(result.stdout)
+    out["run_dir"] = str(run_dir / "husky1")
+    return out
+
+
+def test_lio_sam_run_consumes_lio_sam_outputs_as_a_device(lio_sam_run: dict) -> None:
+    from field.recorder import read_log
+
+    out = lio_sam_run
     assert out["engine"] == "LioSamEngine" and out["connected"]
-    assert out["health"]["scans_sent"] == 20 and out["health"]["odometry_received"] > 0
-    assert out["pose_error_m"] < 1e-3
-    cov = np.array(out["planar_covariance"])
-    assert cov.shape == (2, 2) and np.all(np.isfinite(cov)) and cov[0, 0] > 1e7  # gauge
     assert "did not subscribe" in out["not_running"] and "nobody" in out["not_running"]
+    assert out["node_error"] is None and out["sink_errors"] == {}
+    health = out["health"]
+    assert health["scans_sent"] >= 50 and health["imu_sent"] >= 1000, health
+    assert health["odometry_received"] >= 30 and health["keyframes"] >= 4, health
+    log = Path(out["run_dir"]) / "run.mcap"
+    raw = list(read_log(log, {"/husky1/raw/lio_sam/odometry", "/husky1/raw/lio_sam/path"}))
+    assert out["lio_sam"] == {"injected": len(raw)}  # every message recorded, decoded, queued
+    consumed = [
+        m.message.index for m in read_log(log, {"/husky1/journal"}) if m.message.source == "lio_sam"
+    ]
+    assert consumed == list(range(len(consumed))) and len(consumed) >= 0.9 * len(raw)
+    # horizon = what LIO-SAM mapped: it keeps up with the run and never runs ahead of it,
+    # so tracking does not pass the sim detector's detections (none late)
+    assert out["sim_s"] - 5.0 < out["horizon"] <= out["sim_s"]
+    counts = out["estimator"]
+    assert counts["detections_used"] >= 20 and counts.get("detections_late", 0) == 0, counts
+    cov = np.array(out["marginal_at_last_keyframe"])
+    assert np.all(np.isfinite(cov)) and np.linalg.eigvalsh(cov).min() > 0.0
+
+
+def test_field_replay_of_the_lio_sam_run_is_exact_without_ros(lio_sam_run: dict) -> None:
+    code = (
+        "import json, sys\n"
+        "from field.replay import replay\n"
+        f"r = replay({lio_sam_run['run_dir']!r})\n"
+        "print(json.dumps({'max': r.max_difference(), 'diverged': r.diverged,\n"
+        "    'slam': r.slam_health,\n"
+        "    'estimates': len(r.estimates), 'rospy': 'rospy' in sys.modules,\n"
+        "    'ros_msgs': sorted(m for m in sys.modules if m.endswith('_msgs'))}))\n"
+    )
+    env = {k: v for k, v in os.environ.items() if not k.startswith("ROS_")}
+    done = subprocess.run(
+        [sys.executable, "-c", code], env={**env, "PYTHONPATH": str(ROOT)}, cwd=ROOT,
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr[-3000:]
+    out = _last_json(done.stdout)
+    assert out["rospy"] is False and out["ros_msgs"] == []  # no ROS at all in replay
+    assert out["diverged"] == [] and out["estimates"] > 0
+    assert out["max"] == 0.0
+    # the engine's state too: same LIO-SAM outputs, keyframes, GPS gate, pose factors
+    live = {k: v for k, v in lio_sam_run["health"].items() if k != "link"}
+    assert {k: v for k, v in out["slam"].items() if k != "link"} == live
+    assert out["slam"]["link"].startswith("none")
 
 
 # ---------------------------------------------------------------------------- config
