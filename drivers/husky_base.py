@@ -20,7 +20,8 @@ What it implements (reference/hardware-protocols.md):
   firmware version, is counted; the jump is bridged with velocity x dt and that
   cycle's odometry is withheld, so cumulative travel never jumps back.
 
-No wall-clock reads: stamps, ages and the watchdog use ``clock``. The stream
+No wall-clock reads: stamps, ages and the watchdog use ``clock``; a frame's stamp is
+the interface's receive timestamp when it is on that clock (``drivers.receive_stamps``). The stream
 thread is paced by ``threading.Event.wait``; ``recv`` timeouts are waited on the
 bus and end on ``clock`` or after ``timeout`` of idle bus waits (``drivers.raw``),
 so a stopped sim clock cannot hang ``recv``. Travel is taken as motor-shaft radians
@@ -63,6 +64,7 @@ from drivers.husky_types import (
     parse_url,
 )
 from drivers.raw import CAN_CHANNEL, RawSink, Recording, RecvBudget
+from drivers.receive_stamps import ReceiveStamper
 from estimation.types import WheelOdometry
 
 __all__ = ["BaseValue", "HuskyBase", "HuskyBaseConfig", "HuskyBaseError", "HuskyBusError",
@@ -118,6 +120,7 @@ class HuskyBase:
         self._send_lock = threading.Lock()
         self._ready: deque[BaseValue] = deque()
         self.frames: Counter[str] = Counter()
+        self._stamper = ReceiveStamper()  # frames' receive stamps (drivers.receive_stamps)
         self.rejected: Counter[str] = Counter()
         self.error_classes: Counter[str] = Counter()
         self.bus_off = False
@@ -230,7 +233,7 @@ class HuskyBase:
                 budget.idle(wait)
                 continue
             with self._lock:
-                stamp = self._clock()
+                stamp = self._stamper(msg.timestamp, self._clock())
                 if self._raw_sink is not None:
                     self._raw_sink(CAN_CHANNEL, stamp, can_frame.pack(msg))
                 self._handle(msg, stamp)

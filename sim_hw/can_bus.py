@@ -12,7 +12,10 @@ starts, but bound to port 0 so the kernel picks a free port (no race), with the
 chosen port printed on stdout and logging kept to warnings.
 
 What it does not model (python-can ``virtual``): arbitration, bandwidth, bus-off,
-error counters. Frames a client sends reach every other client, not itself.
+error counters. Frames a client sends reach every other client, not itself, with the
+sender's ``Message.timestamp`` (``preserve_timestamps``): the Lynx twin stamps each
+frame with the sim time it is sent at, which is what SocketCAN's receive timestamp
+gives a driver on the robot (``drivers.husky_base``).
 """
 
 from __future__ import annotations
@@ -132,7 +135,11 @@ def serve(channel_name: str, host: str, port: int) -> None:
     from can_remote.server import RemoteServer
 
     logging.basicConfig(level=logging.WARNING)
-    server = RemoteServer(host, port, bustype="virtual", channel=channel_name)
+    # Receivers see the sender's timestamp (a Lynx twin stamps frames with sim time,
+    # as SocketCAN stamps them at the kernel), not the server's wall clock.
+    server = RemoteServer(
+        host, port, bustype="virtual", channel=channel_name, preserve_timestamps=True
+    )
     print(f"{_READY}{server.server_port}", flush=True)
     try:
         server.serve_forever()

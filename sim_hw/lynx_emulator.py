@@ -141,6 +141,7 @@ class LynxEmulator:
             out += self._pending
             self._pending = []
         for msg in out:
+            msg.timestamp = now  # what SocketCAN would stamp on receipt, in sim time
             self.bus.send(msg)
 
     def _receive(self, now: float) -> None:
