@@ -203,10 +203,16 @@ def backlog(log: Path, robot: str) -> dict[str, Any]:
     }
 
 
+#: the device whose stamps move each engine's ``horizon()`` (estimation/slam): the wheel
+#: odometry (base) for wheel-GPS, the IMU (autopilot) for lidar-inertial
+HORIZON_DEVICES = {"wheel_gps": {"base"}, "lidar_inertial": {"autopilot"}}
+
+
 def latency(robot_dir: Path, robot: str) -> dict[str, Any]:
     """Detection receive stamp → close of the first round including it; round stamp → close."""
     log = robot_dir / "run.mcap"
     config = load_robot_config(robot_dir / "config.yaml")
+    horizon_devices = HORIZON_DEVICES.get(config.slam.engine.value)
     dt, period = config.tracking.dt_s, config.fusion.period_s
     start = float(read_metadata(log)["run"]["start"])
     arrivals: list[tuple[float, float]] = []  # (arrival stamp, detection stamp) by index
@@ -250,6 +256,8 @@ def latency(robot_dir: Path, robot: str) -> dict[str, Any]:
             else:
                 above_watermark.append((snapped, arrivals[index][0]))
         elif e.kind == MEASUREMENT:
+            if horizon_devices is not None and e.source not in horizon_devices:
+                continue
             watermark = max(watermark, t)
             passed = [(sn, a) for sn, a in above_watermark if sn <= watermark + EPS]
             watermark_wait += [max(0.0, t - a) for _, a in passed]
@@ -388,7 +396,7 @@ def markdown(report: dict[str, Any]) -> str:
         "",
         "| speed | sim s | RTF | robot | CPU (cores) | queue max | lag p50 / max (s) "
         "| keeps up | scans skipped | det→fused p50 / p99 / max (ms wall, Zenoh) "
-        "| det→fused p50 / p99 (ms, log) | watermark wait p50 / p99 (ms) "
+        "| det→fused p50 / p99 (ms, log) | SLAM horizon wait p50 / p99 (ms) "
         "| det→round close p50 / p99 (ms) | round send / close p50, p99 (ms) "
         "| NEES common |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
@@ -439,12 +447,15 @@ DEFINITIONS = (
     "benchmark process, which subscribes to `fleet/<robot>/detections` and to that key "
     "and takes `time.monotonic()` in both callbacks (same process, same Zenoh router: "
     "the delivery delay mostly cancels; it includes the node's queueing behind other "
-    "events, the watermark wait and the JSON publication). 'log': the same from the run "
-    "log, raw-tap receive stamp to the `/<robot>/targets_fast` record's log time "
-    "(sim-clock stamps, 10 ms resolution, divided by the speed). watermark wait: "
-    "receive stamp to the stamp of the first SLAM measurement the estimator consumed "
-    "that reaches the detection's (grid-snapped) stamp, 0 when SLAM was already there "
-    "(sim-clock stamps, 10 ms resolution). det→round close (the old definition, kept "
+    "events, the wait for SLAM's horizon and the JSON publication). 'log': the same from "
+    "the run log, raw-tap receive stamp to the `/<robot>/targets_fast` record's log time "
+    "(sim-clock stamps, 5 ms resolution, divided by the speed). SLAM horizon wait: "
+    "receive stamp to the stamp of the first measurement of the engine's horizon device "
+    "(wheel odometry for wheel-GPS, IMU for lidar-inertial: estimation/slam horizon()) the "
+    "estimator consumed that reaches the detection's (grid-snapped) stamp, 0 when SLAM "
+    "was already there: the emulated detector has no processing delay, so a detection "
+    "arrives before the robot's own odometry/IMU for its instant (sim-clock stamps, 5 ms "
+    "resolution). det→round close (the old definition, kept "
     "for comparison): receive stamp to the close of the first fusion round whose "
     "estimate includes it; it includes the wait for the round (rounds every 0.5 s on "
     "the detection grid) and for the neighbour's message. round send: round stamp to our message "
