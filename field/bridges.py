@@ -20,10 +20,11 @@ One process uses ROS 1 or ROS 2, never both (``bridge.ros1.ros1_path``): ``check
 refuses such a config with a ``ConfigError`` naming both keys. Frames are prefixed by the
 robot id (``<robot>/odom``, ``<robot>/base_link``) so robots can share ``map`` and ``/tf``.
 
-SLAM pose covariance: the in-process engines' ``pose_marginal`` adds pose nodes (and an
-iSAM2 update) at the stamps it is asked about, which would change the estimates and
-break ``field replay``; so the bridges publish their pose with ``UNKNOWN_VARIANCE`` and
-the diagnostics say so. LIO-SAM's marginal is read-only (shadow graph) and is published.
+SLAM pose covariance: ``PoseEstimate.covariance`` when the engine's ``pose`` gives one
+(read-only, estimation/slam/pose_covariance.py); else, for LIO-SAM, the planar block of
+its read-only shadow-graph marginal (approximate, bridge/ros1/README.md); else
+``UNKNOWN_VARIANCE`` (asking an in-process engine's ``pose_marginal`` would add pose
+nodes and break ``field replay``). The ``pose_covariance`` diagnostic says which.
 """
 
 from __future__ import annotations
@@ -50,7 +51,7 @@ if TYPE_CHECKING:
 
 #: rounds between two ``slam/path`` messages on ROS 1 (a trajectory can be long)
 PATH_EVERY_ROUNDS = 10
-POSE_COVARIANCE_NOTE = "slam/odometry pose covariance unknown: pose_marginal would add nodes"
+POSE_COVARIANCE_NOTE = "slam/odometry pose covariance unknown: the engine's pose gives none"
 
 
 def check_bridges(config: RobotConfig, source: str | Path = "<config>") -> None:
@@ -143,18 +144,24 @@ class _PublishingSink:
 
     def estimates(self, stamp: float, est: RobotEstimator) -> None:
         pose = _current_pose(est)
+        source = None
         if pose is not None:
-            self.publisher.publish_pose(pose, _planar_covariance(est.slam, pose.stamp))
+            planar = None
+            if pose.covariance is not None:
+                source = "the engine's pose covariance"
+            else:
+                planar = _planar_covariance(est.slam, pose.stamp)
+                source = None if planar is None else "LIO-SAM's shadow-graph marginal (approx.)"
+            self.publisher.publish_pose(pose, planar)
         else:
             self.poses_missing += 1
         self.publisher.publish_targets(stamp, _targets(est))
         self.rounds += 1
         if self.path_every and self.rounds % self.path_every == 1:
             self.publisher.publish_path(est.slam.trajectory())
-        covariance_known = est.slam.name == SlamEngineName.LIO_SAM.value
         self.extra["pose_covariance"] = {
-            "level": 0 if covariance_known else 1,
-            "message": "published" if covariance_known else POSE_COVARIANCE_NOTE,
+            "level": 0 if source else 1,
+            "message": f"published: {source}" if source else POSE_COVARIANCE_NOTE,
             "rounds_without_pose": self.poses_missing,
         }
 

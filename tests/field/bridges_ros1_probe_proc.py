@@ -1,9 +1,9 @@
 """An independent ROS 1 process for ``test_bridges.py``: plain rospy, no ``bridge`` import.
 
-Waits for the robot's first ``<ns>/slam/odometry`` (the robot stands still), then
-publishes on ``<ns>/detections`` (nav_msgs/Odometry, the mapping of bridge/detections.py,
-written here from the documented rules) detections of target ``t9`` (not in the
-scenario) at world ``TARGET``, stamped on the robot's clock (its last SLAM pose stamp +
+Waits for the robot's first ``<ns>/slam/odometry`` (the robot stands still) and ``t9``
+estimate, then publishes on ``<ns>/detections`` (nav_msgs/Odometry, the mapping of
+bridge/detections.py, written here from the documented rules) detections of target
+``t9`` (not in the scenario) at world ``TARGET``, stamped on the robot's clock (its last SLAM pose stamp +
 ``AHEAD_S``), plus three that must be refused: a wrong frame, a NaN covariance and a
 wall-clock stamp. Prints a JSON summary of what it sent and received.
 Usage: bridges_ros1_probe_proc.py NAMESPACE ROBOT (ROS_MASTER_URI set by the caller, and
@@ -51,7 +51,10 @@ rospy.Subscriber(f"{ns}/targets/estimates", Odometry, on_target)
 rospy.Subscriber("/diagnostics", DiagnosticArray, on_diag)
 det = rospy.Publisher(f"{ns}/detections", Odometry, queue_size=100)
 deadline = time.monotonic() + 45
-while time.monotonic() < deadline and not (got["poses"] and det.get_num_connections()):
+# rospy connects each topic on its own: wait for a pose, a prior t9 estimate and the robot
+while time.monotonic() < deadline and not (
+    got["poses"] and got["t9_track"] and det.get_num_connections()
+):
     time.sleep(0.05)
 
 
@@ -69,7 +72,7 @@ def detection(frame, stamp=None, var=R_VAR):
     return m
 
 
-got["connected"] = bool(got["poses"]) and det.get_num_connections() > 0
+got["connected"] = bool(got["poses"] and got["t9_track"]) and det.get_num_connections() > 0
 got["t9_before"] = len(got["t9_track"])
 if got["connected"]:
     frame = f"{robot}/base_link_enu"
