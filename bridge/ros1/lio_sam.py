@@ -257,6 +257,10 @@ class LioSamEngine(SlamEngine):
         every stamp's reason) when no stamp is sent; partial rejections are counted in
         ``health()`` and kept in ``last_rejection``.
         """
+        with self._lock:
+            self._add_pose_factor(factor)
+
+    def _add_pose_factor(self, factor: PoseFactor) -> None:
         mean, cov = _validated_moments(factor)
         self.counters["pose_factors"] += 1
         n = len(factor.stamps)
