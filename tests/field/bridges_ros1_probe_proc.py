@@ -3,9 +3,9 @@
 Waits for the robot's first ``<ns>/slam/odometry`` (the robot stands still) and ``t9``
 estimate, then publishes on ``<ns>/detections`` (nav_msgs/Odometry, the mapping of
 bridge/detections.py, written here from the documented rules) detections of target
-``t9`` (not in the scenario) at world ``TARGET``, stamped on the robot's clock (its last SLAM pose stamp +
-``AHEAD_S``), plus three that must be refused: a wrong frame, a NaN covariance and a
-wall-clock stamp. Prints a JSON summary of what it sent and received.
+``t9`` (not in the scenario) at world ``TARGET``, stamped on the robot's clock (its last
+SLAM pose stamp + ``AHEAD_S``), plus three that must be refused: a wrong frame, a NaN
+covariance and a wall-clock stamp. Prints a JSON summary of what it sent and received.
 Usage: bridges_ros1_probe_proc.py NAMESPACE ROBOT (ROS_MASTER_URI set by the caller, and
 tests/bridge on PYTHONPATH)
 """
