@@ -3,7 +3,10 @@
 - ``bridge.ros2``: a ``bridge.ros2.publisher.Ros2Bridge`` node under ``bridge.ros2_namespace``
   (default ``/<robot>``) gets, at every fusion round close, the SLAM pose
   (``slam/odometry``), the target estimates with their covariance (``targets/estimates``)
-  and 95 % ellipses (``targets/markers``) and the run's health (``/diagnostics``). Its
+  and 95 % ellipses (``targets/markers``), TF per REP-105 (``map`` → ``<robot>/odom``
+  identity on ``/tf_static``, ``<robot>/odom`` → ``<robot>/base_link`` = the SLAM pose on
+  ``/tf``, tf2_msgs built by scripts/build-ros2-interfaces.sh) and the run's health
+  (``/diagnostics``). Its
   ``cmd_vel`` goes to the base driver (``command_velocity``) when the config has a base
   and no ``drive`` script; otherwise ``cmd_vel`` is counted and not used. Its
   ``detections`` topic is the run's device ``ros2_detections`` (``field.bridge_inputs``).
