@@ -13,7 +13,12 @@ a UTF-8 JSON object
 
 with stamp in sim seconds, position in metres (robot minus target, world-aligned
 frame) and covariance in m^2. A ``FaultInjector`` may drop, corrupt or truncate
-messages; delays are not modelled here (Zenoh delivers in order).
+messages; fault delays are not modelled here (Zenoh delivers in order).
+
+``latency_s`` models the detector's processing time (a camera frame through a
+detector takes tens of ms on a robot): a detection stamped t is published at sim time
+t + latency_s. The default 0 is the worst case for the robot: the detection arrives
+before the robot's own odometry/IMU for its instant, and SLAM must wait for them.
 """
 
 from __future__ import annotations
@@ -46,9 +51,12 @@ class DetectorEmulator:
         rate_hz: float = 2.0,
         seed: int = 0,
         faults: FaultInjector | None = None,
+        latency_s: float = 0.0,
     ) -> None:
         if rate_hz <= 0:
             raise ValueError(f"rate_hz must be positive, got {rate_hz}")
+        if not latency_s >= 0:
+            raise ValueError(f"latency_s must be >= 0, got {latency_s}")
         self.world = world
         self.robot_id = robot_id
         self.noise = noise
@@ -57,12 +65,17 @@ class DetectorEmulator:
         self._rng = np.random.default_rng(seed)
         self._faults = faults
         self._next = 0.0
+        self.latency_s = latency_s
+        self._processing: list[tuple[float, bytes]] = []  # (publish at, payload)
         self.sent = 0
 
     def step(self, now: float) -> None:
         while self._next <= now + 1e-9:
             self._emit()
             self._next += self.period
+        while self._processing and self._processing[0][0] <= now + 1e-9:
+            self._publish(self._processing.pop(0)[1])
+            self.sent += 1
 
     def _emit(self) -> None:
         """Detections stamped with the world's time (the step that made them due)."""
@@ -74,8 +87,7 @@ class DetectorEmulator:
                 if fate is None:
                     continue
                 payload = fate[0]
-            self._publish(payload)
-            self.sent += 1
+            self._processing.append((truth.stamp + self.latency_s, payload))
 
 
 def encode(robot_id: str, target_id: str, stamp: float, z: np.ndarray, R: np.ndarray) -> bytes:

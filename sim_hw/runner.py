@@ -265,6 +265,7 @@ class Runner:
             robot_id,
             noise=noise,
             rate_hz=spec.rate_hz,
+            latency_s=spec.latency_s,
             seed=self._seed(robot_id, 3),
             faults=self._injector(robot_id, "detector", 6),
         )

@@ -146,6 +146,8 @@ class DetectorSpec(_Model):
     noise_std_m: Positive = 0.3
     #: Full 2x2 R; overrides ``noise_std_m`` when given.
     covariance: tuple[Vec2, Vec2] | None = None
+    #: processing time from capture (the stamp) to publication, s (sim_hw.detector)
+    latency_s: float = Field(default=0.0, ge=0.0)
 
     @model_validator(mode="after")
     def _pd(self) -> DetectorSpec:
