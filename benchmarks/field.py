@@ -29,6 +29,7 @@ from typing import Any
 
 import _paths  # noqa: F401  (before any project import: see _paths.py)
 import numpy as np
+import yaml
 
 from estimation.fusion.messages import FusionMessage
 from estimation.fusion.wire import decode
@@ -39,6 +40,8 @@ from field.machine import machine
 from field.recorder import from_ros_time, read_log, read_metadata
 
 ROOT = Path(__file__).resolve().parents[1]
+FLEET = ROOT / "launch_configs" / "sim_default.yaml"
+SCENARIO = ROOT / "sim_hw" / "scenarios" / "default.yaml"
 RESULTS = ROOT / "benchmarks" / "results"
 ROBOTS = ("husky1", "husky2")
 TICK = os.sysconf("SC_CLK_TCK")
@@ -324,10 +327,28 @@ def _percentiles(values: list[float]) -> dict[str, float]:
 
 
 # ---------------------------------------------------------------------- one run
-def run_once(speed: float, duration: float, work: Path) -> dict[str, Any]:
-    run_dir = work / f"speed{speed:g}"
+def fleet_with_detector_latency(work: Path, latency_s: float) -> Path:
+    """The default fleet on a copy of its scenario whose detectors take ``latency_s``."""
+    scenario = yaml.safe_load(SCENARIO.read_text())
+    for robot in scenario["robots"]:
+        detector = robot.get("devices", {}).get("detector")
+        if detector is not None:
+            detector["latency_s"] = latency_s
+    scenario_file = work / f"scenario-latency{latency_s:g}.yaml"
+    scenario_file.write_text(yaml.safe_dump(scenario))
+    fleet = yaml.safe_load(FLEET.read_text())
+    fleet["scenario"] = str(scenario_file.resolve())
+    fleet_file = work / f"fleet-latency{latency_s:g}.yaml"
+    fleet_file.write_text(yaml.safe_dump(fleet))
+    return fleet_file
+
+
+def run_once(speed: float, duration: float, work: Path, latency_s: float = 0.0) -> dict[str, Any]:
+    run_dir = work / (f"speed{speed:g}" + (f"-lat{latency_s:g}" if latency_s else ""))
     shutil.rmtree(run_dir, ignore_errors=True)  # the sampler waits for a fresh launch.yaml
     cmd = [sys.executable, "-m", "field.cli", "sim", "--speed", str(speed)]
+    if latency_s:
+        cmd.append(str(fleet_with_detector_latency(work, latency_s)))
     cmd += ["--duration", str(duration), "--run-dir", str(run_dir)]
     t0 = time.monotonic()
     proc = subprocess.Popen(
@@ -343,6 +364,7 @@ def run_once(speed: float, duration: float, work: Path) -> dict[str, Any]:
     sim_s = summary["sim_s"]
     result: dict[str, Any] = {
         "speed": speed,
+        "detector_latency_s": latency_s,
         "sim_s": sim_s,
         "wall_total_s": time.monotonic() - t0,
         "wall_run_phase_s": w1 - w0,
@@ -394,12 +416,13 @@ def markdown(report: dict[str, Any]) -> str:
         f"Machine: {m['cpu']}, {m['cores']} cores (shared), Python {m['python']}, "
         f"{m['platform']}; 1-min load at start {m['load_avg_1m']:.2f}.",
         "",
-        "| speed | sim s | RTF | robot | CPU (cores) | queue max | lag p50 / max (s) "
+        "| speed | detector latency (ms) | sim s | RTF | robot | CPU (cores) | queue max "
+        "| lag p50 / max (s) "
         "| keeps up | scans skipped | det→fused p50 / p99 / max (ms wall, Zenoh) "
         "| det→fused p50 / p99 (ms, log) | SLAM horizon wait p50 / p99 (ms) "
         "| det→round close p50 / p99 (ms) | round send / close p50, p99 (ms) "
         "| NEES common |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in report["runs"]:
         for robot, row in r["robots"].items():
@@ -408,7 +431,8 @@ def markdown(report: dict[str, Any]) -> str:
             o, z = lat["round_send_wall_ms"], lat["fast_zenoh_wall_ms"]
             f, w = lat["fast_wall_ms"], lat["watermark_wait_wall_ms"]
             lines.append(
-                f"| {r['speed']:g} | {r['sim_s']:.0f} | {r['real_time_factor']:.3f} | {robot} "
+                f"| {r['speed']:g} | {1e3 * r.get('detector_latency_s', 0.0):.0f} "
+                f"| {r['sim_s']:.0f} | {r['real_time_factor']:.3f} | {robot} "
                 f"| {r['cpu_core_share'][robot]:.2f} | {b['queue_max']} "
                 f"| {b['lag_s_p50']:.3f} / {b['lag_s_max']:.3f} | {keeps_up(b)} "
                 f"| {b['scans_skipped']} | {z['p50']:.1f} / {z['p99']:.1f} / {z['max']:.1f} "
@@ -433,6 +457,10 @@ def markdown(report: dict[str, Any]) -> str:
 
 
 DEFINITIONS = (
+    "detector latency: the emulated detector's processing time (sim_hw/detector.py "
+    "`latency_s`; 0 = published at its capture stamp, before the robot's own odometry/IMU "
+    "for that instant exists, the worst case; a camera detector on a robot takes tens of "
+    "ms, so 50 ms is the realistic case where SLAM has the data when a detection arrives). "
     "RTF: sim seconds / wall seconds while sim time moved (sampled on `sim/clock`). "
     "CPU: utime+stime of the process over the run phase, in cores (1.0 = one core). "
     "queue/lag: the node's `backlog` health record each node second (event queue size; "
@@ -474,17 +502,19 @@ def main() -> int:
         saved = json.loads((RESULTS / "field.json").read_text())
         (RESULTS / "field.md").write_text(markdown({**saved, "definitions": DEFINITIONS}))
         return 0
-    plan = (
-        [(1.0, 15.0), (2.0, 15.0)]
+    plan = (  # (speed, sim seconds, detector latency)
+        [(1.0, 15.0, 0.0), (1.0, 15.0, 0.05)]
         if args.quick
-        else [(1.0, 60.0), (1.5, 40.0), (2.0, 40.0), (3.0, 40.0)]
-    )
+        else [(1.0, 60.0, 0.0), (1.5, 40.0, 0.0), (2.0, 40.0, 0.0), (3.0, 40.0, 0.0),
+              (1.0, 60.0, 0.05)]
+    )  # fmt: skip
     work = Path(args.work)
     work.mkdir(parents=True, exist_ok=True)
     report: dict[str, Any] = {"machine": machine(), "definitions": DEFINITIONS, "runs": []}
-    for speed, duration in plan:
-        print(f"field sim at speed {speed:g} for {duration:g} s ...", flush=True)
-        report["runs"].append(run_once(speed, duration, work))
+    for speed, duration, latency_s in plan:
+        print(f"field sim at speed {speed:g} for {duration:g} s, detector latency "
+              f"{latency_s:g} s ...", flush=True)  # fmt: skip
+        report["runs"].append(run_once(speed, duration, work, latency_s))
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / "field.json").write_text(json.dumps(report, indent=2))
     (RESULTS / "field.md").write_text(markdown(report))
