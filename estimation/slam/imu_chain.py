@@ -45,21 +45,31 @@ class ImuConfig:
     gap_s: float = 0.05
     gap_inflation: float = 30.0
 
-    def params(self, inflation: float = 1.0) -> gtsam.PreintegrationParams:
+    def params(self, inflation: float = 1.0, scale: float = 1.0) -> gtsam.PreintegrationParams:
+        """Preintegration parameters: densities times ``inflation`` (gap edges), and
+        every covariance (accelerometer, gyroscope, integration) times ``scale`` (the
+        engine's ``noise_inflation``). The preintegrated covariance is linear in these
+        three, so an ``ImuFactor`` built with ``scale`` k has exactly k times the
+        covariance of one built with 1."""
         p = gtsam.PreintegrationParams.MakeSharedU(self.gravity)
-        p.setAccelerometerCovariance(np.eye(3) * (inflation * self.accel_noise_density) ** 2)
-        p.setGyroscopeCovariance(np.eye(3) * (inflation * self.gyro_noise_density) ** 2)
-        p.setIntegrationCovariance(np.eye(3) * self.integration_sigma**2)
+        acc, gyro = inflation * self.accel_noise_density, inflation * self.gyro_noise_density
+        p.setAccelerometerCovariance(np.eye(3) * scale * acc**2)
+        p.setGyroscopeCovariance(np.eye(3) * scale * gyro**2)
+        p.setIntegrationCovariance(np.eye(3) * scale * self.integration_sigma**2)
         return p
 
 
 class ImuBuffer:
-    """All IMU samples in stamp order (out-of-order or non-finite ones are refused)."""
+    """All IMU samples in stamp order (out-of-order or non-finite ones are refused).
 
-    def __init__(self, config: ImuConfig) -> None:
+    ``noise_scale`` multiplies the covariance of every preintegrated edge (``ImuConfig.
+    params``'s ``scale``).
+    """
+
+    def __init__(self, config: ImuConfig, noise_scale: float = 1.0) -> None:
         self.config = config
-        self._params = config.params()
-        self._gap_params = config.params(config.gap_inflation)
+        self._params = config.params(scale=noise_scale)
+        self._gap_params = config.params(config.gap_inflation, noise_scale)
         self.stamps: list[float] = []
         self._gyro: list[FloatArray] = []
         self._accel: list[FloatArray] = []

@@ -10,6 +10,10 @@ Biases follow a random walk, ``BetweenFactorConstantBias`` with sigma
 
 All new factors and values go into one ``gtsam_support.UpdateBatch`` that the owner
 commits with one ``ISAM2.update`` (only new factors per update).
+
+``noise_scale`` k (the engine's ``noise_inflation``) multiplies the covariance of every
+factor built here: the priors, the bias random walk and the wheel edges; the IMU
+edges get it from the ``ImuBuffer`` (built with the same k by the owner).
 """
 
 from __future__ import annotations
@@ -32,7 +36,9 @@ Bias = gtsam.imuBias.ConstantBias
 class InertialGraph:
     """iSAM2 graph of IMU states with stamp-indexed nodes created on demand."""
 
-    def __init__(self, imu: ImuBuffer, wheel: WheelBuffer | None) -> None:
+    def __init__(
+        self, imu: ImuBuffer, wheel: WheelBuffer | None, noise_scale: float = 1.0
+    ) -> None:
         params = gs.default_isam2_params()
         # Cholesky throws IndeterminantLinearSystem on a node held only by an IMU factor
         # (a fresh velocity prior is weak); QR does not (platform-notes.md section 2).
@@ -42,6 +48,7 @@ class InertialGraph:
         self.chain = NodeChain()
         self.imu = imu
         self.wheel = wheel
+        self.noise_scale = noise_scale
         self._next_index = 0
         self._bias_stamps: list[float] = []
         self.degraded_edges = 0
@@ -95,14 +102,16 @@ class InertialGraph:
         velocity_sigma: float,
         bias_sigmas: Sequence[float],
     ) -> Node:
-        """First node with priors (pose sigmas in Pose3 tangent order [r, t])."""
+        """First node with priors (pose sigmas in Pose3 tangent order [r, t]; each
+        sigma times sqrt(noise_scale))."""
         if self.chain.nodes:
             raise SlamError("the graph has already started")
         node = self._new_node(stamp, keyframe=True)
         b = self.batch
-        pose_noise = gtsam.noiseModel.Diagonal.Sigmas(np.asarray(pose_sigmas, dtype=float))
-        vel_noise = gtsam.noiseModel.Isotropic.Sigma(3, velocity_sigma)
-        bias_noise = gtsam.noiseModel.Diagonal.Sigmas(np.asarray(bias_sigmas, dtype=float))
+        root = np.sqrt(self.noise_scale)
+        pose_noise = gtsam.noiseModel.Diagonal.Sigmas(root * np.asarray(pose_sigmas, dtype=float))
+        vel_noise = gtsam.noiseModel.Isotropic.Sigma(3, root * velocity_sigma)
+        bias_noise = gtsam.noiseModel.Diagonal.Sigmas(root * np.asarray(bias_sigmas, dtype=float))
         b.add(gtsam.PriorFactorPose3(X(0), nav.pose(), pose_noise))
         b.add(gtsam.PriorFactorVector(V(0), nav.velocity(), vel_noise))
         b.add(gtsam.PriorFactorConstantBias(B(0), Bias(), bias_noise))
@@ -174,7 +183,8 @@ class InertialGraph:
         """``B(index)`` at ``stamp``, a random walk from ``B(previous)``."""
         ic = self.imu_config
         dt = max(stamp - self._bias_stamps[previous], 1e-3)
-        sig = np.array([ic.accel_bias_rw] * 3 + [ic.gyro_bias_rw] * 3) * np.sqrt(dt)
+        sig = np.array([ic.accel_bias_rw] * 3 + [ic.gyro_bias_rw] * 3)
+        sig = sig * np.sqrt(dt * self.noise_scale)
         self.batch.values.insert(B(index), self.value("b", previous))
         self.batch.add(
             gtsam.BetweenFactorConstantBias(
@@ -215,7 +225,7 @@ class InertialGraph:
         self.batch.add(gtsam.ImuFactor(X(s), V(s), X(e), V(e), B(b), pim), ("imu", s))
         if self.wheel is not None and self.wheel.covers(start.stamp, end.stamp):
             delta, cov = self.wheel.between(start.stamp, end.stamp)
-            noise = gtsam.noiseModel.Gaussian.Covariance(cov)
+            noise = gtsam.noiseModel.Gaussian.Covariance(self.noise_scale * cov)
             self.batch.add(gtsam.BetweenFactorPose3(X(s), X(e), delta, noise), ("wheel", s))
 
     def _remove_edge(self, start: Node) -> None:

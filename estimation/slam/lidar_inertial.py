@@ -22,8 +22,20 @@ GPS gate (replacing LIO-SAM's covariance thresholds, section 2.3): a fix is used
 it is a 3-D fix, its horizontal covariance is finite, PD and below
 ``gps_max_variance``, it is at least ``gps_min_interval`` after the last used fix,
 and the squared Mahalanobis distance of its horizontal innovation,
-``r^T (P + R)^-1 r`` with ``P`` the engine's marginal at the fix stamp, is below
+``r^T (P/k + R)^-1 r`` with ``P`` the engine's marginal at the fix stamp (``P/k``: the
+marginal in the units of k = 1, so noise_inflation leaves the decisions unchanged), is below
 ``gps_gate_chi2`` (chi-square, 2 dof, 0.999 by default). Rejections are counted.
+
+Noise inflation (``noise_inflation`` k, measured in tests/slam/test_emulated_engines.py):
+the covariance of every factor built from the engine's own data -- start priors, IMU
+preintegration and bias random walk, wheel, registration, GPS -- is multiplied by k,
+and ``pose_marginal`` / ``pose`` return iSAM2's marginal as it is. The tracking
+module's pose factors keep full weight. For a linear-Gaussian graph the marginal is
+then exactly own/k + tracking (marginalization commutes with scaling), the estimate
+without pose factors is the one of k = 1, and what the tracking module gets back is
+what it sent, so its channel filter (estimation/tracking.py) stays exact. (Scaling the
+*reply* instead returned the tracking information as δ/k: reply − CF then held
+−δ(1 − 1/k), negative information.) The GPS gate keeps its k = 1 meaning (below).
 
 Degraded input never raises: scans with too few points, failed registrations, IMU
 gaps (edges fall back to a constant-velocity prediction with inflated noise) and
@@ -63,10 +75,11 @@ class LidarInertialEngine(SlamEngine):
 
     def __init__(self, config: LioConfig | None = None) -> None:
         self.config = cfg = config or LioConfig()
-        if not cfg.marginal_inflation >= 1.0:
-            raise SlamError(f"marginal_inflation must be >= 1, got {cfg.marginal_inflation}")
+        if not cfg.noise_inflation >= 1.0:
+            raise SlamError(f"noise_inflation must be >= 1, got {cfg.noise_inflation}")
+        k = cfg.noise_inflation
         wheel = WheelBuffer(cfg.wheel) if cfg.use_wheel else None
-        self.states = InertialGraph(ImuBuffer(cfg.imu), wheel)
+        self.states = InertialGraph(ImuBuffer(cfg.imu, k), wheel, k)
         self.map = LocalMap(cfg.registration)
         self._ledger = PoseFactorLedger(by_content=True)
         self._T_bl = np.asarray(cfg.T_body_lidar, dtype=float)
@@ -166,7 +179,7 @@ class LidarInertialEngine(SlamEngine):
         late = stamp <= states.chain.last.stamp + 1e-9
         node = states.add_keyframe(stamp, T_reg, nav.velocity())
         self._counts["keyframes_late"] += int(late)
-        noise = gtsam.noiseModel.Gaussian.Covariance(reg.covariance)
+        noise = gtsam.noiseModel.Gaussian.Covariance(cfg.noise_inflation * reg.covariance)
         states.batch.add(
             gtsam.BetweenFactorPose3(X(self._last_keyframe.index), X(node.index), rel, noise)
         )
@@ -228,13 +241,13 @@ class LidarInertialEngine(SlamEngine):
         node = self._node_at(fix.stamp)
         self.states.commit()
         mean, P = pf.joint_position_marginal(self.graph, [X(node.index)], "pose3")
-        r = z - mean
-        d2 = float(r @ np.linalg.solve(P + Rh, r))
+        r, k = z - mean, cfg.noise_inflation
+        d2 = float(r @ np.linalg.solve(P / k + Rh, r))
         if d2 > cfg.gps_gate_chi2:
             self._counts["gps_gated_out"] += 1
             self._flags["gps"] = f"gated out (d2={d2:.1f})"
             return False
-        self.states.batch.add(pf.position_measurement_factor(X(node.index), "pose3", z, Rh))
+        self.states.batch.add(pf.position_measurement_factor(X(node.index), "pose3", z, k * Rh))
         self.states.commit()
         self._last_gps_stamp = fix.stamp
         self._counts["gps_used"] += 1
@@ -283,9 +296,8 @@ class LidarInertialEngine(SlamEngine):
         nodes = [self._node_at(s) for s in stamps]
         self.states.commit()
         mean, cov = pf.joint_position_marginal(self.graph, [X(n.index) for n in nodes], "pose3")
-        k = self.config.marginal_inflation
-        meta = {"engine": self.name, "covariance_inflation": f"{k:g}"}
-        return pf.pose_factor_from_moments(stamps, mean, k * cov, meta)
+        meta = pf.marginal_metadata(self.name, self.config.noise_inflation)
+        return pf.pose_factor_from_moments(stamps, mean, cov, meta)
 
     def export_graph(self, stamps: Sequence[float] = ()) -> gs.SlamGraphExport:
         """The live factors and estimate, with pose nodes at ``stamps`` (reference.py)."""
@@ -318,9 +330,9 @@ class LidarInertialEngine(SlamEngine):
 
         ``covariance`` is the marginal covariance of the pose node at or before
         ``stamp`` (``ISAM2.marginalCovariance`` turned into the world frame, ROS order,
-        estimation/slam/pose_covariance.py) times ``marginal_inflation``, as
-        ``pose_marginal`` applies it. The uncertainty the IMU prediction adds from
-        that node to ``stamp`` is not included. ``None`` while that node is not in iSAM2.
+        estimation/slam/pose_covariance.py), the graph's as ``pose_marginal`` reports it
+        (own factors inflated by ``noise_inflation``). The uncertainty the IMU prediction
+        adds from that node to ``stamp`` is not included. ``None`` while that node is not in iSAM2.
         """
         self._check_stamps([stamp])
         pose = self.states.predict(float(stamp))[0].pose()
@@ -332,8 +344,8 @@ class LidarInertialEngine(SlamEngine):
         if before is None or not isam.valueExists(X(before.index)):
             return None
         key = X(before.index)
-        tangent = self.config.marginal_inflation * isam.marginalCovariance(key)
-        return pose3_world_covariance(isam.calculateEstimatePose3(key), tangent)
+        pose = isam.calculateEstimatePose3(key)
+        return pose3_world_covariance(pose, isam.marginalCovariance(key))
 
     def trajectory(self) -> list[PoseEstimate]:
         return [

@@ -46,10 +46,15 @@ class LioConfig:
     max_extrapolation: float = 0.5
     redeskew_velocity: float = 0.02
     use_imu_orientation: bool = True
-    #: Factor k on the covariance ``pose_marginal`` reports; measured on sim_hw emulated
-    #: runs (NEES ~2.2x its dimension at k = 1, inside the bound at k = 2; see
-    #: tests/slam/test_emulated_engines.py). Pose factors are added at face value.
-    marginal_inflation: float = 1.0
+    #: Factor k >= 1 on the covariance of every factor the engine builds from its own
+    #: measurements and priors (IMU preintegration incl. the bias random walk, wheel,
+    #: registration, GPS, the start priors); ``add_pose_factor`` information is added at
+    #: face value and ``pose_marginal`` returns the graph's marginal as it is, so the
+    #: SLAM-tracking channel filter stays exact (lidar_inertial.py "Noise inflation").
+    #: Measured on sim_hw emulated runs: NEES ~2.3x its dimension at k = 1, inside the
+    #: chi-square band at k = 2 (tests/slam/test_emulated_engines.py). Replaces
+    #: ``marginal_inflation``, which scaled the reported marginal instead.
+    noise_inflation: float = 1.0
 
 
 COUNTERS = (

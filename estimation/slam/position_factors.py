@@ -206,3 +206,19 @@ def pose_factor_from_moments(
     lam.setflags(write=False)
     eta.setflags(write=False)
     return PoseFactor(tuple(float(s) for s in stamps), lam, eta, dict(metadata or {}))
+
+
+#: What ``pose_marginal``'s covariance is, for ``PoseFactor.metadata["covariance"]``.
+MARGINAL_DESCRIPTION = (
+    "iSAM2 joint marginal of world XY, linearized at the estimate; the engine's own factors "
+    "with covariances x noise_inflation, pose factors at face value; not scaled afterwards"
+)
+
+
+def marginal_metadata(engine: str, noise_inflation: float) -> dict[str, str]:
+    """``PoseFactor.metadata`` of an engine's ``pose_marginal`` reply (what it holds)."""
+    return {
+        "engine": engine,
+        "covariance": MARGINAL_DESCRIPTION,
+        "noise_inflation": f"{noise_inflation:g}",
+    }

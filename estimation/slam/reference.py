@@ -18,8 +18,8 @@ centralized.py`` as the linear yardstick, this is its nonlinear counterpart). On
 
 It is solved by Levenberg-Marquardt from the engines' estimates, and
 ``gtsam.Marginals`` gives target and robot-position covariances (world frame, via
-``position_factors.position_covariance``). Factors enter at face value: an engine's
-``marginal_inflation`` is not applied here.
+``position_factors.position_covariance``). Factors enter as the engine holds them,
+i.e. with its ``noise_inflation`` applied to its own factors (pose factors at face value).
 
 How field runs compare against it: after a run, each robot's engine state is exported
 at its detection stamps and solved here with all detections; the decentralized

@@ -16,6 +16,16 @@ Graph (issue 4; shared machinery in ``estimation.slam.gtsam_support``):
   ``attitude_interval_s`` since attitude errors are correlated in time;
 - ``PoseFactor`` s from the tracking module, each as one factor, exactly once.
 
+Noise inflation (``noise_inflation`` k, measured in tests/slam/test_emulated_engines.py):
+the covariance of every factor built from the engine's own data -- start prior, motion,
+GPS, IMU yaw -- is multiplied by k, pose factors keep full weight, and ``pose_marginal``
+/ ``pose`` return iSAM2's marginal as it is: for a linear-Gaussian graph exactly
+own/k + tracking (marginalization commutes with scaling), the estimate without pose
+factors is that of k = 1, and the tracking module's channel filter stays exact
+(estimation/tracking.py; scaling the reply instead returned its information as δ/k).
+The GPS gate uses P/k, the marginal in the units of k = 1, so its decisions do not
+depend on k.
+
 Only new factors are passed to each ``ISAM2.update`` (``IsamGraph``); a GPS fix
 costs two updates (create the node, then add the fix after gating it).
 """
@@ -38,6 +48,7 @@ from estimation.slam.pose_chain import PoseChain
 from estimation.slam.pose_covariance import compose_pose2_covariance, pose2_world_covariance
 from estimation.slam.position_factors import (
     joint_position_marginal,
+    marginal_metadata,
     pose_factor_from_moments,
     position_covariance,
     position_information_factor,
@@ -73,11 +84,12 @@ class WheelGpsEngine(SlamEngine):
     name = "wheel_gps"
 
     def __init__(self, config: WheelGpsConfig) -> None:
-        if not config.marginal_inflation >= 1.0:
-            raise SlamError(f"marginal_inflation must be >= 1, got {config.marginal_inflation}")
+        if not config.noise_inflation >= 1.0:
+            raise SlamError(f"noise_inflation must be >= 1, got {config.noise_inflation}")
         self.config = config
+        self._k = config.noise_inflation
         self.graph = IsamGraph()
-        self.motion = PlanarMotionLog(config.noise, config.imu_gap_s)
+        self.motion = PlanarMotionLog(config.noise, config.imu_gap_s, self._k)
         self.chain = PoseChain(self.graph, "pose2", self.motion, "x", config.stamp_tolerance)
         self._batch = UpdateBatch()
         self._pending_gps: list[tuple[float, np.ndarray, np.ndarray]] = []
@@ -211,8 +223,8 @@ class WheelGpsEngine(SlamEngine):
                 yaw, syaw = self._last_attitude[1], self._last_attitude[2]
             else:
                 yaw, syaw = 0.0, cfg.unknown_yaw_sigma
-        self.chain.start(t0, gtsam.Pose2(x, y, yaw), np.diag([sxy**2, sxy**2, syaw**2]),
-                         self._batch)
+        prior = self._k * np.diag([sxy**2, sxy**2, syaw**2])
+        self.chain.start(t0, gtsam.Pose2(x, y, yaw), prior, self._batch)
         self._pending_gps = [g for g in self._pending_gps if g[0] > t0]
         self.graph.commit(self._batch)
 
@@ -223,7 +235,7 @@ class WheelGpsEngine(SlamEngine):
         while self._pending_yaw and self._pending_yaw[0][0] <= covered_to:
             stamp, yaw, sigma = self._pending_yaw.pop(0)
             key = self.chain.ensure_node(stamp, self._batch)
-            self._batch.add(yaw_factor(key, yaw, sigma))
+            self._batch.add(yaw_factor(key, yaw, math.sqrt(self._k) * sigma))
             self.counts["yaw_factors"] += 1
         while self._pending_gps and self._pending_gps[0][0] <= covered_to:
             self._add_gps(*self._pending_gps.pop(0))
@@ -234,7 +246,7 @@ class WheelGpsEngine(SlamEngine):
         pose = self.graph.pose(key, "pose2")
         P = position_covariance(pose, self.graph.isam.marginalCovariance(key))
         nu = z - np.array([pose.x(), pose.y()])
-        d2 = float(nu @ np.linalg.solve(P + R, nu))
+        d2 = float(nu @ np.linalg.solve(P / self._k + R, nu))
         gate = self.config.gps_gate_chi2
         if d2 > gate:
             self._rejections_in_row += 1
@@ -247,7 +259,7 @@ class WheelGpsEngine(SlamEngine):
             self.counts["gps_accepted"] += 1
         self._rejections_in_row = 0
         self._last_gps_accepted = stamp
-        self._batch.add(position_measurement_factor(key, "pose2", z, R), ("gps", stamp))
+        self._batch.add(position_measurement_factor(key, "pose2", z, self._k * R), ("gps", stamp))
 
     # ------------------------------------------------------------------ SlamEngine queries
     def horizon(self) -> float:
@@ -276,11 +288,8 @@ class WheelGpsEngine(SlamEngine):
     def pose_marginal(self, stamps: Sequence[float]) -> PoseFactor:
         keys = self._keys_for(stamps)
         mean, cov = joint_position_marginal(self.graph, keys, "pose2")
-        k = self.config.marginal_inflation
         return pose_factor_from_moments(
-            stamps, mean, k * cov,
-            {"engine": self.name, "method": "isam2 joint marginal, linearized at estimate",
-             "covariance_inflation": f"{k:g}"},
+            stamps, mean, cov, marginal_metadata(self.name, self.config.noise_inflation)
         )
 
     def export_graph(self, stamps: Sequence[float] = ()) -> SlamGraphExport:
@@ -313,9 +322,10 @@ class WheelGpsEngine(SlamEngine):
         iSAM2 are untouched.
 
         ``covariance`` (world frame, ROS order, estimation/slam/pose_covariance.py) is
-        ``marginal_inflation`` times the iSAM2 marginal of the node at or before
+        the iSAM2 marginal (as ``pose_marginal`` reports it) of the node at or before
         ``stamp`` composed with the motion covariance from that node to ``stamp``
-        (``compose_pose2_covariance``): what a node appended at ``stamp`` would get;
+        (``compose_pose2_covariance``; both include ``noise_inflation``): what a node
+        appended at ``stamp`` would get;
         between two nodes the later one's information is left out, so it is
         conservative there. x, y, yaw only; z, roll and pitch are not estimated and
         carry ``UNOBSERVED_VARIANCE``.
@@ -337,8 +347,7 @@ class WheelGpsEngine(SlamEngine):
             delta, delta_cov = self.motion.relative(before, stamp)
             pose = start.compose(delta)
             tangent = compose_pose2_covariance(tangent, delta, delta_cov)
-        k = self.config.marginal_inflation
-        return _estimate(stamp, pose, pose2_world_covariance(pose, k * tangent))
+        return _estimate(stamp, pose, pose2_world_covariance(pose, tangent))
 
     def trajectory(self) -> list[PoseEstimate]:
         values = self.graph.isam.calculateEstimate()

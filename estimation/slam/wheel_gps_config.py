@@ -31,9 +31,13 @@ class WheelGpsConfig:
     gps_outage_s: float = 2.0
     max_keyframe_gap_s: float = 0.5
     stamp_tolerance: float = 1e-6
-    #: Factor k on the covariance ``pose_marginal`` reports (information / k); 1 = none.
-    #: Explicit and measured, never hidden: on sim_hw emulated runs (wheel radius, track
-    #: and slip differ from nominal, unmodelled gyro bias) the NEES of k = 1 is about
-    #: 2.2x its dimension, k = 2 brings it inside the chi-square bound
-    #: (tests/slam/test_emulated_engines.py). Pose factors are added at face value.
-    marginal_inflation: float = 1.0
+    #: Factor k >= 1 on the covariance of every factor the engine builds from its own
+    #: measurements and priors (motion, GPS, IMU yaw, the start prior); 1 = none.
+    #: ``add_pose_factor`` information is added at face value and ``pose_marginal``
+    #: returns the graph's marginal as it is, so the SLAM-tracking channel filter stays
+    #: exact (wheel_gps.py "Noise inflation"). Explicit and measured, never hidden: on
+    #: sim_hw emulated runs (wheel radius, track and slip differ from nominal,
+    #: unmodelled gyro bias) the NEES of k = 1 is about 2.2x its dimension, k = 2 brings
+    #: it inside the chi-square band (tests/slam/test_emulated_engines.py). Replaces
+    #: ``marginal_inflation``, which scaled the reported marginal instead.
+    noise_inflation: float = 1.0

@@ -96,11 +96,18 @@ class GyroBuffer:
 
 
 class PlanarMotionLog:
-    """Dead-reckoned steps between wheel odometry samples (a ``RelativeMotion``)."""
+    """Dead-reckoned steps between wheel odometry samples (a ``RelativeMotion``).
 
-    def __init__(self, noise: WheelNoise, imu_gap_s: float = 0.05) -> None:
+    ``covariance_scale`` multiplies every covariance :meth:`relative` returns (the
+    engine's ``noise_inflation``).
+    """
+
+    def __init__(
+        self, noise: WheelNoise, imu_gap_s: float = 0.05, covariance_scale: float = 1.0
+    ) -> None:
         self.noise = noise
         self.imu_gap_s = imu_gap_s
+        self.covariance_scale = covariance_scale
         self.gyro = GyroBuffer()
         self._steps: list[Step] = []
         self._ends: list[float] = []
@@ -154,7 +161,8 @@ class PlanarMotionLog:
         return bool(self._steps) and self._steps[0].t0 <= stamp <= self._ends[-1]
 
     def relative(self, t0: float, t1: float) -> tuple[gtsam.Pose2, FloatArray]:
-        """Motion from t0 to t1 in the t0 body frame and its tangent covariance."""
+        """Motion from t0 to t1 in the t0 body frame and its tangent covariance
+        (times ``covariance_scale``)."""
         if not (self.covers(t0) and self.covers(t1)) or t1 < t0:
             raise ValueError(f"motion not known over [{t0}, {t1}]")
         pose = gtsam.Pose2()
@@ -173,4 +181,4 @@ class PlanarMotionLog:
             i += 1
         if not np.any(np.diag(cov) > 0):
             cov = np.diag([self.noise.q_ds, self.noise.q_lat, self.noise.q_theta]) * 1e-3
-        return pose, 0.5 * (cov + cov.T)
+        return pose, 0.5 * self.covariance_scale * (cov + cov.T)

@@ -247,10 +247,10 @@ def perturbed_start(streams: RobotStreams, seed: int, sxy: float, syaw: float):
 
 def wheel_gps_engine(run: EmulatedRun, rid: str, inflation: float = 1.0) -> WheelGpsEngine:
     """A wheel-GPS engine that has ingested robot ``rid``'s streams."""
-    base = WheelGpsConfig(datum=run.datum, marginal_inflation=inflation)
+    base = WheelGpsConfig(datum=run.datum, noise_inflation=inflation)
     start = perturbed_start(run.robots[rid], run.seed, *base.initial_sigma)
     engine = WheelGpsEngine(WheelGpsConfig(datum=run.datum, initial_pose=start,
-                                           marginal_inflation=inflation))
+                                           noise_inflation=inflation))
     for m in run.robots[rid].measurements:
         engine.ingest(m)
     return engine
@@ -261,11 +261,11 @@ def lio_config(run: EmulatedRun, rid: str, inflation: float = 1.0) -> LioConfig:
     T = np.eye(4)
     T[2, 3] = LIDAR_HEIGHT
     base = LioConfig(T_body_lidar=tuple(map(tuple, T)), datum=run.datum,
-                     marginal_inflation=inflation)
+                     noise_inflation=inflation)
     x, y, yaw = perturbed_start(run.robots[rid], run.seed, base.initial_position_sigma,
                                  base.initial_yaw_sigma)
     return LioConfig(T_body_lidar=base.T_body_lidar, datum=run.datum, initial_yaw=float(yaw),
-                     initial_position=(float(x), float(y), 0.0), marginal_inflation=inflation)
+                     initial_position=(float(x), float(y), 0.0), noise_inflation=inflation)
 
 
 def lidar_engine(run: EmulatedRun, rid: str, inflation: float = 1.0) -> LidarInertialEngine:

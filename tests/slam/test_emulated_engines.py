@@ -9,16 +9,20 @@ python-can bus, MAVLink over UDP, Velodyne codec and assembler, detection codec)
 Documented bounds (measured on these runs, 6 seeds, before this test was written):
 - ATE (RMS over the engine's trajectory nodes): lidar-inertial 0.008-0.025 m,
   bound 0.05 m; wheel-GPS on husky2 (GPS sigma 0.8 m) 0.08-0.19 m, bound 0.30 m.
-- NEES of the joint 3-stamp marginal (dim 6), mean over runs: 13.5 (lidar-inertial)
-  and 13.3 (wheel-GPS) with ``marginal_inflation = 1``, above the 95 % chi-square
+- NEES of the joint 3-stamp marginal (dim 6), mean over runs: 14.1 (lidar-inertial)
+  and 13.5 (wheel-GPS) with ``noise_inflation = 1``, above the 95 % chi-square
   band [3.6, 9.1] for 6 runs: both engines are overconfident on this hardware (true
   wheel radius, track and slip differ from the drivers' nominal kinematics; constant
-  IMU biases). ``INFLATION = 2`` (engine config ``marginal_inflation``) brings both
-  inside the band; the test checks the inflated NEES and reports the raw one.
-- Centralized reference (estimation/slam/reference.py, q = the scenario's 1e-4):
-  target-position NEES at each target's last grid state, 5 targets x 6 seeds, mean
-  1.44 against the band [1.35, 2.72] (slightly conservative); its squared target
-  error summed over seeds is below each robot's own solution on the same targets.
+  IMU biases). ``INFLATION = 2`` (engine config ``noise_inflation``: every own factor's
+  covariance x 2) brings both inside the band, 7.04 and 6.73, the same as the former
+  ``marginal_inflation = 2`` that scaled the reply (the estimate is unchanged and the
+  marginal exactly doubles); the test checks the inflated NEES and reports the raw one.
+- Centralized reference (estimation/slam/reference.py, q = the scenario's 1e-4) on the
+  engines' factors at face value (``noise_inflation = 1``): target-position NEES at
+  each target's last grid state, 5 targets x 6 seeds, mean 1.44 against the band
+  [1.35, 2.72] (slightly conservative; 1.33 with the k = 2 factors, which inflate the
+  GPS too); its squared target error summed over seeds is below each robot's own
+  solution on the same targets.
 """
 
 from __future__ import annotations
@@ -47,12 +51,12 @@ def run_for(seed: int) -> EmulatedRun:
     return emulate(seed, DURATION, ("husky1", "husky2"), ("husky1",))
 
 
-@lru_cache(maxsize=8)
-def engines_for(seed: int) -> dict[str, SlamEngine]:
+@lru_cache(maxsize=16)
+def engines_for(seed: int, inflation: float = INFLATION) -> dict[str, SlamEngine]:
     run = run_for(seed)
     return {
-        "lidar_inertial": lidar_engine(run, "husky1", INFLATION),
-        "wheel_gps": wheel_gps_engine(run, "husky2", INFLATION),
+        "lidar_inertial": lidar_engine(run, "husky1", inflation),
+        "wheel_gps": wheel_gps_engine(run, "husky2", inflation),
     }
 
 
@@ -89,7 +93,7 @@ def test_pose_marginals_are_consistent_over_seeds(name: str) -> None:
     nees = []
     for seed in SEEDS:
         f = engines_for(seed)[name].pose_marginal(stamps)
-        assert f.metadata["covariance_inflation"] == f"{INFLATION:g}"
+        assert f.metadata["noise_inflation"] == f"{INFLATION:g}"
         mean = np.linalg.solve(f.information, f.information_vector)
         truth = np.concatenate([run_for(seed).robots[ROBOT_OF[name]].truth_at(s)[:2]
                                 for s in stamps])
@@ -146,7 +150,7 @@ def test_degraded_emulated_input_is_reported_not_raised() -> None:
 # --------------------------------------------------------------------------- reference
 def _solve(seed: int, robots: tuple[str, ...]) -> tuple[dict, dict]:
     run = run_for(seed)
-    engines = engines_for(seed)
+    engines = engines_for(seed, 1.0)
     inputs = []
     for name, rid in ROBOT_OF.items():
         if rid not in robots:

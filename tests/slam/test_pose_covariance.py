@@ -2,7 +2,7 @@
 
 Checks: the tangent → world conversion against finite perturbations of GTSAM's
 ``retract``; per engine a symmetric PSD 6x6 whose position block equals
-``pose_marginal``'s (inflated) covariance at a node stamp to 1e-9; and that calling
+``pose_marginal``'s covariance (noise inflated) at a node stamp to 1e-9; and that calling
 ``pose()`` leaves every later answer bit-identical (the field runtime replays runs
 bit-exactly and calls ``pose()`` for its outputs only).
 """
@@ -74,13 +74,13 @@ def test_pose2_tangent_to_world_matches_retract_and_marks_the_rest_unobserved() 
 def _wheel_gps_run() -> tuple[Callable[[], SlamEngine], Sequence[object]]:
     run = make_run(11, duration=4.0)
     config = WheelGpsConfig(
-        datum=DATUM, initial_pose=run.initial_pose, marginal_inflation=INFLATION
+        datum=DATUM, initial_pose=run.initial_pose, noise_inflation=INFLATION
     )
     return (lambda: WheelGpsEngine(config)), run.measurements
 
 
 def _lidar_inertial_run() -> tuple[Callable[[], SlamEngine], Sequence[object]]:
-    config = config_for(3, marginal_inflation=INFLATION)
+    config = config_for(3, noise_inflation=INFLATION)
     return (lambda: LidarInertialEngine(config)), stream(3.0, 3)
 
 
@@ -129,7 +129,7 @@ def test_covariance_is_symmetric_psd_and_matches_the_marginal_at_nodes(ingested)
         np.testing.assert_array_equal(cov, cov.T)
         assert np.linalg.eigvalsh(cov).min() > 0
         f = ingested.pose_marginal([s])
-        assert f.metadata["covariance_inflation"] == f"{INFLATION:g}"
+        assert f.metadata["noise_inflation"] == f"{INFLATION:g}"
         np.testing.assert_allclose(cov[:2, :2], np.linalg.inv(f.information), rtol=0, atol=1e-9)
 
 
