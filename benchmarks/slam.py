@@ -109,6 +109,8 @@ def bench(
         "ate_max_m": float(np.max(err)),
         "nodes": health.get("nodes"),
         "factors": health.get("factors"),
+        "keyframes": health.get("keyframes"),
+        "scans_skipped": health.get("scans_skipped"),
         "ingest": ingest,
         "marginal_query": queries,
     }
@@ -177,8 +179,8 @@ def main() -> None:
         "",
         "| engine | robot | CPU s / sim s | ATE RMS (m) | ATE max (m) | nodes | ingest mean µs "
         "(imu / odo / gps) | gps p95 µs | scan mean / p95 ms | marginal 1 / 2 / 5 stamps (ms) "
-        "| newest (ms) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| newest (ms) | keyframes / scans |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         ing, q = r["ingest"], r["marginal_query"]
@@ -188,19 +190,20 @@ def main() -> None:
 
         gps_p95 = f"{ing['GpsFix']['p95_us']:.0f}" if "GpsFix" in ing else "-"
         scan = ing.get("LidarScan")
-        scan_ms = (
-            f"{scan['mean_us'] / 1e3:.1f} / {scan['p95_us'] / 1e3:.1f}"
-            if scan and r["engine"] == "lidar_inertial"
-            else "-"
-        )
+        lidar = bool(scan) and r["engine"] == "lidar_inertial"
+        scan_ms = f"{scan['mean_us'] / 1e3:.1f} / {scan['p95_us'] / 1e3:.1f}" if lidar else "-"
+        registered = f"{r['keyframes']} / {scan['count']}" if lidar else "-"
         lines.append(
             f"| {r['engine']} | {r['robot']} | {r['cpu_s_per_sim_s']:.3f} | {r['ate_rms_m']:.3f} | "
             f"{r['ate_max_m']:.3f} | {r['nodes']} | {mean('ImuSample')} / "
             f"{mean('WheelOdometry')} / {mean('GpsFix')} | {gps_p95} | {scan_ms} | "
             f"{q['1_stamps_median_ms']:.2f} / {q['2_stamps_median_ms']:.2f} / "
-            f"{q['5_stamps_median_ms']:.2f} | {q['newest_ms']:.2f} |"
+            f"{q['5_stamps_median_ms']:.2f} | {q['newest_ms']:.2f} | {registered} |"
         )
     lines += [
+        "",
+        "Only keyframe scans are deskewed and registered (estimation/slam/lidar_scans.py: "
+        "decided on the IMU prediction); the other scans cost the prediction only.",
         "",
         f"Centralized reference (both robots, {reference['targets']} targets, "
         f"{reference['factors']} factors): {reference['cpu_s']:.2f} CPU s for export + LM + "

@@ -2,14 +2,16 @@
 
 Structure after LIO-SAM (ros-zenoh-integration.md section 2): states Pose3 ``X(i)``,
 velocity ``V(i)`` and IMU bias ``B(j)``; an ``ImuFactor`` between consecutive nodes
-(estimation/slam/imu_chain.py) and a bias random walk between keyframes; every scan
-is deskewed with the IMU-predicted motion (deskew.py) and registered to a local map
-of recent keyframes (lidar_registration.py). A scan becomes a keyframe when the
-robot moved more than ``keyframe_distance`` / ``keyframe_angle`` (LIO-SAM's 1 m /
-0.2 rad) or ``keyframe_interval`` passed; its registration enters the graph as a
-``BetweenFactorPose3`` from the previous keyframe whose noise is derived from the
-GICP fit (not LIO-SAM's constants, section 2.4). Optional factors: wheel odometry
-on every edge, GPS fixes (ENU via estimation/geodesy.py) gated as below.
+(estimation/slam/imu_chain.py) and a bias random walk between keyframes. A scan
+becomes a keyframe when the IMU-predicted pose at its stamp moved more than
+``keyframe_distance`` / ``keyframe_angle`` from the last keyframe (LIO-SAM's 1 m /
+0.2 rad) or ``keyframe_interval`` passed (lidar_scans.py: decided before, not after,
+registration); only such scans are deskewed with the IMU-predicted motion (deskew.py)
+and registered to a local map of recent keyframes (lidar_registration.py), and the
+registration enters the graph as a ``BetweenFactorPose3`` from the previous keyframe
+whose noise is derived from the GICP fit (not LIO-SAM's constants, section 2.4).
+Optional factors: wheel odometry on every edge, GPS fixes (ENU via
+estimation/geodesy.py) gated as below.
 
 Late scans: a scan is stamped at its sweep start and arrives after the sweep, when
 the tracking module may already have asked for poses up to the sweep end. A scan
@@ -61,6 +63,7 @@ from estimation.slam.imu_chain import ImuBuffer, Node, WheelBuffer
 from estimation.slam.inertial_graph import Bias, InertialGraph
 from estimation.slam.lidar_inertial_config import COUNTERS, LioConfig
 from estimation.slam.lidar_registration import LocalMap, RegistrationError
+from estimation.slam.lidar_scans import keyframe_due, scan_points
 from estimation.slam.pose_covariance import pose3_world_covariance
 from estimation.slam.pose_factors import PoseFactorLedger, check_pose_factor
 from estimation.types import GpsFix, ImuSample, LidarScan, PoseEstimate, PoseFactor, WheelOdometry
@@ -122,36 +125,32 @@ class LidarInertialEngine(SlamEngine):
             self._latest_stamp = max(self._latest_stamp, float(measurement.stamp))
         return used
 
-    def _scan_points(self, scan: LidarScan) -> np.ndarray:
-        """Finite, in-range points in the body frame with their times, (N, 4)."""
-        p = scan.points
-        xyz = np.stack([p["x"], p["y"], p["z"]], axis=1).astype(float)
-        t = p["time"].astype(float)
-        with np.errstate(invalid="ignore"):
-            r = np.linalg.norm(xyz, axis=1)
-            ok = np.isfinite(r) & np.isfinite(t) & (r >= self.config.min_range)
-            ok &= (r <= self.config.max_range) & (t >= 0.0) & (t < 0.5)
-        xyz = xyz[ok] @ self._T_bl[:3, :3].T + self._T_bl[:3, 3]
-        return np.column_stack([xyz, t[ok]])
-
     def _ingest_scan(self, scan: LidarScan) -> bool:
+        """Start the graph, or add a keyframe if one is due (lidar_scans.py: decided on
+        the IMU prediction; other scans are counted in ``scans_skipped``, not used)."""
         self._counts["scans"] += 1
-        cfg, states = self.config, self.states
-        pts = self._scan_points(scan)
-        if pts.shape[0] < cfg.min_scan_points or len(states.imu) == 0:
-            self._counts["scans_few_points"] += int(pts.shape[0] < cfg.min_scan_points)
-            self._flags["lidar"] = "few points" if len(states.imu) else "waiting for imu"
-            return False
+        cfg, states, last = self.config, self.states, self._last_keyframe
+        if len(scan.points) < cfg.min_scan_points or len(states.imu) == 0:
+            return self._few_points(scan.points)
         stamp = float(scan.stamp)
-        started = self._last_keyframe is not None
-        if self._last_keyframe is not None and stamp <= self._last_keyframe.stamp + 1e-9:
+        if last is not None and stamp <= last.stamp + 1e-9:
             self._counts["scans_out_of_order"] += 1
             return False
-        nav, bias = states.predict(stamp) if started else (self._initial_state(stamp), Bias())
+        if last is None:
+            nav, bias = self._initial_state(stamp), Bias()
+        else:
+            nav, bias = states.predict(stamp)
+            kf_pose = states.value("x", last.index)
+            if not keyframe_due(kf_pose, nav.pose(), stamp - last.stamp, cfg):
+                self._counts["scans_skipped"] += 1
+                return False
+        pts = scan_points(scan, self._T_bl, cfg)
+        if pts.shape[0] < cfg.min_scan_points:
+            return self._few_points(pts)
         st, gyro = states.imu.gyro_between(stamp, stamp + float(pts[:, 3].max()))
         sweep = Sweep(stamp, pts, st, gyro - bias.gyroscope())
         cloud = sweep.cloud(nav.attitude().unrotate(nav.velocity()), cfg.scan_resolution)
-        if not started:
+        if last is None:
             self._start(stamp, nav, sweep, cloud)
             return True
         try:
@@ -164,28 +163,24 @@ class LidarInertialEngine(SlamEngine):
             self._flags["lidar"] = f"registration failed: {exc}"[:120]
             return False
         self._flags["lidar"] = "ok"
-        assert self._last_keyframe is not None
         T_reg = gtsam.Pose3(reg.T_map_body)
-        rel = states.value("x", self._last_keyframe.index).between(T_reg)
-        moved = np.linalg.norm(rel.translation())
-        turned = np.linalg.norm(gtsam.Rot3.Logmap(rel.rotation()))
-        elapsed = stamp - self._last_keyframe.stamp
-        if (
-            moved < cfg.keyframe_distance
-            and turned < cfg.keyframe_angle
-            and (elapsed < cfg.keyframe_interval)
-        ):
-            return True
         late = stamp <= states.chain.last.stamp + 1e-9
         node = states.add_keyframe(stamp, T_reg, nav.velocity())
         self._counts["keyframes_late"] += int(late)
         noise = gtsam.noiseModel.Gaussian.Covariance(cfg.noise_inflation * reg.covariance)
         states.batch.add(
-            gtsam.BetweenFactorPose3(X(self._last_keyframe.index), X(node.index), rel, noise)
+            gtsam.BetweenFactorPose3(X(last.index), X(node.index), kf_pose.between(T_reg), noise)
         )
         self._add_keyframe(node, sweep, cloud)
         states.commit()
         return True
+
+    def _few_points(self, points: np.ndarray) -> bool:
+        """Count a scan with fewer than ``min_scan_points`` (or one before any IMU)."""
+        waiting = len(self.states.imu) == 0
+        self._counts["scans_few_points"] += int(len(points) < self.config.min_scan_points)
+        self._flags["lidar"] = "waiting for imu" if waiting else "few points"
+        return False
 
     def _initial_state(self, stamp: float) -> gtsam.NavState:
         """Attitude from the IMU's orientation if it gives one, else levelled from the

@@ -61,6 +61,7 @@ COUNTERS = (
     "scans",
     "keyframes",
     "keyframes_late",
+    "scans_skipped",
     "scans_few_points",
     "scans_out_of_order",
     "registration_failures",

@@ -7,16 +7,19 @@ comes from the device emulators' bytes through the real drivers (CAN base over a
 python-can bus, MAVLink over UDP, Velodyne codec and assembler, detection codec).
 
 Documented bounds (measured on these runs, 6 seeds, before this test was written):
-- ATE (RMS over the engine's trajectory nodes): lidar-inertial 0.008-0.025 m,
-  bound 0.05 m; wheel-GPS on husky2 (GPS sigma 0.8 m) 0.08-0.19 m, bound 0.30 m.
-- NEES of the joint 3-stamp marginal (dim 6), mean over runs: 14.1 (lidar-inertial)
-  and 13.5 (wheel-GPS) with ``noise_inflation = 1``, above the 95 % chi-square
-  band [3.6, 9.1] for 6 runs: both engines are overconfident on this hardware (true
-  wheel radius, track and slip differ from the drivers' nominal kinematics; constant
-  IMU biases). ``INFLATION = 2`` (engine config ``noise_inflation``: every own factor's
-  covariance x 2) brings both inside the band, 7.04 and 6.73, the same as the former
-  ``marginal_inflation = 2`` that scaled the reply (the estimate is unchanged and the
-  marginal exactly doubles); the test checks the inflated NEES and reports the raw one.
+- ATE (RMS over the engine's trajectory nodes): lidar-inertial 0.004-0.040 m (the
+  same registering only keyframe scans, lidar_scans.py), bound 0.05 m; wheel-GPS on
+  husky2 (GPS sigma 0.8 m) 0.08-0.19 m, bound 0.30 m.
+- NEES of the joint 3-stamp marginal (dim 6), mean over runs, with
+  ``noise_inflation = 1``: 14.4 (lidar-inertial; 14.1 when every scan was registered)
+  and 13.5 (wheel-GPS), above the 95 % chi-square band [3.6, 9.1] for 6 runs: both
+  engines are overconfident on this hardware (true wheel radius, track and slip differ
+  from the drivers' nominal kinematics; constant IMU biases). ``INFLATION = 2`` (engine
+  config ``noise_inflation``: every own factor's covariance x 2) brings both inside the
+  band: 7.22 and 6.73. The former ``marginal_inflation = 2``, which scaled the reply
+  instead, gave the same values (7.04 before the keyframe change, 6.73): the estimate
+  does not depend on k and the marginal scales exactly by k. The test checks the
+  inflated NEES and reports the raw one.
 - Centralized reference (estimation/slam/reference.py, q = the scenario's 1e-4) on the
   engines' factors at face value (``noise_inflation = 1``): target-position NEES at
   each target's last grid state, 5 targets x 6 seeds, mean 1.44 against the band
