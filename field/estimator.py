@@ -14,8 +14,11 @@ Events and the order they must come in:
   the pose marginal is asked of an engine that has the motion data up to the stamp
   (steps 3-5). The detections of one stamp are processed together; then
   ``on_released`` (if set) runs — the belief already includes them, so the node
-  publishes right there — and then the tracking module sends its pose information
-  back to SLAM once for the batch (steps 7-8), which does not change the belief.
+  publishes right there. The tracking module's pose information goes back to SLAM
+  (steps 7-8; an iSAM2 update, the slow part, which does not change the belief) just
+  before SLAM's next measurement or the next round opens, whichever comes first: so
+  the other detections of a burst (one message per target) do not wait for it, and
+  one factor carries all of them.
 - ``open_round()``: once SLAM is ready up to the next fusion stamp, the tracking
   state is advanced to it and one message per link is returned (step 6).
 - ``receive(frame)``: neighbours' messages for the open round are fused
@@ -139,6 +142,7 @@ class RobotEstimator:
         #: called after each batch of detections, before their pose information goes
         #: back to SLAM (the node publishes there); must not change the estimator
         self.on_released: Callable[[], None] | None = None
+        self._pose_information_due = False
 
     # ------------------------------------------------------------------ helpers
     def _prior(self, names: Sequence[str]) -> InfoGaussian:
@@ -169,6 +173,7 @@ class RobotEstimator:
         if isinstance(measurement, TargetDetection):
             self._hold(measurement)
         else:
+            self._send_pose_information()
             try:
                 used = self.slam.ingest(measurement)
             except SlamError:
@@ -214,11 +219,18 @@ class RobotEstimator:
                 continue
             if self.on_released is not None:
                 self.on_released()
-            try:
-                self.tracking.send_pose_information()  # steps 7-8, once per batch
-            except (SlamError, GaussianError) as exc:
-                self.counts[f"pose_factor_rejected:{type(exc).__name__}"] += 1
-                self.tracking.forget_old_poses()
+            self._pose_information_due = True
+
+    def _send_pose_information(self) -> None:
+        """Steps 7-8 for every detection processed since the last call (one factor)."""
+        if not self._pose_information_due:
+            return
+        self._pose_information_due = False
+        try:
+            self.tracking.send_pose_information()
+        except (SlamError, GaussianError) as exc:
+            self.counts[f"pose_factor_rejected:{type(exc).__name__}"] += 1
+            self.tracking.forget_old_poses()
 
     # ------------------------------------------------------------------ step 6
     def round_due(self) -> bool:
@@ -232,6 +244,7 @@ class RobotEstimator:
             raise RuntimeError("no fusion round is due")
         stamp = self.next_round_stamp
         self._release()
+        self._send_pose_information()
         self.tracking.advance_to(stamp)
         self._round = _Round(stamp)
         frames: list[FusionMessage | Ack] = []

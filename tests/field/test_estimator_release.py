@@ -80,8 +80,14 @@ class _Spy(LandmarkSmoother):
         self.log.append("pose_factor")
         super().add_pose_factor(factor)
 
+    def ingest(self, measurement: object) -> bool:
+        self.log.append("slam")
+        return super().ingest(measurement)
+
 
 def test_hook_runs_once_per_stamp_before_the_pose_information_goes_back() -> None:
+    """The hook comes first; the pose information follows before SLAM's next
+    measurement, one factor for all detections since the last one."""
     world = _world()
     log: list[str] = []
     est = _estimator(world, _Spy(world.prior("r1"), log=log))
@@ -98,8 +104,13 @@ def test_hook_runs_once_per_stamp_before_the_pose_information_goes_back() -> Non
     _feed(est, world.stream("r1"))
     _feed(twin, world.stream("r1"))
     stamps = {d.stamp for d in world.detections("r1")}
-    assert log.count("hook") == len(stamps) and log.count("pose_factor") == len(stamps)
-    assert log == ["hook", "pose_factor"] * len(stamps)
+    assert log.count("hook") == len(stamps)
+    order = "".join({"hook": "h", "pose_factor": "p", "slam": "s"}[e] for e in log)
+    # a batch's hook (h) comes first; its factor (p) just before SLAM's next measurement
+    # (s): "h…hps", never a measurement between hook and factor, never a factor alone
+    assert order.count("p") >= 1 and not order.startswith("p")
+    for bad in ("hs", "sp", "pp"):
+        assert bad not in order, (bad, order)
     assert belief_digest(est.tracking.belief) == belief_digest(twin.tracking.belief)
 
 
