@@ -24,6 +24,7 @@ from typing import Any
 
 import gtsam
 import numpy as np
+import numpy.typing as npt
 from gtsam.symbol_shorthand import B, V, X
 
 from estimation.slam import gtsam_support as gs
@@ -98,18 +99,19 @@ class InertialGraph:
         self,
         stamp: float,
         nav: gtsam.NavState,
-        pose_sigmas: Sequence[float],
+        pose_covariance: npt.ArrayLike,
         velocity_sigma: float,
         bias_sigmas: Sequence[float],
     ) -> Node:
-        """First node with priors (pose sigmas in Pose3 tangent order [r, t]; each
-        sigma times sqrt(noise_scale))."""
+        """First node with priors (pose covariance 6x6 in Pose3 tangent order [r, t];
+        covariances times noise_scale, sigmas times its square root)."""
         if self.chain.nodes:
             raise SlamError("the graph has already started")
         node = self._new_node(stamp, keyframe=True)
         b = self.batch
         root = np.sqrt(self.noise_scale)
-        pose_noise = gtsam.noiseModel.Diagonal.Sigmas(root * np.asarray(pose_sigmas, dtype=float))
+        pose_cov = self.noise_scale * np.asarray(pose_covariance, dtype=float)
+        pose_noise = gtsam.noiseModel.Gaussian.Covariance(pose_cov)
         vel_noise = gtsam.noiseModel.Isotropic.Sigma(3, root * velocity_sigma)
         bias_noise = gtsam.noiseModel.Diagonal.Sigmas(root * np.asarray(bias_sigmas, dtype=float))
         b.add(gtsam.PriorFactorPose3(X(0), nav.pose(), pose_noise))

@@ -13,6 +13,13 @@ whose noise is derived from the GICP fit (not LIO-SAM's constants, section 2.4).
 Optional factors: wheel odometry on every edge, GPS fixes (ENU via
 estimation/geodesy.py) gated as below.
 
+Start (estimation/slam/start_position.py): the first keyframe is at the configured
+``initial_position`` unless the GPS fix nearest to it rejects that position (a robot
+restarted away from its start), in which case it is at the fix, with the fix's
+covariance; with a datum the start waits up to ``start_gps_wait`` for a fix. The
+attitude comes from the IMU orientation when it reports one (``use_imu_orientation``),
+else levelled from the accelerometer with the configured ``initial_yaw``.
+
 Late scans: a scan is stamped at its sweep start and arrives after the sweep, when
 the tracking module may already have asked for poses up to the sweep end. A scan
 after the newest keyframe is registered as usual even if query nodes lie beyond its
@@ -47,13 +54,13 @@ new factors and values (gtsam_support.UpdateBatch / IsamGraph).
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Sequence
 from typing import Any
 
 import gtsam
 import numpy as np
 from gtsam.symbol_shorthand import X
-from scipy.spatial.transform import Rotation
 
 from estimation.slam import gtsam_support as gs
 from estimation.slam import position_factors as pf
@@ -64,8 +71,9 @@ from estimation.slam.inertial_graph import Bias, InertialGraph
 from estimation.slam.lidar_inertial_config import COUNTERS, LioConfig
 from estimation.slam.lidar_registration import LocalMap, RegistrationError
 from estimation.slam.lidar_scans import keyframe_due, scan_points
-from estimation.slam.pose_covariance import pose3_world_covariance
+from estimation.slam.pose_covariance import pose3_estimate, pose3_world_covariance
 from estimation.slam.pose_factors import PoseFactorLedger, check_pose_factor
+from estimation.slam.start_position import StartFix, choose_start, start_pose_covariance
 from estimation.types import GpsFix, ImuSample, LidarScan, PoseEstimate, PoseFactor, WheelOdometry
 
 __all__ = ["LidarInertialEngine", "LioConfig"]
@@ -90,9 +98,11 @@ class LidarInertialEngine(SlamEngine):
         self._sweeps: dict[int, Sweep] = {}
         self._orientation: np.ndarray | None = None
         self._last_gps_stamp = -np.inf
+        self._start_fixes: deque[StartFix] = deque(maxlen=20)  # fixes before the first pose
+        self._first_scan = -np.inf
         self._latest_stamp = -np.inf
         self._counts = dict.fromkeys(COUNTERS, 0)
-        self._flags: dict[str, str] = {"lidar": "ok", "gps": "none"}
+        self._flags: dict[str, str] = {"lidar": "ok", "gps": "none", "start": "not started"}
 
     @property
     def graph(self) -> gs.IsamGraph:
@@ -137,6 +147,13 @@ class LidarInertialEngine(SlamEngine):
             self._counts["scans_out_of_order"] += 1
             return False
         if last is None:
+            self._first_scan = stamp if self._first_scan == -np.inf else self._first_scan
+            if cfg.datum is not None and not self._start_fixes and (
+                stamp - self._first_scan < cfg.start_gps_wait
+            ):
+                self._counts["scans_before_gps"] += 1
+                self._flags["lidar"] = "waiting for a gps fix to start"
+                return False
             nav, bias = self._initial_state(stamp), Bias()
         else:
             nav, bias = states.predict(stamp)
@@ -196,11 +213,24 @@ class LidarInertialEngine(SlamEngine):
         return gtsam.NavState(R, gtsam.Point3(*cfg.initial_position), np.zeros(3))
 
     def _start(self, stamp: float, nav: gtsam.NavState, sweep: Sweep, cloud: np.ndarray) -> None:
+        """First keyframe: the configured position, or the GPS fix when it rejects that
+        one (start_position.py); attitude from ``_initial_state``."""
         cfg = self.config
-        pose_sigmas = [cfg.initial_tilt_sigma] * 2 + [cfg.initial_yaw_sigma]
-        pose_sigmas += [cfg.initial_position_sigma] * 3
+        start = choose_start(nav.position(), cfg.initial_position_sigma**2,
+                             list(self._start_fixes), stamp, cfg.gps_gate_chi2)
+        p = np.array([*start.xy, nav.position()[2]])
+        nav = gtsam.NavState(nav.attitude(), p, nav.velocity())
+        pose_cov = start_pose_covariance(
+            nav.attitude().matrix(), [cfg.initial_tilt_sigma] * 2 + [cfg.initial_yaw_sigma],
+            start.covariance, cfg.initial_position_sigma,
+        )
         bias_sigmas = [cfg.initial_accel_bias_sigma] * 3 + [cfg.initial_gyro_bias_sigma] * 3
-        node = self.states.start(stamp, nav, pose_sigmas, cfg.initial_velocity_sigma, bias_sigmas)
+        node = self.states.start(stamp, nav, pose_cov, cfg.initial_velocity_sigma, bias_sigmas)
+        self._flags["start"], self._flags["lidar"] = start.source, "ok"
+        if start.fix is not None:  # the prior is that fix: not used again
+            self._last_gps_stamp = start.fix.stamp
+            self._counts["gps_used"] += 1
+        self._start_fixes.clear()
         self._add_keyframe(node, sweep, cloud)
         self.states.commit()
 
@@ -224,15 +254,19 @@ class LidarInertialEngine(SlamEngine):
     def _ingest_gps(self, fix: GpsFix) -> bool:
         """Gate a fix (module docstring) and add it as an ENU XY position factor."""
         cfg = self.config
-        if cfg.datum is None or not self.states.chain.nodes:
+        if cfg.datum is None:
             return False
-        Rh = _horizontal_covariance(fix)
+        Rh = pf.gps_horizontal_covariance(fix)
         if Rh is None or Rh.max() > cfg.gps_max_variance:
             self._counts["gps_rejected"] += 1
             return False
-        if fix.stamp - self._last_gps_stamp < cfg.gps_min_interval:
+        started = bool(self.states.chain.nodes)
+        if started and fix.stamp - self._last_gps_stamp < cfg.gps_min_interval:
             return False
         z = cfg.datum.to_enu(fix.latitude_deg, fix.longitude_deg, fix.altitude_m)[:2]
+        if not started:  # held for the start position
+            self._start_fixes.append(StartFix(float(fix.stamp), z, Rh))
+            return False
         node = self._node_at(fix.stamp)
         self.states.commit()
         mean, P = pf.joint_position_marginal(self.graph, [X(node.index)], "pose3")
@@ -331,7 +365,7 @@ class LidarInertialEngine(SlamEngine):
         """
         self._check_stamps([stamp])
         pose = self.states.predict(float(stamp))[0].pose()
-        return _estimate(stamp, pose, self._node_covariance(float(stamp)))
+        return pose3_estimate(stamp, pose, self._node_covariance(float(stamp)))
 
     def _node_covariance(self, stamp: float) -> np.ndarray | None:
         before, _ = self.states.chain.bracket(stamp + 1e-9)
@@ -343,9 +377,8 @@ class LidarInertialEngine(SlamEngine):
         return pose3_world_covariance(pose, isam.marginalCovariance(key))
 
     def trajectory(self) -> list[PoseEstimate]:
-        return [
-            _estimate(n.stamp, self.states.value("x", n.index)) for n in self.states.chain.nodes
-        ]
+        nodes = self.states.chain.nodes
+        return [pose3_estimate(n.stamp, self.states.value("x", n.index)) for n in nodes]
 
     def health(self) -> dict[str, float | int | str]:
         out: dict[str, float | int | str] = dict(self._counts)
@@ -363,23 +396,3 @@ class LidarInertialEngine(SlamEngine):
         out["state"] = "uninitialised" if not s.chain.nodes else (
             "degraded" if reasons else "ok")
         return out
-
-
-def _horizontal_covariance(fix: GpsFix) -> np.ndarray | None:
-    """The fix's 2x2 ENU horizontal covariance, or ``None`` if the fix is unusable."""
-    R = np.asarray(fix.position_covariance, dtype=float)
-    geo = [fix.latitude_deg, fix.longitude_deg, fix.altitude_m, fix.stamp]
-    if fix.fix_type < 3 or R.shape != (3, 3) or not np.all(np.isfinite(geo)):
-        return None
-    Rh = 0.5 * (R[:2, :2] + R[:2, :2].T)
-    if not np.all(np.isfinite(Rh)) or np.linalg.eigvalsh(Rh).min() <= 0.0:
-        return None
-    return Rh
-
-
-def _estimate(
-    stamp: float, pose: gtsam.Pose3, covariance: np.ndarray | None = None
-) -> PoseEstimate:
-    xyzw = Rotation.from_matrix(pose.rotation().matrix()).as_quat()
-    position = np.asarray(pose.translation(), dtype=float)
-    return PoseEstimate(float(stamp), position, xyzw, covariance)

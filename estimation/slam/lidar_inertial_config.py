@@ -43,6 +43,9 @@ class LioConfig:
     gps_max_variance: float = 25.0
     gps_min_interval: float = 1.0
     gps_gate_chi2: float = 13.82
+    #: With a datum: time (s) from the first scan the start waits for a GPS fix that may
+    #: reject ``initial_position`` (a restart, estimation/slam/start_position.py)
+    start_gps_wait: float = 1.5
     max_extrapolation: float = 0.5
     redeskew_velocity: float = 0.02
     use_imu_orientation: bool = True
@@ -63,6 +66,7 @@ COUNTERS = (
     "keyframes_late",
     "scans_skipped",
     "scans_few_points",
+    "scans_before_gps",
     "scans_out_of_order",
     "registration_failures",
     "imu_samples",

@@ -1,4 +1,4 @@
-"""Pose covariances for publishing: GTSAM body tangent → world frame, ROS order.
+"""Poses and pose covariances for publishing: GTSAM body tangent → world frame, ROS order.
 
 ``PoseEstimate.covariance`` (estimation/types.py) is 6x6 in the world frame (ENU) in
 nav_msgs/Odometry ``pose.covariance`` order: position x, y, z, then rotation about
@@ -19,12 +19,14 @@ for the poses passed in, so the linear testbed can use this module without it.
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
+from scipy.spatial.transform import Rotation
 
-from estimation.types import FloatArray
+from estimation.types import FloatArray, PoseEstimate
 
 if TYPE_CHECKING:
     import gtsam
@@ -87,3 +89,30 @@ def _frozen_symmetric(cov: FloatArray) -> FloatArray:
     out = 0.5 * (cov + cov.T)
     out.setflags(write=False)
     return out
+
+
+def pose3_estimate(
+    stamp: float, pose: gtsam.Pose3, covariance: FloatArray | None = None
+) -> PoseEstimate:
+    """A ``PoseEstimate`` of a Pose3 (quaternion x, y, z, w)."""
+    xyzw = Rotation.from_matrix(pose.rotation().matrix()).as_quat()
+    position = np.asarray(pose.translation(), dtype=float)
+    return PoseEstimate(float(stamp), position, xyzw, covariance)
+
+
+def pose2_estimate(
+    stamp: float, pose: gtsam.Pose2, covariance: FloatArray | None = None
+) -> PoseEstimate:
+    """A read-only ``PoseEstimate`` of a Pose2 (z = 0, rotation about z only)."""
+    half = 0.5 * pose.theta()
+    position = np.array([pose.x(), pose.y(), 0.0])
+    orientation = np.array([0.0, 0.0, math.sin(half), math.cos(half)])
+    position.setflags(write=False)
+    orientation.setflags(write=False)
+    return PoseEstimate(stamp, position, orientation, covariance)
+
+
+def yaw_of_quaternion(q: npt.ArrayLike) -> float:
+    """Rotation about z (rad) of a unit quaternion (x, y, z, w)."""
+    x, y, z, w = (float(v) for v in np.asarray(q).reshape(4))
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))

@@ -30,7 +30,7 @@ from estimation.slam.gtsam_support import (
     Pose,
     PoseKind,
 )
-from estimation.types import POSITION_DIM, PoseFactor
+from estimation.types import POSITION_DIM, GpsFix, PoseFactor
 
 ErrorFn = Callable[[gtsam.CustomFactor, gtsam.Values, "list | None"], FloatArray]
 ErrorMaker = Callable[[list[int]], ErrorFn]
@@ -222,3 +222,16 @@ def marginal_metadata(engine: str, noise_inflation: float) -> dict[str, str]:
         "covariance": MARGINAL_DESCRIPTION,
         "noise_inflation": f"{noise_inflation:g}",
     }
+
+
+def gps_horizontal_covariance(fix: GpsFix) -> FloatArray | None:
+    """The 2x2 ENU horizontal covariance of a 3-D fix with finite values and a PD
+    horizontal block (symmetrized), else ``None`` (the fix is unusable)."""
+    R = np.asarray(fix.position_covariance, dtype=float)
+    geo = [fix.latitude_deg, fix.longitude_deg, fix.altitude_m, fix.stamp]
+    if fix.fix_type < 3 or R.shape != (3, 3) or not np.all(np.isfinite(geo)):
+        return None
+    Rh = 0.5 * (R[:2, :2] + R[:2, :2].T)
+    if not np.all(np.isfinite(Rh)) or np.linalg.eigvalsh(Rh).min() <= 0.0:
+        return None
+    return Rh

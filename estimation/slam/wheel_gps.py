@@ -12,6 +12,9 @@ Graph (issue 4; shared machinery in ``estimation.slam.gtsam_support``):
   ``gps_reacquire_after`` consecutive rejections (the estimate, not the GPS, is
   likely wrong) the next fix is used with R inflated by d²/gate so that it sits on
   the gate; ``health()['gps_reacquired']`` counts these;
+- the first node: from ``initial_pose`` unless the GPS fix nearest to it rejects that
+  position (a restart away from the start, start_position.py: then from the fix; the
+  start waits up to ``start_gps_wait_s`` for one); without ``initial_pose`` from a fix;
 - optional IMU attitude yaw factors (``use_imu_attitude``), at most one per
   ``attitude_interval_s`` since attitude errors are correlated in time;
 - ``PoseFactor`` s from the tracking module, each as one factor, exactly once.
@@ -45,7 +48,12 @@ from estimation.geodesy import GeodesyError
 from estimation.slam.base import SlamEngine, SlamError
 from estimation.slam.gtsam_support import IsamGraph, SlamGraphExport, UpdateBatch
 from estimation.slam.pose_chain import PoseChain
-from estimation.slam.pose_covariance import compose_pose2_covariance, pose2_world_covariance
+from estimation.slam.pose_covariance import (
+    compose_pose2_covariance,
+    pose2_estimate,
+    pose2_world_covariance,
+    yaw_of_quaternion,
+)
 from estimation.slam.position_factors import (
     joint_position_marginal,
     marginal_metadata,
@@ -55,27 +63,12 @@ from estimation.slam.position_factors import (
     position_measurement_factor,
     yaw_factor,
 )
+from estimation.slam.start_position import StartFix, choose_start
 from estimation.slam.wheel_gps_config import WheelGpsConfig
 from estimation.slam.wheel_gps_motion import PlanarMotionLog
 from estimation.types import GpsFix, ImuSample, PoseEstimate, PoseFactor, WheelOdometry
 
 __all__ = ["WheelGpsConfig", "WheelGpsEngine"]
-
-
-def _yaw_of(q: np.ndarray) -> float:
-    x, y, z, w = (float(v) for v in q)
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-
-
-def _estimate(
-    stamp: float, pose: gtsam.Pose2, covariance: np.ndarray | None = None
-) -> PoseEstimate:
-    half = 0.5 * pose.theta()
-    position = np.array([pose.x(), pose.y(), 0.0])
-    orientation = np.array([0.0, 0.0, math.sin(half), math.cos(half)])
-    position.setflags(write=False)
-    orientation.setflags(write=False)
-    return PoseEstimate(stamp, position, orientation, covariance)
 
 
 class WheelGpsEngine(SlamEngine):
@@ -101,6 +94,7 @@ class WheelGpsEngine(SlamEngine):
         self._last_gps_accepted = -math.inf
         self._last_imu = -math.inf
         self._rejections_in_row = 0
+        self._start = "not started"
         self.counts: dict[str, int] = {
             k: 0 for k in (
                 "odometry", "imu", "gps_accepted", "gps_rejected", "gps_invalid",
@@ -156,7 +150,7 @@ class WheelGpsEngine(SlamEngine):
                 math.sqrt(float(cov[2, 2])) if cov is not None and cov[2, 2] > 0
                 else self.config.default_attitude_sigma
             )
-            self._last_attitude = (imu.stamp, _yaw_of(q), sigma)
+            self._last_attitude = (imu.stamp, yaw_of_quaternion(q), sigma)
             if (
                 self.config.use_imu_attitude
                 and imu.stamp - self._last_yaw_factor >= self.config.attitude_interval_s
@@ -203,29 +197,47 @@ class WheelGpsEngine(SlamEngine):
 
     # ------------------------------------------------------------------ graph building
     def _try_start(self) -> None:
-        """First node at the first odometry stamp, once a position source exists."""
-        t0 = self.motion.end
-        if t0 is None:
+        """First node once a position source exists. Without ``initial_pose``: at the
+        newest odometry stamp, from the newest GPS fix. With it: at the first odometry
+        stamp, from the configured pose unless the GPS fix nearest to that stamp rejects
+        its position (a restart, start_position.py); the start waits up to
+        ``start_gps_wait_s`` of odometry for a fix."""
+        cfg, first, t_end = self.config, self.motion.start, self.motion.end
+        if first is None or t_end is None:
             return
-        cfg = self.config
         sxy, syaw = cfg.initial_sigma
-        if cfg.initial_pose is not None:
-            x, y, yaw = cfg.initial_pose
-        else:
+        if cfg.initial_pose is None:
+            t0 = t_end
             fixes = [g for g in self._pending_gps if g[0] <= t0 + cfg.max_keyframe_gap_s]
             if not fixes:
                 return
             stamp, xy, R = fixes[-1]
             self._pending_gps.remove(fixes[-1])  # used as the prior, exactly once
+            self._pending_gps = [g for g in self._pending_gps if g[0] > t0]
             x, y = float(xy[0]), float(xy[1])
             sxy = math.sqrt(float(np.linalg.eigvalsh(R).max())) + 1.5 * abs(t0 - stamp)
+            cov_xy = sxy**2 * np.eye(2)
             if self._last_attitude is not None:
                 yaw, syaw = self._last_attitude[1], self._last_attitude[2]
             else:
                 yaw, syaw = 0.0, cfg.unknown_yaw_sigma
-        prior = self._k * np.diag([sxy**2, sxy**2, syaw**2])
-        self.chain.start(t0, gtsam.Pose2(x, y, yaw), prior, self._batch)
-        self._pending_gps = [g for g in self._pending_gps if g[0] > t0]
+            self._start = "gps"
+        else:
+            t0 = first
+            candidates = [StartFix(*g) for g in self._pending_gps]
+            if not candidates and t_end - t0 < cfg.start_gps_wait_s:
+                return
+            x, y, yaw = cfg.initial_pose
+            start = choose_start(np.array([x, y]), sxy**2, candidates, t0, cfg.gps_gate_chi2)
+            x, y, cov_xy = float(start.xy[0]), float(start.xy[1]), start.covariance
+            self._start = start.source
+            if start.fix is not None:  # used as the prior, exactly once
+                self._pending_gps = [g for g in self._pending_gps if g[0] != start.fix.stamp]
+                if cfg.use_imu_attitude and self._last_attitude is not None:
+                    yaw, syaw = self._last_attitude[1], self._last_attitude[2]
+        prior = np.zeros((3, 3))
+        prior[:2, :2], prior[2, 2] = cov_xy, syaw**2
+        self.chain.start(t0, gtsam.Pose2(x, y, yaw), self._k * prior, self._batch)
         self.graph.commit(self._batch)
 
     def _process_pending(self, covered_to: float) -> None:
@@ -347,12 +359,12 @@ class WheelGpsEngine(SlamEngine):
             delta, delta_cov = self.motion.relative(before, stamp)
             pose = start.compose(delta)
             tangent = compose_pose2_covariance(tangent, delta, delta_cov)
-        return _estimate(stamp, pose, pose2_world_covariance(pose, tangent))
+        return pose2_estimate(stamp, pose, pose2_world_covariance(pose, tangent))
 
     def trajectory(self) -> list[PoseEstimate]:
         values = self.graph.isam.calculateEstimate()
         reg = self.chain.registry
-        return [_estimate(s, values.atPose2(k)) for s, k in zip(reg.stamps, reg.keys,
+        return [pose2_estimate(s, values.atPose2(k)) for s, k in zip(reg.stamps, reg.keys,
                                                                  strict=True)]
 
     def health(self) -> dict[str, float | int | str]:
@@ -379,6 +391,7 @@ class WheelGpsEngine(SlamEngine):
             "gyro_steps": self.motion.gyro_steps,
             "wheel_only_steps": self.motion.wheel_only_steps,
             "last_error": self._last_error,
+            "start": self._start,
         }
         report.update(self.counts)
         return report

@@ -30,6 +30,10 @@ class WheelGpsConfig:
     gps_min_fix_type: int = 2
     gps_outage_s: float = 2.0
     max_keyframe_gap_s: float = 0.5
+    #: With ``initial_pose``: odometry time (s) the start waits for a GPS fix that may
+    #: reject the configured position (a restart, estimation/slam/start_position.py);
+    #: GPS at 1 Hz delivers one within this. Without a fix by then: the configured pose.
+    start_gps_wait_s: float = 1.5
     stamp_tolerance: float = 1e-6
     #: Factor k >= 1 on the covariance of every factor the engine builds from its own
     #: measurements and priors (motion, GPS, IMU yaw, the start prior); 1 = none.

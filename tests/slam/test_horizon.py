@@ -17,20 +17,21 @@ from estimation.slam.linear import GpsLagFilter, LandmarkSmoother
 from estimation.slam.wheel_gps import WheelGpsConfig, WheelGpsEngine
 from estimation.testbed.measurements import OdometryStep
 from estimation.testbed.world import LinearWorld, RobotSpec, WorldConfig
-from estimation.types import ImuSample, PoseEstimate, PoseFactor, WheelOdometry
+from estimation.types import GpsFix, ImuSample, PoseEstimate, PoseFactor, WheelOdometry
 
 
 def test_wheel_gps_horizon_follows_the_odometry_not_the_imu() -> None:
     run = make_run(11, duration=3.0)
     engine = WheelGpsEngine(WheelGpsConfig(datum=DATUM, initial_pose=run.initial_pose))
-    newest_any, newest_odometry, imu_ahead = -np.inf, -np.inf, 0
+    newest_any, newest_odometry, imu_ahead, gps = -np.inf, -np.inf, 0, False
     for m in run.measurements:
         engine.ingest(m)
         newest_any = max(newest_any, m.stamp)
         if isinstance(m, WheelOdometry):
             newest_odometry = m.stamp
-        assert engine.horizon() == newest_odometry
-        if isinstance(m, ImuSample) and m.stamp > newest_odometry + 1e-3:
+        gps = gps or isinstance(m, GpsFix)  # the start waits for a fix (start_position.py)
+        assert engine.horizon() == (newest_odometry if gps else -np.inf)
+        if gps and isinstance(m, ImuSample) and m.stamp > newest_odometry + 1e-3:
             imu_ahead += 1
             if imu_ahead % 25 == 1:  # the old watermark is refused, the horizon is not
                 with pytest.raises(SlamError, match="no motion data"):

@@ -60,8 +60,11 @@ def _gps(t: float, enu_xy: np.ndarray, sigma: float) -> GpsFix:
 def test_gps_corrects_a_wrong_start_and_the_gate_drops_an_outlier() -> None:
     offset = np.array([2.0, -1.5])
     p0, _ = truth_pose(TRAJ, 0.0)
+    # start_gps_wait 0: the engine starts at the first scan, before any fix, from the
+    # configured position (start_position.py would otherwise wait for the 0.5 s fix)
     cfg = config_for(
-        4, perturb=False, datum=DATUM, initial_position_sigma=5.0, gps_min_interval=0.4
+        4, perturb=False, datum=DATUM, initial_position_sigma=5.0, gps_min_interval=0.4,
+        start_gps_wait=0.0,
     )
 
     cfg = replace(cfg, initial_position=(p0[0] + offset[0], p0[1] + offset[1], p0[2]))

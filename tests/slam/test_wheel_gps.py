@@ -127,8 +127,11 @@ def test_outlier_fix_is_gated_and_wrong_start_is_reacquired() -> None:
     assert engine.health()["gps_rejected"] == 1
     assert _ate(engine, run) < 0.25
     x, y, yaw = run.initial_pose
-    lost = _engine(run, initial_pose=(x + 30.0, y, yaw))
+    # No wait for a fix at the start (start_position.py would replace a position 30 m off):
+    # the first odometry starts the engine from the configured pose.
+    lost = _engine(run, initial_pose=(x + 30.0, y, yaw), start_gps_wait_s=0.0)
     _feed(lost, run.measurements)
+    assert lost.health()["start"] == "configured (no gps fix)"
     # A grossly wrong, overconfident start is reported, not repaired (needs a reset).
     health = lost.health()
     assert health["gps_reacquired"] >= 1 and health["errors"] == 0
