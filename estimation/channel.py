@@ -85,12 +85,17 @@ class ChannelFilter:
     def variables(self) -> tuple[str, ...]:
         return self._state.names
 
+    def difference(self, marginal: InfoGaussian) -> InfoGaussian:
+        """marginal − CF exactly as computed, roundoff included: for a party that adds it
+        to its own belief and then replaces the CF by ``marginal`` (tracking's step 5),
+        so that belief − CF stays exactly what it was."""
+        self._require_same_variables(marginal)
+        return marginal.reorder(self.variables).subtract(self._state)
+
     def new_information(self, marginal: InfoGaussian) -> InfoGaussian:
         """What ``marginal`` adds to the common information: marginal − CF (eq. 4/6),
         without the subtraction's roundoff (``without_roundoff``)."""
-        self._require_same_variables(marginal)
-        delta = marginal.reorder(self.variables).subtract(self._state)
-        return without_roundoff(delta, _scale(marginal, self._state))
+        return without_roundoff(self.difference(marginal), _scale(marginal, self._state))
 
     def absorb(self, delta: InfoGaussian) -> None:
         """Add information that has now been shared (CF ← CF + δ)."""

@@ -224,11 +224,16 @@ class TrackingModule:
     def _absorb(
         self, belief: InfoGaussian, marginal: InfoGaussian
     ) -> tuple[InfoGaussian, ChannelFilter]:
-        """Step 5: add marginal − CF to the belief; the CF becomes the marginal."""
+        """Step 5: add marginal − CF to the belief; the CF becomes the marginal.
+
+        The difference is added as computed (``ChannelFilter.difference``): cleaning it
+        of roundoff here would drop small real information the CF then claims to hold,
+        and the next pose information sent would come out indefinite by that much.
+        """
         cf = ChannelFilter(self._cf.state.extended(marginal.blocks))
         if not self.use_channel_filter:
             return belief.add(marginal), ChannelFilter.uninformed(marginal.blocks)
-        belief = belief.add(cf.new_information(marginal))
+        belief = belief.add(cf.difference(marginal))
         cf.replace(marginal)
         return belief, cf
 
