@@ -5,10 +5,11 @@ Threads (all stopped by ``stop()``; the node closes what it opened):
 - one reader per device: ``recv`` → the event queue. Backpressure policy: IMU, CAN
   and GPS values are never dropped (the queue is unbounded for them; a backlog shows
   in ``health()['queue']``); a lidar scan is skipped, and counted, when
-  ``max_pending_scans`` scans are already waiting. Lidar scans are the one slow
-  event (tens of ms of registration): every other event waiting overtakes them
-  (``EventQueue``), so a detection and the IMU/odometry it waits for are not stuck
-  behind a scan; SLAM engines accept a scan after later IMU data and nodes;
+  ``max_pending_scans`` scans are already waiting. Detections and link frames
+  overtake the device measurements waiting (``EventQueue``): a detection whose stamp
+  SLAM already covers is processed next, not after a backlog of IMU samples and scans
+  (SLAM engines accept a scan after later detection nodes). Measurements keep their
+  order among themselves (deprioritising scans starved them when the queue was busy);
 - Zenoh's callback threads put link events (frames, liveliness) in the same queue;
 - one estimator thread consumes the queue in order — the only thread that touches
   the estimator — and journals what it consumed, so ``field replay`` can feed the
@@ -66,17 +67,19 @@ Event = MeasurementEvent | LinkEvent
 
 
 class EventQueue:
-    """The node's event queue: first in, first out, except that lidar scans wait
-    until no other event does (the order the estimator consumed is journalled, so
-    replay does not depend on it). Thread-safe; ``put`` never blocks."""
+    """The node's event queue: first in, first out, except that detections and link
+    events go ahead of waiting device measurements (the order the estimator consumed is
+    journalled, so replay does not depend on it). Thread-safe; ``put`` never blocks."""
 
     def __init__(self) -> None:
         self._queue: queue.PriorityQueue[tuple[int, int, Event]] = queue.PriorityQueue()
         self._seq = itertools.count()  # next() is atomic under the GIL
 
     def put(self, event: Event) -> None:
-        slow = isinstance(event, MeasurementEvent) and isinstance(event.value, LidarScan)
-        self._queue.put((int(slow), next(self._seq), event))
+        urgent = not isinstance(event, MeasurementEvent) or isinstance(
+            event.value, TargetDetection
+        )
+        self._queue.put((int(not urgent), next(self._seq), event))
 
     def get(self, timeout: float) -> Event | None:
         try:
