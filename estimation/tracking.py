@@ -244,33 +244,54 @@ class TrackingModule:
         self._belief, self._cf = self._absorb(self._belief, self._slam_marginal(self._poses))
 
     def on_detection(self, detection: TargetDetection) -> None:
-        """Process one detection (steps 3-5 plus the eq. 9 factor); atomic on error.
+        """Process one detection (steps 3-5 plus the eq. 9 factor); atomic on error."""
+        self.on_detections([detection])
 
-        SLAM is asked first; only when it answered are the targets predicted to the
-        detection stamp (through the predictor, which may also advance the fusion
-        agent's channel filters) and the marginal and the detection added.
+    def on_detections(self, detections: Sequence[TargetDetection]) -> None:
+        """Process detections of one stamp: steps 3-5 once, then one eq. 9 factor each.
+
+        Atomic on error: SLAM is asked first (one joint marginal for the whole batch —
+        the pose is the same, so asking per detection would return the same answer);
+        only when it answered are the targets predicted to the stamp (through the
+        predictor, which may also advance the fusion agent's channel filters) and the
+        marginal and the detections added. A malformed detection, or one of another
+        stamp, rejects the batch before anything changes (the caller checks them one by
+        one with ``check_detection`` first to keep the good ones).
         """
+        dets = [self.check_detection(d) for d in detections]
+        if not dets:
+            return
+        stamp = dets[0].stamp
+        if any(abs(d.stamp - stamp) > GRID_TOLERANCE for d in dets):
+            raise InvalidDetectionError("a detection batch must share one stamp")
+        name = self.pose_variable(stamp)
+        poses = list(self._poses)
+        if name not in {n for _, n in poses}:
+            poses.append((float(stamp), name))
+        marginal = self._slam_marginal(poses)
+        self.advance_to(stamp)
+        belief, targets = self._belief, list(self._targets)
+        for det in dets:
+            if det.target_id not in targets:
+                assert self._default_prior is not None
+                mean, cov = self._default_prior
+                prior = InfoGaussian.from_moments([(det.target_id, TARGET_DIM)], mean, cov)
+                belief = belief.add(prior)
+                targets.append(det.target_id)
+        belief, cf = self._absorb(belief, marginal)
+        for det in dets:
+            belief = belief.add(
+                relative_position_factor(name, det.target_id, det.relative_position, det.covariance)
+            )
+        self._belief, self._cf, self._poses, self._targets = belief, cf, poses, targets
+
+    def check_detection(self, detection: object) -> TargetDetection:
+        """``detection`` if it can be processed now, else the ``TrackingError`` why not."""
         det = _check_detection(detection)
         if det.target_id not in self._targets and self._default_prior is None:
             raise UnknownTargetError(f"target {det.target_id!r} is not tracked")
         self._steps_to(det.stamp)
-        name = self.pose_variable(det.stamp)
-        poses = list(self._poses)
-        if name not in {n for _, n in poses}:
-            poses.append((float(det.stamp), name))
-        marginal = self._slam_marginal(poses)
-        self.advance_to(det.stamp)
-        belief, targets = self._belief, list(self._targets)
-        if det.target_id not in targets:
-            assert self._default_prior is not None
-            mean, cov = self._default_prior
-            belief = belief.add(InfoGaussian.from_moments([(det.target_id, TARGET_DIM)], mean, cov))
-            targets.append(det.target_id)
-        belief, cf = self._absorb(belief, marginal)
-        belief = belief.add(
-            relative_position_factor(name, det.target_id, det.relative_position, det.covariance)
-        )
-        self._belief, self._cf, self._poses, self._targets = belief, cf, poses, targets
+        return det
 
     # ------------------------------------------------------------------ step 6
     def add_target_information(self, factor: InfoGaussian) -> None:

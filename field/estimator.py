@@ -204,19 +204,22 @@ class RobotEstimator:
         limit = self._round.stamp if self._round else min(self.ready_until(), self.next_round_stamp)
         while self._held and self._held[0][0] <= limit:
             stamp = self._held[0][0]
-            used = 0
+            batch: list[TargetDetection] = []
             while self._held and self._held[0][0] <= stamp + STAMP_EPS:
                 _, _, det = heapq.heappop(self._held)
                 try:
-                    self.tracking.on_detection(det)
-                except (TrackingError, SlamError, GaussianError) as exc:
+                    batch.append(self.tracking.check_detection(det))
+                except TrackingError as exc:
                     self.counts[f"detection_rejected:{type(exc).__name__}"] += 1
-                    continue
-                self.counts["detections_used"] += 1
-                self._released.append(det)
-                used += 1
-            if not used:
+            if not batch:
                 continue
+            try:  # one SLAM marginal for the stamp's detections (steps 3-5)
+                self.tracking.on_detections(batch)
+            except (TrackingError, SlamError, GaussianError) as exc:
+                self.counts[f"detection_rejected:{type(exc).__name__}"] += len(batch)
+                continue
+            self.counts["detections_used"] += len(batch)
+            self._released.extend(batch)
             if self.on_released is not None:
                 self.on_released()
             self._pose_information_due = True
