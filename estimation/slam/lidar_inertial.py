@@ -9,9 +9,8 @@ becomes a keyframe when the IMU-predicted pose at its stamp moved more than
 registration); only such scans are deskewed with the IMU-predicted motion (deskew.py)
 and registered to a local map of recent keyframes (lidar_registration.py), and the
 registration enters the graph as a ``BetweenFactorPose3`` from the previous keyframe
-whose noise is derived from the GICP fit (not LIO-SAM's constants, section 2.4).
-Optional factors: wheel odometry on every edge, GPS fixes (ENU via
-estimation/geodesy.py) gated as below.
+whose noise is derived from the GICP fit (not LIO-SAM's constants, section 2.4);
+optional: wheel odometry on every edge, GPS fixes (ENU, estimation/geodesy.py, gated).
 
 Start (estimation/slam/start_position.py): the first keyframe is at the configured
 ``initial_position`` unless the GPS fix nearest to it rejects that position (a robot
@@ -33,7 +32,8 @@ it is a 3-D fix, its horizontal covariance is finite, PD and below
 and the squared Mahalanobis distance of its horizontal innovation,
 ``r^T (P/k + R)^-1 r`` with ``P`` the engine's marginal at the fix stamp (``P/k``: the
 marginal in the units of k = 1, so noise_inflation leaves the decisions unchanged), is below
-``gps_gate_chi2`` (chi-square, 2 dof, 0.999 by default). Rejections are counted.
+``gps_gate_chi2`` (chi-square, 2 dof, 0.999); after ``gps_reacquire_after`` rejections
+in a row the next fix is taken with R scaled to the gate (gps_gate.py). Counted.
 
 Noise inflation (``noise_inflation`` k, measured in tests/slam/test_emulated_engines.py):
 the covariance of every factor built from the engine's own data -- start priors, IMU
@@ -42,9 +42,8 @@ and ``pose_marginal`` / ``pose`` return iSAM2's marginal as it is. The tracking
 module's pose factors keep full weight. For a linear-Gaussian graph the marginal is
 then exactly own/k + tracking (marginalization commutes with scaling), the estimate
 without pose factors is the one of k = 1, and what the tracking module gets back is
-what it sent, so its channel filter (estimation/tracking.py) stays exact. (Scaling the
-*reply* instead returned the tracking information as δ/k: reply − CF then held
-−δ(1 − 1/k), negative information.) The GPS gate keeps its k = 1 meaning (below).
+what it sent, so its channel filter (estimation/tracking.py) stays exact (scaling the
+*reply* returned the tracking information as δ/k). The GPS gate keeps its k = 1 meaning.
 
 Degraded input never raises: scans with too few points, failed registrations, IMU
 gaps (edges fall back to a constant-velocity prediction with inflated noise) and
@@ -66,6 +65,7 @@ from estimation.slam import gtsam_support as gs
 from estimation.slam import position_factors as pf
 from estimation.slam.base import SlamEngine, SlamError
 from estimation.slam.deskew import Sweep
+from estimation.slam.gps_gate import GateOutcome, GpsGate
 from estimation.slam.imu_chain import ImuBuffer, Node, WheelBuffer
 from estimation.slam.inertial_graph import Bias, InertialGraph
 from estimation.slam.lidar_inertial_config import COUNTERS, LioConfig
@@ -102,6 +102,7 @@ class LidarInertialEngine(SlamEngine):
         self._first_scan = -np.inf
         self._latest_stamp = -np.inf
         self._counts = dict.fromkeys(COUNTERS, 0)
+        self._gate = GpsGate(cfg.gps_gate_chi2, cfg.gps_reacquire_after)
         self._flags: dict[str, str] = {"lidar": "ok", "gps": "none", "start": "not started"}
 
     @property
@@ -270,16 +271,16 @@ class LidarInertialEngine(SlamEngine):
         node = self._node_at(fix.stamp)
         self.states.commit()
         mean, P = pf.joint_position_marginal(self.graph, [X(node.index)], "pose3")
-        r, k = z - mean, cfg.noise_inflation
-        d2 = float(r @ np.linalg.solve(P / k + Rh, r))
-        if d2 > cfg.gps_gate_chi2:
+        k = cfg.noise_inflation
+        outcome, Rh = self._gate.check(z - mean, P / k, Rh)
+        if outcome is GateOutcome.REJECTED:
             self._counts["gps_gated_out"] += 1
-            self._flags["gps"] = f"gated out (d2={d2:.1f})"
+            self._flags["gps"] = f"gated out ({self._gate.rejections_in_row} in a row)"
             return False
         self.states.batch.add(pf.position_measurement_factor(X(node.index), "pose3", z, k * Rh))
         self.states.commit()
         self._last_gps_stamp = fix.stamp
-        self._counts["gps_used"] += 1
+        self._counts["gps_used" if outcome is GateOutcome.ACCEPTED else "gps_reacquired"] += 1
         self._flags["gps"] = "ok"
         return True
 

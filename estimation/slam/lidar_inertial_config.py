@@ -43,6 +43,8 @@ class LioConfig:
     gps_max_variance: float = 25.0
     gps_min_interval: float = 1.0
     gps_gate_chi2: float = 13.82
+    #: consecutive gated-out fixes after which the next is taken (estimation/slam/gps_gate.py)
+    gps_reacquire_after: int = 30
     #: With a datum: time (s) from the first scan the start waits for a GPS fix that may
     #: reject ``initial_position`` (a restart, estimation/slam/start_position.py)
     start_gps_wait: float = 1.5
@@ -75,6 +77,7 @@ COUNTERS = (
     "gps_used",
     "gps_rejected",
     "gps_gated_out",
+    "gps_reacquired",
     "pose_factors",
     "rejected_measurements",
 )

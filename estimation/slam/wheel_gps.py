@@ -46,6 +46,7 @@ import numpy as np
 
 from estimation.geodesy import GeodesyError
 from estimation.slam.base import SlamEngine, SlamError
+from estimation.slam.gps_gate import GateOutcome, GpsGate
 from estimation.slam.gtsam_support import IsamGraph, SlamGraphExport, UpdateBatch
 from estimation.slam.pose_chain import PoseChain
 from estimation.slam.pose_covariance import (
@@ -93,7 +94,7 @@ class WheelGpsEngine(SlamEngine):
         self._factor_digests: set[str] = set()
         self._last_gps_accepted = -math.inf
         self._last_imu = -math.inf
-        self._rejections_in_row = 0
+        self._gate = GpsGate(self.config.gps_gate_chi2, self.config.gps_reacquire_after)
         self._start = "not started"
         self.counts: dict[str, int] = {
             k: 0 for k in (
@@ -257,19 +258,11 @@ class WheelGpsEngine(SlamEngine):
         self.graph.commit(self._batch)
         pose = self.graph.pose(key, "pose2")
         P = position_covariance(pose, self.graph.isam.marginalCovariance(key))
-        nu = z - np.array([pose.x(), pose.y()])
-        d2 = float(nu @ np.linalg.solve(P / self._k + R, nu))
-        gate = self.config.gps_gate_chi2
-        if d2 > gate:
-            self._rejections_in_row += 1
-            if self._rejections_in_row < self.config.gps_reacquire_after:
-                self.counts["gps_rejected"] += 1
-                return
-            R = R * (d2 / gate)
-            self.counts["gps_reacquired"] += 1
-        else:
-            self.counts["gps_accepted"] += 1
-        self._rejections_in_row = 0
+        outcome, R = self._gate.check(z - np.array([pose.x(), pose.y()]), P / self._k, R)
+        if outcome is GateOutcome.REJECTED:
+            self.counts["gps_rejected"] += 1
+            return
+        self.counts["gps_accepted" if outcome is GateOutcome.ACCEPTED else "gps_reacquired"] += 1
         self._last_gps_accepted = stamp
         self._batch.add(position_measurement_factor(key, "pose2", z, self._k * R), ("gps", stamp))
 
@@ -376,7 +369,7 @@ class WheelGpsEngine(SlamEngine):
             reasons.append("gps_outage")
         if started and not self.motion.last_step_used_gyro():
             reasons.append("imu_gap")
-        if self._rejections_in_row:
+        if self._gate.rejections_in_row:
             reasons.append("gps_rejecting")
         state = "uninitialised" if not started else ("degraded" if reasons else "ok")
         report: dict[str, float | int | str] = {
