@@ -38,8 +38,9 @@ def test_singular_gain_over_large_cf_comes_back_psd() -> None:
             failures += 1
         delta = ChannelFilter(cf_state).new_information(marginal)
         delta.require_psd("cleaned")
-        # what was dropped is at the roundoff level of the operands
-        assert delta.max_abs_difference(gain) <= 1e-7 * 7e7
+        # what was dropped is within the documented bound, 1e-9 of the operands' scale
+        # (measured: 4e-9 absolute; the gain's eigenvalues are of order 1-50)
+        assert delta.max_abs_difference(gain) <= ROUNDOFF_RTOL * 7e7
         assert np.linalg.matrix_rank(delta.information, tol=1e-6) == 2
     assert failures > 0, "the scenario must reproduce the roundoff it is about"
 
