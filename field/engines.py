@@ -2,7 +2,10 @@
 
 Engine parameters (``slam.params``) are the fields of the engine's own config
 dataclass, given by name; an unknown name is a ``ConfigError`` that lists the
-known ones, so a typo cannot silently fall back to a default. ``lio_sam`` is an
+known ones, so a typo cannot silently fall back to a default. The lidar-inertial
+engine defers its keyframe registrations here (``defer_registration`` true unless the
+config says otherwise): the robot node runs them in a worker process
+(``field.slam_worker``) and ``field replay`` where the journal says. ``lio_sam`` is an
 external ROS 1 process reached through ``bridge.ros1`` (``field.bridges.start_lio_sam``:
 it needs ``bridge.ros1_master_uri`` and ``slam.datum``, and refuses ``bridge.ros2``).
 """
@@ -67,7 +70,8 @@ def make_slam_engine(
         if pose is not None:
             fixed["initial_position"] = (pose[0], pose[1], 0.0)
             fixed["initial_yaw"] = pose[2]
-        return LidarInertialEngine(_build(LioConfig, dict(config.params), fixed, source))
+        params = {"defer_registration": True, **config.params}  # the node's worker runs them
+        return LidarInertialEngine(_build(LioConfig, params, fixed, source))
     if config.engine is SlamEngineName.LIO_SAM:
         from field.bridges import start_lio_sam
 

@@ -19,6 +19,9 @@ Events and the order they must come in:
   before SLAM's next measurement or the next round opens, whichever comes first: so
   the other detections of a burst (one message per target) do not wait for it, and
   one factor carries all of them.
+- ``finish_job(outcome)``: a SLAM job's outcome (``SlamEngine.take_jobs``: the
+  lidar-inertial engine's keyframe registration, run by the node in a worker process);
+  it goes to SLAM like a measurement.
 - ``open_round()``: once SLAM is ready up to the next fusion stamp, the tracking
   state is advanced to it and one message per link is returned (step 6).
 - ``receive(frame)``: neighbours' messages for the open round are fused
@@ -46,6 +49,7 @@ import math
 from collections import Counter, deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -168,10 +172,16 @@ class RobotEstimator:
         return self._grid(self.spec.start) + (self._rounds + 1) * self.spec.fusion_period
 
     # ------------------------------------------------------------------ steps 2-5, 7-8
-    def ingest(self, measurement: object) -> None:
-        """One measurement in arrival order (detections are held, see module docstring)."""
+    def ingest(self, measurement: object, *, release: bool = True) -> None:
+        """One measurement in arrival order (detections are held, see module docstring).
+
+        ``release=False`` (detections only) just holds it: the node ingests a burst of
+        detections that way, then calls ``release()`` once, so the burst is one batch.
+        """
         if isinstance(measurement, TargetDetection):
             self._hold(measurement)
+            if not release:
+                return
         else:
             self._send_pose_information()
             try:
@@ -184,6 +194,22 @@ class RobotEstimator:
             self.watermark = max(self.watermark, stamp)
         self._release()
 
+    def take_jobs(self) -> list[Any]:
+        """SLAM's deferred jobs made since the last call (``SlamEngine.take_jobs``)."""
+        return self.slam.take_jobs()
+
+    def finish_job(self, outcome: Any) -> None:
+        """A deferred SLAM job's outcome, in the order the node consumed it (journalled).
+        Like a measurement, it goes to SLAM after the pending pose information."""
+        self._send_pose_information()
+        try:
+            self.slam.finish_job(outcome)
+        except SlamError:
+            self.counts["slam_job_rejected"] += 1
+            return
+        self.counts["slam_jobs"] += 1
+        self._release()
+
     def _hold(self, det: TargetDetection) -> None:
         snapped = self._grid(det.stamp)
         if abs(snapped - det.stamp) > STAMP_EPS:
@@ -194,6 +220,10 @@ class RobotEstimator:
         det = TargetDetection(snapped, det.target_id, det.relative_position, det.covariance)
         heapq.heappush(self._held, (snapped, self._held_seq, det))
         self._held_seq += 1
+
+    def release(self) -> None:
+        """Process the held detections SLAM can answer for (after ``release=False``)."""
+        self._release()
 
     def _release(self) -> None:
         """Process held detections SLAM can answer for, oldest stamp first.

@@ -21,6 +21,8 @@ MEASUREMENT = "m"
 FRAME = "f"
 CLOSE_ROUND = "c"
 RESTART = "r"
+JOB = "j"
+RELEASE = "d"
 
 
 @dataclass(frozen=True)
@@ -39,10 +41,15 @@ def digest(value: Any) -> bytes:
     value is the one the live estimator consumed (and says where it is not).
     """
     h = hashlib.blake2b(type(value).__name__.encode(), digest_size=8)
+    if not dataclasses.is_dataclass(value):
+        h.update(repr(value).encode())
+        return h.digest()
     for f in dataclasses.fields(value):
         item = getattr(value, f.name)
         if isinstance(item, np.ndarray):
             h.update(np.ascontiguousarray(item + 0.0 if item.dtype.kind == "f" else item).tobytes())
+        elif dataclasses.is_dataclass(item) and not isinstance(item, type):
+            h.update(digest(item))
         elif isinstance(item, float):
             h.update(repr(item + 0.0).encode())  # -0.0 and 0.0 are the same measurement
         else:
@@ -78,6 +85,14 @@ class Journal:
 
     def close_round(self, stamp: float, fingerprint: bytes = b"") -> None:
         self._put(JournalEntry(stamp, CLOSE_ROUND, "", 0, fingerprint))
+
+    def job(self, stamp: float, job_id: int, fingerprint: bytes = b"") -> None:
+        """A SLAM job's outcome was applied here (replay runs the job at this point)."""
+        self._put(JournalEntry(stamp, JOB, "slam", job_id, fingerprint))
+
+    def release(self, stamp: float) -> None:
+        """The estimator processed the detections held so far (a burst's end)."""
+        self._put(JournalEntry(stamp, RELEASE))
 
     def restart(self, stamp: float, peer: str, epoch: int | None) -> None:
         self._put(JournalEntry(stamp, RESTART, peer, int(epoch or 0)))

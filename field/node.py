@@ -5,36 +5,32 @@ Threads (all stopped by ``stop()``; the node closes what it opened):
 - one reader per device: ``recv`` → the event queue. Backpressure policy: IMU, CAN
   and GPS values are never dropped (the queue is unbounded for them; a backlog shows
   in ``health()['queue']``); a lidar scan is skipped, and counted, when
-  ``max_pending_scans`` scans are already waiting. Detections and link frames
-  overtake the device measurements waiting (``EventQueue``): a detection whose stamp
-  SLAM already covers is processed next, not after a backlog of IMU samples and scans
-  (SLAM engines accept a scan after later detection nodes). Measurements keep their
+  ``max_pending_scans`` scans are already waiting. Detections, link frames and SLAM
+  job outcomes overtake the device measurements waiting (``field.events``); a burst of
+  detections is taken at once and processed as one batch. Measurements keep their
   order among themselves (deprioritising scans starved them when the queue was busy);
 - Zenoh's callback threads put link events (frames, liveliness) in the same queue;
+- SLAM's deferred jobs (keyframe registration) run in a worker process
+  (``field.slam_worker``); their outcomes come back as events;
 - one estimator thread consumes the queue in order — the only thread that touches
   the estimator — and journals what it consumed, so ``field replay`` can feed the
-  same events in the same order (``field.journal``).
+  same events in the same order (``field.journal``). It times each event and each
+  detection's path (``field.latency``, health component ``latency``).
 
 Estimates: right after a batch of held detections is processed, before their pose
 information goes back to SLAM, the detected targets' estimates go out
-(``RobotEstimator.on_released`` → ``Outputs.after_detections``: they already include
-everything fused so far); the full estimates (targets and SLAM pose) at every round
-close.
-
-Rounds: when the estimator says a fusion round is due, its frames go out on the
-links; the round closes when every neighbour's message was fused or after
-``fusion.ack_timeout_s`` on the node's clock (then the missing links degrade).
+(``RobotEstimator.on_released`` → ``Outputs.after_detections``); the full estimates
+(targets and SLAM pose) at every round close. Rounds: when the estimator says one is
+due, its frames go out on the links; it closes when every neighbour's message was
+fused or after ``fusion.ack_timeout_s`` on the node's clock (missing links degrade).
 """
 
 from __future__ import annotations
 
 import functools
-import itertools
-import queue
 import threading
 from collections import Counter
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import Any
 
 import zenoh
@@ -45,50 +41,19 @@ from estimation.types import GpsFix, ImuSample, LidarScan, TargetDetection, Whee
 from field.clock import Clock
 from field.config import RobotConfig
 from field.devices import Driver, prepare_device
+from field.drive import stream_drive
 from field.estimator import RobotEstimator
+from field.events import EventQueue, JobOutcomeEvent, MeasurementEvent, is_detection
 from field.journal import Journal, belief_digest, digest
+from field.latency import LatencyProbe, wall
 from field.links import LinkEvent, LinkEventKind, ZenohLink, alive_key
 from field.outputs import Outputs
+from field.slam_worker import SlamJobWorker
 
 MEASUREMENTS = (WheelOdometry, ImuSample, GpsFix, LidarScan, TargetDetection)
 
 #: node-clock seconds between periodic health records (backlog and link state)
 HEALTH_PERIOD_S = 1.0
-
-
-@dataclass(frozen=True)
-class MeasurementEvent:
-    device: str
-    index: int  #: the how-many-th measurement this device delivered (0-based)
-    value: Any
-
-
-Event = MeasurementEvent | LinkEvent
-
-
-class EventQueue:
-    """The node's event queue: first in, first out, except that detections and link
-    events go ahead of waiting device measurements (the order the estimator consumed is
-    journalled, so replay does not depend on it). Thread-safe; ``put`` never blocks."""
-
-    def __init__(self) -> None:
-        self._queue: queue.PriorityQueue[tuple[int, int, Event]] = queue.PriorityQueue()
-        self._seq = itertools.count()  # next() is atomic under the GIL
-
-    def put(self, event: Event) -> None:
-        urgent = not isinstance(event, MeasurementEvent) or isinstance(
-            event.value, TargetDetection
-        )
-        self._queue.put((int(not urgent), next(self._seq), event))
-
-    def get(self, timeout: float) -> Event | None:
-        try:
-            return self._queue.get(timeout=timeout)[2]
-        except queue.Empty:
-            return None
-
-    def qsize(self) -> int:
-        return self._queue.qsize()
 
 
 class RobotNode:
@@ -116,6 +81,7 @@ class RobotNode:
         self.max_pending_scans = max_pending_scans
         self.events = EventQueue()
         self.journal = Journal(outputs.record_journal)
+        self.latency = LatencyProbe(estimator.spec.dt)
         self.counts: Counter[str] = Counter()
         self._pending_scans = 0
         self._injected: Counter[str] = Counter()  # per-device index of inject()
@@ -125,6 +91,7 @@ class RobotNode:
         self._links: dict[str, ZenohLink] = {}
         self._token: Any = None
         self._round_deadline: float | None = None
+        self._jobs: SlamJobWorker | None = None
         self._next_health: float | None = None
         self.error: BaseException | None = None
         self.shutdown_problems: list[str] = []
@@ -140,12 +107,20 @@ class RobotNode:
                 self.epoch,
                 self.events,
             )
+        runner = self.estimator.slam.job_runner()
+        if runner is not None:
+            done = lambda outcome: self.events.put(JobOutcomeEvent(outcome))  # noqa: E731
+            self._jobs = SlamJobWorker(runner, done, self._fail)
+            self._jobs.wait_ready()
         for name, driver in self.drivers.items():
             self._spawn(f"{name}-reader", functools.partial(self._read, name, driver))
         self.estimator.on_released = self._after_detections
         self._spawn("estimator", self._estimate)
         if self.config.drive and "base" in self.drivers:
-            self._spawn("drive", self._drive)
+            drive = functools.partial(
+                stream_drive, self.drivers["base"], self.config.drive, self.clock, self._stop
+            )
+            self._spawn("drive", drive)
 
     def _spawn(self, name: str, target: Callable[[], None]) -> None:
         thread = threading.Thread(target=self._guard(target), name=f"{self.config.id}-{name}")
@@ -158,11 +133,14 @@ class RobotNode:
             try:
                 target()
             except BaseException as exc:  # a dead thread must stop the node, visibly
-                self.error = exc
-                self._stop.set()
+                self._fail(exc)
                 raise
 
         return run
+
+    def _fail(self, exc: BaseException) -> None:
+        self.error = exc
+        self._stop.set()
 
     def stop(self, timeout: float = 5.0) -> None:
         """Stop the threads, then close links, token and drivers; finish the outputs.
@@ -180,6 +158,8 @@ class RobotNode:
             closers.append(("liveliness token", self._token.undeclare))
             self._token = None
         closers += [(f"driver {name}", d.close) for name, d in self.drivers.items()]
+        if self._jobs is not None:
+            closers.append(("slam job worker", self._jobs.close))
         for name, closer in closers:
             try:
                 closer()
@@ -200,18 +180,15 @@ class RobotNode:
 
     # ------------------------------------------------------------------ readers
     def inject(self, device: str, value: Any) -> int:
-        """Queue ``value`` as the next measurement of a bridge-fed ``device`` (any thread).
-
-        For devices without a driver here (e.g. ``ros2_detections``, ``field.bridge_inputs``);
-        journalled like a driver's, so ``field replay`` needs ``device``'s raw recording.
-        Returns the measurement's index.
-        """
+        """Queue ``value`` as the next measurement of a bridge-fed ``device`` (any thread;
+        e.g. ``ros2_detections``, ``field.bridge_inputs``) and return its index; journalled
+        like a driver's, so ``field replay`` needs ``device``'s raw recording."""
         if device in self.drivers:
             raise ValueError(f"{device!r} is a driver of this node; inject another name")
         with self._lock:
             index = self._injected[device]
             self._injected[device] += 1
-        self.events.put(MeasurementEvent(device, index, value))
+        self._put(MeasurementEvent(device, index, value))
         return index
 
     def _read(self, name: str, driver: Driver) -> None:
@@ -231,34 +208,50 @@ class RobotNode:
                         index += 1
                         continue
                     self._pending_scans += 1
-            self.events.put(MeasurementEvent(name, index, value))
+            self._put(MeasurementEvent(name, index, value))
             index += 1
 
-    def _drive(self, period: float = 0.1) -> None:
-        """Stream the scripted cmd_vel (faster than the base driver's watchdog)."""
-        base: Any = self.drivers["base"]
-        segments = self.config.drive
-        t = self.clock.monotonic()
-        while not self._stop.is_set():
-            now = self.clock.monotonic()
-            current = [seg for seg in segments if seg.t <= now]
-            v, omega = (current[-1].v, current[-1].omega) if current else (0.0, 0.0)
-            base.command_velocity(v, omega)
-            t = max(t + period, now)
-            if not self.clock.sleep_until(t, self._stop):
-                break
-        base.stop()
+    def _put(self, event: MeasurementEvent) -> None:
+        if isinstance(event.value, TargetDetection):
+            self.latency.received(event.value.target_id, event.value.stamp, wall())
+        self.events.put(event)
 
     # ------------------------------------------------------------------ estimator
     def _estimate(self) -> None:
         while not self._stop.is_set():
             event = self.events.get(timeout=0.05)
-            if isinstance(event, MeasurementEvent):
-                self._measurement(event)
-            elif isinstance(event, LinkEvent):
-                self._link_event(event)
-            self._rounds()
+            start = wall()
+            if event is not None:
+                self.latency.served(self._dispatch(event), wall() - start)
+            self._submit_jobs()
+            start = wall()
+            if self._rounds():
+                self.latency.served("round", wall() - start)
             self._periodic_health()
+
+    def _dispatch(self, event: Any) -> str:
+        """Hand one event to the estimator; its kind, for the service-time statistics."""
+        if is_detection(event):
+            self._detections([event, *self.events.take_detections()])
+            return "detections"
+        if isinstance(event, MeasurementEvent):
+            self._measurement(event)
+            return type(event.value).__name__
+        if isinstance(event, LinkEvent):
+            self._link_event(event)
+            return f"link_{event.kind.value}"
+        self._job_outcome(event.outcome)
+        return "slam_job"
+
+    def _submit_jobs(self) -> None:
+        if self._jobs is not None:
+            for job in self.estimator.take_jobs():
+                self._jobs.submit(job)
+
+    def _job_outcome(self, outcome: Any) -> None:
+        self.journal.job(self.clock.now(), int(outcome.job_id), digest(outcome))
+        self.estimator.finish_job(outcome)
+        self.counts["slam_jobs"] += 1
 
     def _after_detections(self) -> None:
         """Publish the detected targets' estimates as soon as their detections are in
@@ -266,13 +259,26 @@ class RobotNode:
         released = self.estimator.take_released()
         if released:
             self.outputs.after_detections(self.clock.now(), self.estimator, released)
+            now = wall()
+            for det in released:
+                self.latency.published(det.target_id, det.stamp, now)
 
-    def _measurement(self, event: MeasurementEvent) -> None:
+    def _detections(self, events: list[MeasurementEvent]) -> None:
+        """A burst of detections (one message per target) is one batch: held, then
+        released together, so a stamp's detections share one SLAM marginal."""
+        for event in events:
+            self._measurement(event, release=False)
+        self.journal.release(self.clock.now())
+        self.estimator.release()
+
+    def _measurement(self, event: MeasurementEvent, *, release: bool = True) -> None:
         if isinstance(event.value, LidarScan):
             with self._lock:
                 self._pending_scans -= 1
+        elif isinstance(event.value, TargetDetection):
+            self.latency.dequeued(event.value.target_id, event.value.stamp, wall())
         self.journal.measurement(event.value.stamp, event.device, event.index, digest(event.value))
-        self.estimator.ingest(event.value)
+        self.estimator.ingest(event.value, release=release)
         self.counts["measurements"] += 1
 
     def _link_event(self, event: LinkEvent) -> None:
@@ -297,15 +303,18 @@ class RobotNode:
         link.send(frame)
         self.outputs.link_frame(self.clock.now(), frame, "out", self.estimator)
 
-    def _rounds(self) -> None:
+    def _rounds(self) -> bool:
         """Open the due round, close it when complete or timed out; repeat while due.
+        True if a round was opened or closed.
 
         ``field replay`` reproduces exactly this: rounds open whenever the estimator
         says one is due (after every event), and close where the journal says.
         """
         est = self.estimator
+        acted = False
         while True:
             if est.round_due():
+                acted = True
                 for frame in est.open_round():
                     if isinstance(frame, FusionMessage) and not self._peer_alive(frame.recipient):
                         continue  # nobody to talk to: the round will mark it missed
@@ -313,11 +322,12 @@ class RobotNode:
                 self._round_deadline = self.clock.monotonic() + self.config.fusion.ack_timeout_s
                 self.counts["rounds"] += 1
             if not est.round_open:
-                return
+                return acted
             deadline = self._round_deadline
             timed_out = deadline is not None and self.clock.monotonic() >= deadline
             if not (est.round_complete() or timed_out):
-                return
+                return acted
+            acted = True
             self.journal.close_round(self.clock.now(), belief_digest(est.tracking.belief))
             est.close_round()
             self._round_deadline = None
@@ -351,6 +361,7 @@ class RobotNode:
         backlog: dict[str, Any] = {
             "ok": True,
             "queue": self.events.qsize(),
+            "slam_jobs_in_flight": self._jobs.in_flight if self._jobs else 0,
             "pending_scans": pending_scans,
             "held_detections": held,
             "watermark": est.watermark,
@@ -359,7 +370,8 @@ class RobotNode:
             **dict(self.counts),
             **{f"estimator/{k}": v for k, v in est.counts.items()},
         }
-        components: dict[str, dict[str, Any]] = {"backlog": backlog}
+        self.latency.forget_before(est.tracking.time)
+        components = {"backlog": backlog, "latency": self.latency.flat()}
         for peer, link in est.agent.links.items():
             components[f"link/{peer}"] = {
                 "ok": link.degraded is None,

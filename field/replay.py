@@ -6,7 +6,10 @@ drivers in replay mode (they re-decode the bytes with the recorded stamps: the s
 measurements, bit for bit), builds the estimator from the recorded config, start
 stamp and epoch, and feeds it what the journal says in the order it says: the
 device's n-th measurement, a recorded link frame, a round closing, a peer restart.
-Fusion rounds open exactly when the estimator says they are due, as live. The target
+Fusion rounds open exactly when the estimator says they are due, as live. SLAM's
+deferred jobs (the lidar-inertial keyframe registrations the live node ran in a
+worker process) are run here, in the order they were made, where the journal says
+their outcome was applied. The target
 estimates after every closed round are compared with the recorded ones.
 
 ``slam.engine: lio_sam``: LIO-SAM's outputs were recorded raw as device ``lio_sam`` and
@@ -25,12 +28,22 @@ import numpy as np
 
 from estimation.fusion.wire import decode
 from estimation.slam.base import SlamEngine
+from estimation.types import TargetDetection
 from field.bridge_ros1 import replay_lio_sam
 from field.config import RobotConfig, SlamEngineName, load_robot_config
 from field.devices import Driver, replay_device
 from field.engines import make_slam_engine
 from field.estimator import RobotEstimator
-from field.journal import CLOSE_ROUND, FRAME, MEASUREMENT, RESTART, belief_digest, digest
+from field.journal import (
+    CLOSE_ROUND,
+    FRAME,
+    JOB,
+    MEASUREMENT,
+    RELEASE,
+    RESTART,
+    belief_digest,
+    digest,
+)
 from field.node import MEASUREMENTS
 from field.outputs import Outputs
 from field.recorder import read_log, read_metadata
@@ -130,6 +143,18 @@ def journal(log: Path, robot: str) -> Iterator[Any]:
         yield m.message
 
 
+def _run_job(runner: Any, jobs: dict[int, Any], job_id: int, fingerprint: bytes, log: Path) -> Any:
+    """Run SLAM job ``job_id`` where live applied its outcome (jobs run in the order they
+    were made, as in the live worker, so the runner's state is the live one)."""
+    job = jobs.pop(job_id, None)
+    if runner is None or job is None:
+        raise ReplayError(f"{log}: the journal applies SLAM job {job_id}, which replay never made")
+    outcome = runner.run(job)
+    if fingerprint and fingerprint != digest(outcome):
+        raise ReplayError(f"{log}: SLAM job {job_id} gives another outcome than live")
+    return outcome
+
+
 def replay(run_dir: str | Path) -> ReplayResult:
     run_dir = Path(run_dir)
     log = run_dir / "run.mcap"
@@ -154,6 +179,8 @@ def replay(run_dir: str | Path) -> ReplayResult:
                 np.asarray(msg.covariance).reshape(4, 4),
             )
         )
+    runner = estimator.slam.job_runner()
+    jobs: dict[int, Any] = {}  # made by SLAM, not yet applied
     for entry in journal(log, config.id):
         result.events += 1
         if entry.kind == MEASUREMENT:
@@ -163,7 +190,9 @@ def replay(run_dir: str | Path) -> ReplayResult:
                     f"{entry.source} measurement {entry.index} re-decodes differently from "
                     f"the live one ({type(value).__name__} at {value.stamp:.6f} s)"
                 )
-            estimator.ingest(value)
+            estimator.ingest(value, release=not isinstance(value, TargetDetection))
+        elif entry.kind == RELEASE:
+            estimator.release()
         elif entry.kind == FRAME:
             estimator.receive(decode(bytes(entry.data)))
         elif entry.kind == CLOSE_ROUND:
@@ -175,7 +204,10 @@ def replay(run_dir: str | Path) -> ReplayResult:
                 result.estimates.append((est.stamp, est.target_id, est.mean, est.covariance))
         elif entry.kind == RESTART:
             estimator.peer_restarted(entry.source, int(entry.index))
+        elif entry.kind == JOB:
+            estimator.finish_job(_run_job(runner, jobs, int(entry.index), bytes(entry.data), log))
         while estimator.round_due():
             estimator.open_round()
+        jobs.update((job.job_id, job) for job in estimator.take_jobs())
     result.slam_health = dict(estimator.slam.health())
     return result

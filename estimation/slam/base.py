@@ -65,6 +65,24 @@ class SlamEngine(ABC):
             "stamp pose_marginal can answer from the data ingested so far)"
         )
 
+    # Deferred work. An engine may leave a slow step of ``ingest`` (the lidar-inertial
+    # engine's keyframe registration) as *jobs*: picklable values with an integer
+    # ``job_id``, run in order by one runner from ``job_runner()`` (``runner.run(job)``,
+    # a pure function of the jobs run before), the outcome handed back with
+    # ``finish_job`` whenever it is ready. The same jobs in the same order give the
+    # same outcomes wherever the runner runs (a worker process live, in-line in replay).
+    def take_jobs(self) -> list[Any]:
+        """Jobs made since the last call, oldest first (default: the engine defers none)."""
+        return []
+
+    def job_runner(self) -> Any:
+        """A fresh runner for this engine's jobs (``None`` when it defers none)."""
+        return None
+
+    def finish_job(self, outcome: Any) -> None:
+        """Apply a job's outcome (``SlamError`` if no such job is in flight)."""
+        raise SlamError(f"{type(self).__name__} defers no jobs")
+
     def trajectory(self) -> list[PoseEstimate]:
         """The estimated trajectory at the engine's own pose nodes (for publishing)."""
         return []

@@ -6,11 +6,15 @@ velocity ``V(i)`` and IMU bias ``B(j)``; an ``ImuFactor`` between consecutive no
 becomes a keyframe when the IMU-predicted pose at its stamp moved more than
 ``keyframe_distance`` / ``keyframe_angle`` from the last keyframe (LIO-SAM's 1 m /
 0.2 rad) or ``keyframe_interval`` passed (lidar_scans.py: decided before, not after,
-registration); only such scans are deskewed with the IMU-predicted motion (deskew.py)
-and registered to a local map of recent keyframes (lidar_registration.py), and the
-registration enters the graph as a ``BetweenFactorPose3`` from the previous keyframe
-whose noise is derived from the GICP fit (not LIO-SAM's constants, section 2.4);
-optional: wheel odometry on every edge, GPS fixes (ENU, estimation/geodesy.py, gated).
+registration); such a scan's node is added at once at the IMU-predicted pose, and a
+``KeyframeJob`` (keyframe_mapper.py) deskews it with the IMU-predicted motion
+(deskew.py) and registers it to a local map of recent keyframes (lidar_registration.py):
+inline, or later by whoever takes the jobs (``defer_registration``: ``take_jobs``,
+``job_runner``, ``finish_job``). The registration enters the graph as a
+``BetweenFactorPose3`` from the previous keyframe whose noise is derived from the GICP
+fit (not LIO-SAM's constants, section 2.4); a failed one leaves the keyframe on its
+IMU edge (counted). Optional: wheel odometry on every edge, GPS fixes (ENU,
+estimation/geodesy.py, gated).
 
 Start (estimation/slam/start_position.py): the first keyframe is at the configured
 ``initial_position`` unless the GPS fix nearest to it rejects that position (a robot
@@ -68,8 +72,10 @@ from estimation.slam.deskew import Sweep
 from estimation.slam.gps_gate import GateOutcome, GpsGate
 from estimation.slam.imu_chain import ImuBuffer, Node, WheelBuffer
 from estimation.slam.inertial_graph import Bias, InertialGraph
+from estimation.slam.keyframe_mapper import KeyframeJob, KeyframeMapper, KeyframeOutcome
 from estimation.slam.lidar_inertial_config import COUNTERS, LioConfig
-from estimation.slam.lidar_registration import LocalMap, RegistrationError
+from estimation.slam.lidar_keyframes import KeyframeJobs
+from estimation.slam.lidar_registration import RegistrationError
 from estimation.slam.lidar_scans import keyframe_due, scan_points
 from estimation.slam.pose_covariance import pose3_estimate, pose3_world_covariance
 from estimation.slam.pose_factors import PoseFactorLedger, check_pose_factor
@@ -91,11 +97,10 @@ class LidarInertialEngine(SlamEngine):
         k = cfg.noise_inflation
         wheel = WheelBuffer(cfg.wheel) if cfg.use_wheel else None
         self.states = InertialGraph(ImuBuffer(cfg.imu, k), wheel, k)
-        self.map = LocalMap(cfg.registration)
+        self._keyframes = KeyframeJobs(cfg, self.states)
         self._ledger = PoseFactorLedger(by_content=True)
         self._T_bl = np.asarray(cfg.T_body_lidar, dtype=float)
         self._last_keyframe: Node | None = None
-        self._sweeps: dict[int, Sweep] = {}
         self._orientation: np.ndarray | None = None
         self._last_gps_stamp = -np.inf
         self._start_fixes: deque[StartFix] = deque(maxlen=20)  # fixes before the first pose
@@ -167,31 +172,38 @@ class LidarInertialEngine(SlamEngine):
             return self._few_points(pts)
         st, gyro = states.imu.gyro_between(stamp, stamp + float(pts[:, 3].max()))
         sweep = Sweep(stamp, pts, st, gyro - bias.gyroscope())
-        cloud = sweep.cloud(nav.attitude().unrotate(nav.velocity()), cfg.scan_resolution)
         if last is None:
-            self._start(stamp, nav, sweep, cloud)
+            node = self._start(stamp, nav)
+            self._keyframe_job(node, None, nav, sweep)
             return True
-        try:
-            self._refresh_keyframe_clouds()
-            kf_poses = {i: states.value("x", i).matrix() for i in self.map.keyframe_ids}
-            self.map.rebuild(kf_poses)
-            reg = self.map.register(cloud, nav.pose().matrix())
-        except RegistrationError as exc:
-            self._counts["registration_failures"] += 1
-            self._flags["lidar"] = f"registration failed: {exc}"[:120]
-            return False
-        self._flags["lidar"] = "ok"
-        T_reg = gtsam.Pose3(reg.T_map_body)
         late = stamp <= states.chain.last.stamp + 1e-9
-        node = states.add_keyframe(stamp, T_reg, nav.velocity())
+        node = states.add_keyframe(stamp, nav.pose(), nav.velocity())
         self._counts["keyframes_late"] += int(late)
-        noise = gtsam.noiseModel.Gaussian.Covariance(cfg.noise_inflation * reg.covariance)
-        states.batch.add(
-            gtsam.BetweenFactorPose3(X(last.index), X(node.index), kf_pose.between(T_reg), noise)
-        )
-        self._add_keyframe(node, sweep, cloud)
-        states.commit()
+        self._keyframe_job(node, last, nav, sweep)  # commits the node (with the factor inline)
         return True
+
+    # ------------------------------------------------------------------ keyframe jobs
+    def _keyframe_job(self, node: Node, previous: Node | None, nav: Any, sweep: Sweep) -> None:
+        self._last_keyframe = node
+        self._counts["keyframes"] += 1
+        self._keyframes.submit(node, previous, nav, sweep)
+
+    def take_jobs(self) -> list[KeyframeJob]:
+        """Deferred keyframe registrations (``defer_registration``), oldest first."""
+        return self._keyframes.take()
+
+    def job_runner(self) -> KeyframeMapper | None:
+        """A fresh mapper for the deferred jobs (it must run every job, in order)."""
+        return self._keyframes.new_mapper() if self.config.defer_registration else None
+
+    def finish_job(self, outcome: Any) -> None:
+        """Apply a deferred job's outcome (``SlamError`` if it is not one in flight)."""
+        if not isinstance(outcome, KeyframeOutcome):
+            raise SlamError(f"not a keyframe outcome: {type(outcome).__name__}")
+        try:
+            self._keyframes.finish(outcome)
+        except KeyError as exc:
+            raise SlamError(f"no keyframe job in flight: {exc}") from None
 
     def _few_points(self, points: np.ndarray) -> bool:
         """Count a scan with fewer than ``min_scan_points`` (or one before any IMU)."""
@@ -213,7 +225,7 @@ class LidarInertialEngine(SlamEngine):
             R = gtsam.Rot3.Ypr(cfg.initial_yaw, pitch, roll)
         return gtsam.NavState(R, gtsam.Point3(*cfg.initial_position), np.zeros(3))
 
-    def _start(self, stamp: float, nav: gtsam.NavState, sweep: Sweep, cloud: np.ndarray) -> None:
+    def _start(self, stamp: float, nav: gtsam.NavState) -> Node:
         """First keyframe: the configured position, or the GPS fix when it rejects that
         one (start_position.py); attitude from ``_initial_state``."""
         cfg = self.config
@@ -232,24 +244,8 @@ class LidarInertialEngine(SlamEngine):
             self._last_gps_stamp = start.fix.stamp
             self._counts["gps_used"] += 1
         self._start_fixes.clear()
-        self._add_keyframe(node, sweep, cloud)
         self.states.commit()
-
-    def _add_keyframe(self, node: Node, sweep: Sweep, cloud: np.ndarray) -> None:
-        self.map.add_keyframe(node.index, cloud)
-        self._sweeps[node.index] = sweep
-        for kid in [k for k in self._sweeps if k not in self.map.keyframe_ids]:
-            del self._sweeps[kid]
-        self._last_keyframe = node
-        self._counts["keyframes"] += 1
-
-    def _refresh_keyframe_clouds(self) -> None:
-        """Re-deskew map keyframes whose velocity estimate changed (the first keyframe
-        is deskewed with zero velocity until the graph knows better)."""
-        for kid, sweep in self._sweeps.items():
-            v = self.states.value("x", kid).rotation().unrotate(self.states.value("v", kid))
-            if np.linalg.norm(v - sweep.velocity) > self.config.redeskew_velocity:
-                self.map.replace_keyframe(kid, sweep.cloud(v, self.config.scan_resolution))
+        return node
 
     # ------------------------------------------------------------------ GPS
     def _ingest_gps(self, fix: GpsFix) -> bool:
@@ -388,12 +384,15 @@ class LidarInertialEngine(SlamEngine):
         out["imu"] = "degraded (constant-velocity fill)" if s.last_edge_degraded else "ok"
         out["imu_degraded_edges"] = s.degraded_edges
         out["nodes_split"] = s.splits
+        out["registration_pending"] = self._keyframes.pending
+        out["registration_failures"] = self._keyframes.failures
+        if self._keyframes.last_error:
+            out["lidar"] = f"registration failed: {self._keyframes.last_error}"[:120]
         out["nodes"] = len(s.chain)
         out["factors"] = self.graph.active_factors
         out["isam_updates"] = self.graph.updates
         reasons = [k for k in ("lidar", "imu") if out[k] != "ok"]
         reasons += ["gps"] if str(out["gps"]).startswith("gated") else []
         out["degradation"] = ",".join(reasons)
-        out["state"] = "uninitialised" if not s.chain.nodes else (
-            "degraded" if reasons else "ok")
+        out["state"] = "uninitialised" if not s.chain.nodes else ("degraded" if reasons else "ok")
         return out

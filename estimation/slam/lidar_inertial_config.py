@@ -50,6 +50,10 @@ class LioConfig:
     start_gps_wait: float = 1.5
     max_extrapolation: float = 0.5
     redeskew_velocity: float = 0.02
+    #: Keyframe registration (deskew, map, GICP: keyframe_mapper.py) runs later, by
+    #: whoever takes the jobs (``take_jobs`` / ``finish_job``; the field runtime uses a
+    #: worker process, field/slam_worker.py), instead of inside ``ingest``
+    defer_registration: bool = False
     use_imu_orientation: bool = True
     #: Factor k >= 1 on the covariance of every factor the engine builds from its own
     #: measurements and priors (IMU preintegration incl. the bias random walk, wheel,
@@ -70,7 +74,6 @@ COUNTERS = (
     "scans_few_points",
     "scans_before_gps",
     "scans_out_of_order",
-    "registration_failures",
     "imu_samples",
     "imu_rejected",
     "wheel_rejected",

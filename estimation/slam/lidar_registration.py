@@ -128,6 +128,15 @@ class LocalMap:
                 return
         raise KeyError(keyframe_id)
 
+    def remove_keyframe(self, keyframe_id: int) -> None:
+        """Drop a stored keyframe's cloud (``KeyError`` if it is not stored)."""
+        for i, (kid, _) in enumerate(self._keyframes):
+            if kid == keyframe_id:
+                del self._keyframes[i]
+                self._target = None
+                return
+        raise KeyError(keyframe_id)
+
     def rebuild(self, poses: dict[int, FloatArray], tolerance: float = 1e-3) -> None:
         """Place every stored keyframe with ``poses[id]`` (4x4 ``T_map_body``) and rebuild
         the target if a pose moved by more than ``tolerance`` since the last build."""

@@ -21,8 +21,10 @@ spacing once velocity and biases have converged (8-11 cm in the first 2 s), agai
 tests/slam/test_lidar_keyframes.py, which also registers every scan, on the emulated
 runs (seeds 1-6, 8 s, 468 scans): 0 decisions differ with the default thresholds
 (mostly the 1 s interval decides), 1 with a 5 s interval (distance and angle decide).
-The time-based criterion is unaffected. Registration failures are retried on the
-next scan, as before (the prediction still says a keyframe is due).
+The time-based criterion is unaffected. A keyframe's node is added when it is
+decided; its registration is a job (lidar_keyframes.py). A failed registration
+leaves that keyframe on its IMU (and wheel) edges and out of the map (counted in
+``registration_failures``).
 """
 
 from __future__ import annotations

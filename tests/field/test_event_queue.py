@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 
 from estimation.types import ImuSample, TargetDetection
+from field.events import EventQueue, MeasurementEvent
 from field.links import LinkEvent, LinkEventKind
-from field.node import EventQueue, MeasurementEvent
 
 
 def _imu(i: int) -> MeasurementEvent:
@@ -30,3 +30,37 @@ def test_detections_and_link_events_overtake_measurements_in_order() -> None:
     expected = [events[i] for i in (2, 4, 5, 0, 1, 3)]
     assert all(a is b for a, b in zip(got, expected, strict=True))
     assert q.get(0.01) is None
+
+
+def test_a_burst_of_detections_is_taken_at_once_and_nothing_else() -> None:
+    q = EventQueue()
+    link = LinkEvent("husky2", LinkEventKind.PEER_ALIVE)
+    for event in (_imu(0), _det(0), _det(1), _det(2), _imu(1)):
+        q.put(event)
+    first = q.get(0.1)
+    assert first is not None and first.value.stamp == 0.0
+    rest = q.take_detections()
+    assert [e.index for e in rest] == [1, 2]
+    assert q.take_detections() == []  # the head is a measurement now
+    q.put(link)
+    assert q.take_detections() == []  # a link event is not a detection
+    assert q.get(0.1) is link
+    assert [q.get(0.1).index for _ in range(2)] == [0, 1]
+    assert q.qsize() == 0 and q.get(0.01) is None
+
+
+def test_latency_probe_splits_queue_and_hold() -> None:
+    from field.latency import LatencyProbe
+
+    probe = LatencyProbe(dt=0.5)
+    probe.received("t1", 1.0, 10.000)
+    probe.dequeued("t1", 1.0001, 10.004)  # same grid stamp
+    probe.published("t1", 1.0, 10.010)
+    probe.received("t2", 1.5, 11.0)  # never published: forgotten, not counted
+    probe.forget_before(2.0)
+    snap = probe.snapshot()
+    assert snap["queue"]["n"] == snap["hold"]["n"] == snap["total"]["n"] == 1
+    assert abs(snap["queue"]["p50_ms"] - 4.0) < 1e-6
+    assert abs(snap["hold"]["p50_ms"] - 6.0) < 1e-6
+    assert abs(snap["total"]["p50_ms"] - 10.0) < 1e-6
+    assert probe.flat()["total/max_ms"] == snap["total"]["max_ms"]

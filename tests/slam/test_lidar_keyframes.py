@@ -3,8 +3,8 @@
 The engine registers only the scans whose *predicted* pose crosses a keyframe
 threshold. Here every scan of an emulated run (tests/slam/emulated.py) is also
 registered the way the engine used to (deskew, refresh the map, GICP from the
-prediction) just before the engine ingests it, and the decision the registered pose
-would have given is compared with the engine's.
+prediction: ``KeyframeJobs.probe``) just before the engine ingests it, and the
+decision the registered pose would have given is compared with the engine's.
 
 Measured on seeds 1-6 (8 s, 78 scans after the first keyframe each;
 ``cd tests/slam && python test_lidar_keyframes.py``): with the default thresholds
@@ -42,11 +42,10 @@ def _registered_pose(engine: LidarInertialEngine, scan: LidarScan) -> gtsam.Pose
     pts = scan_points(scan, np.asarray(cfg.T_body_lidar, dtype=float), cfg)
     st, gyro = states.imu.gyro_between(stamp, stamp + float(pts[:, 3].max()))
     sweep = Sweep(stamp, pts, st, gyro - bias.gyroscope())
-    cloud = sweep.cloud(nav.attitude().unrotate(nav.velocity()), cfg.scan_resolution)
-    engine._refresh_keyframe_clouds()
-    engine.map.rebuild({i: states.value("x", i).matrix() for i in engine.map.keyframe_ids})
+    assert engine._last_keyframe is not None
     try:
-        return gtsam.Pose3(engine.map.register(cloud, nav.pose().matrix()).T_map_body)
+        reg = engine._keyframes.probe(nav, sweep, engine._last_keyframe)
+        return gtsam.Pose3(reg.T_map_body)
     except RegistrationError:
         return None
 

@@ -1,0 +1,105 @@
+"""Where a detection's latency goes inside the node (wall time, for diagnosis only).
+
+For every detection the node notes three wall-clock instants (``time.perf_counter``:
+latency inside one process, independent of the sim clock's 5 ms ticks):
+
+- *received*: the reader thread (or a bridge) queued it;
+- *dequeued*: the estimator thread took it off the event queue;
+- *published*: its target's fast estimate went out (``Outputs.after_detections``).
+
+``queue`` = dequeued - received (waiting behind the event being processed and the
+other urgent events), ``hold`` = published - dequeued (waiting for SLAM's horizon,
+the SLAM marginal, the detection update and the publication). The node also times
+every event it processes, per kind (``service``): a long event is what a detection
+that arrives during it waits for. Nothing here changes an estimate; ``snapshot()``
+gives percentiles for the node's health record (``backlog/latency``).
+"""
+
+from __future__ import annotations
+
+import time
+from collections import defaultdict, deque
+
+import numpy as np
+
+#: samples kept per series (a sliding window: about a minute of detections)
+WINDOW = 2048
+
+
+def wall() -> float:
+    """Wall seconds for in-process intervals (not a stamp)."""
+    return time.perf_counter()
+
+
+def _summary(samples: deque[float]) -> dict[str, float]:
+    if not samples:
+        return {"n": 0}
+    ms = 1000.0 * np.asarray(samples)
+    return {
+        "n": int(ms.size),
+        "p50_ms": float(np.percentile(ms, 50)),
+        "p99_ms": float(np.percentile(ms, 99)),
+        "max_ms": float(ms.max()),
+    }
+
+
+class LatencyProbe:
+    """Per-detection and per-event wall timings (thread-safe enough: deques, GIL)."""
+
+    def __init__(self, dt: float) -> None:
+        self._dt = dt
+        self._received: dict[tuple[str, int], float] = {}
+        self._dequeued: dict[tuple[str, int], float] = {}
+        self.queue: deque[float] = deque(maxlen=WINDOW)
+        self.hold: deque[float] = deque(maxlen=WINDOW)
+        self.total: deque[float] = deque(maxlen=WINDOW)
+        self.service: defaultdict[str, deque[float]] = defaultdict(lambda: deque(maxlen=WINDOW))
+
+    def _key(self, target_id: str, stamp: float) -> tuple[str, int]:
+        return target_id, round(stamp / self._dt)
+
+    def received(self, target_id: str, stamp: float, t: float) -> None:
+        self._received.setdefault(self._key(target_id, stamp), t)
+
+    def dequeued(self, target_id: str, stamp: float, t: float) -> None:
+        key = self._key(target_id, stamp)
+        self._dequeued.setdefault(key, t)
+        if key in self._received:
+            self.queue.append(t - self._received[key])
+
+    def published(self, target_id: str, stamp: float, t: float) -> None:
+        key = self._key(target_id, stamp)
+        dequeued = self._dequeued.pop(key, None)
+        received = self._received.pop(key, None)
+        if dequeued is not None:
+            self.hold.append(t - dequeued)
+        if received is not None:
+            self.total.append(t - received)
+
+    def served(self, kind: str, seconds: float) -> None:
+        self.service[kind].append(seconds)
+
+    def forget_before(self, stamp: float) -> None:
+        """Drop detections older than ``stamp`` that never got published (rejected)."""
+        limit = round(stamp / self._dt)
+        for table in (self._received, self._dequeued):
+            for key in [k for k in table if k[1] < limit]:
+                del table[key]
+
+    def snapshot(self) -> dict[str, dict[str, float]]:
+        out = {
+            "queue": _summary(self.queue),
+            "hold": _summary(self.hold),
+            "total": _summary(self.total),
+        }
+        for kind, samples in sorted(self.service.items()):
+            out[f"service/{kind}"] = _summary(samples)
+        return out
+
+    def flat(self) -> dict[str, object]:
+        """``snapshot()`` as one flat record (``queue/p99_ms`` ...) for a health entry."""
+        return {
+            f"{series}/{key}": value
+            for series, summary in self.snapshot().items()
+            for key, value in summary.items()
+        }
