@@ -121,6 +121,8 @@ class Sampler:
                 self.clock_samples.append((now, clock.now()))
                 for pid in _children(self.sim_pid):
                     name, cpu = _name(pid), _cpu_s(pid)
+                    if name in ROBOTS and cpu is not None:  # + its SLAM worker process
+                        cpu += sum(_cpu_s(c) or 0.0 for c in _children(pid))
                     if name is not None and cpu is not None:
                         self.cpu.setdefault(name, []).append((now, cpu))
         finally:
@@ -204,6 +206,21 @@ def backlog(log: Path, robot: str) -> dict[str, Any]:
         "detections_late": int(last.get("estimator/detections_late", 0)),
         "rounds": int(last.get("rounds", 0)),
     }
+
+
+def node_latency(log: Path, robot: str) -> dict[str, dict[str, float]]:
+    """The node's own latency record (field/latency.py), the last one of the run:
+    per series (``queue``, ``hold``, ``total``, ``service/<kind>``) n and p50/p99/max ms."""
+    last: dict[str, str] = {}
+    for m in read_log(log, {f"/{robot}/diagnostics"}):
+        for s in m.message.status:
+            if s.name == f"{robot}/latency":
+                last = {kv.key: kv.value for kv in s.values}
+    out: dict[str, dict[str, float]] = {}
+    for key, value in last.items():
+        series, _, stat = key.rpartition("/")
+        out.setdefault(series, {})[stat] = float(value)
+    return out
 
 
 #: the device whose stamps move each engine's ``horizon()`` (estimation/slam): the wheel
@@ -395,6 +412,7 @@ def run_once(speed: float, duration: float, work: Path, latency_s: float = 0.0) 
         result["robots"][robot] = {
             "backlog": backlog(robot_dir / "run.mcap", robot),
             "latency": lat,
+            "node_latency": node_latency(robot_dir / "run.mcap", robot),
             "nees_mean_common": float(
                 np.mean([summary["robots"][robot][t]["nees_mean"] for t in ("t1", "t2", "t5")])
             ),
@@ -443,6 +461,35 @@ def markdown(report: dict[str, Any]) -> str:
             )
     lines += [
         "",
+        "Inside the node (wall time, `time.perf_counter`, last `latency` health record: the "
+        "newest 2048 samples per series, field/latency.py):",
+        "",
+        "| speed | detector latency (ms) | robot | queue p50 / p99 (ms) | hold p50 / p99 (ms) "
+        "| total p50 / p99 / max (ms) | longest events: kind p99 (ms) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in report["runs"]:
+        for robot, row in r["robots"].items():
+            nl = row.get("node_latency", {})
+            if not nl:
+                continue
+            q, h, t = nl["queue"], nl["hold"], nl["total"]
+            services = sorted(
+                (
+                    (k.split("/", 1)[1], v["p99_ms"])
+                    for k, v in nl.items()
+                    if k.startswith("service/") and v.get("n", 0) >= 10
+                ),
+                key=lambda kv: -kv[1],
+            )[:4]
+            lines.append(
+                f"| {r['speed']:g} | {1e3 * r.get('detector_latency_s', 0.0):.0f} | {robot} "
+                f"| {q['p50_ms']:.1f} / {q['p99_ms']:.1f} | {h['p50_ms']:.1f} / {h['p99_ms']:.1f} "
+                f"| {t['p50_ms']:.1f} / {t['p99_ms']:.1f} / {t['max_ms']:.1f} "
+                f"| {', '.join(f'{k} {v:.1f}' for k, v in services)} |"
+            )
+    lines += [
+        "",
         "| speed | link | bytes/s (sim) | bytes/s (wall) | sim_hw CPU (cores) | load 1 min after |",
         "|---|---|---|---|---|---|",
     ]
@@ -462,7 +509,8 @@ DEFINITIONS = (
     "for that instant exists, the worst case; a camera detector on a robot takes tens of "
     "ms, so 50 ms is the realistic case where SLAM has the data when a detection arrives). "
     "RTF: sim seconds / wall seconds while sim time moved (sampled on `sim/clock`). "
-    "CPU: utime+stime of the process over the run phase, in cores (1.0 = one core). "
+    "CPU: utime+stime of the process (a robot's: with its SLAM worker process) over the "
+    "run phase, in cores (1.0 = one core). "
     "queue/lag: the node's `backlog` health record each node second (event queue size; "
     "node time minus the SLAM watermark). keeps up: no lidar scan skipped, lag < 0.5 s "
     "(one fusion period) and the queue not growing (last quarter vs first, > 50 events). "
@@ -488,7 +536,14 @@ DEFINITIONS = (
     "estimate includes it; it includes the wait for the round (rounds every 0.5 s on "
     "the detection grid) and for the neighbour's message. round send: round stamp to our message "
     "for it leaving (local work: held detections, prediction, message); round close: round "
-    "stamp to its close (the neighbour's message fused, or the 0.5 s ack timeout)."
+    "stamp to its close (the neighbour's message fused, or the 0.5 s ack timeout). "
+    "Inside the node: queue = reader's put to the estimator thread taking the detection "
+    "(waiting behind the event in progress and other urgent events), hold = taken to its "
+    "fast estimate published (waiting for SLAM's horizon, SLAM marginal, update, "
+    "publication), total = their sum; events: time the estimator thread spent on one "
+    "event of that kind (a detection arriving meanwhile waits for it; `detections` is a "
+    "burst processed as one batch, `slam_job` applying a keyframe registration from the "
+    "worker process, `round` opening/closing a fusion round)."
 )
 
 
