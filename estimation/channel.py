@@ -117,10 +117,14 @@ class ChannelFilter:
 
     def predict(self, model: ConstantVelocityModel, targets: Sequence[str]) -> None:
         """Predict the CF's targets one step with ``model`` and u = 0 (ddf-math §5.2 step 2)."""
+        self._state = self.predicted(model, targets)
+
+    def predicted(self, model: ConstantVelocityModel, targets: Sequence[str]) -> InfoGaussian:
+        """What ``predict`` would make the CF (pure)."""
         state = self._state
         for target in targets:
             state = predict(state, target, model)
-        self._state = state
+        return state
 
     def deflate(self, lam: float) -> None:
         """Scale the CF's information by λ with its robot (conservative filtering, §6 step 5)."""

@@ -194,6 +194,13 @@ class RobotEstimator:
             self.watermark = max(self.watermark, stamp)
         self._release()
 
+    def prepare(self) -> None:
+        """Work ahead while the node is idle: the next prediction step of the targets and
+        the link CFs (``FusionAgent.prepare_prediction``), so the next detection or round
+        does not compute it. Changes no estimate (replay, which never calls it, is exact)."""
+        if self.tracking.targets:
+            self.agent.prepare_prediction(self.tracking.belief, list(self.tracking.targets))
+
     def take_jobs(self) -> list[Any]:
         """SLAM's deferred jobs made since the last call (``SlamEngine.take_jobs``)."""
         return self.slam.take_jobs()

@@ -5,18 +5,23 @@ latency inside one process, independent of the sim clock's 5 ms ticks):
 
 - *received*: the reader thread (or a bridge) queued it;
 - *dequeued*: the estimator thread took it off the event queue;
-- *published*: its target's fast estimate went out (``Outputs.after_detections``).
+- *published*: its target's fast estimate went out (``Outputs.after_detections``),
+  during an event the estimator thread started at *event start*.
 
 ``queue`` = dequeued - received (waiting behind the event being processed and the
-other urgent events), ``hold`` = published - dequeued (waiting for SLAM's horizon,
-the SLAM marginal, the detection update and the publication). The node also times
+other urgent events), ``hold`` = published - dequeued, split into ``wait`` (dequeued
+to the start of the event that released it: SLAM's horizon had not reached the
+stamp) and ``process`` (the rest: that event's SLAM work before the release, the
+SLAM marginal, the detection update and the publication). The node also times
 every event it processes, per kind (``service``): a long event is what a detection
-that arrives during it waits for. Nothing here changes an estimate; ``snapshot()``
-gives percentiles for the node's health record (``backlog/latency``).
+that arrives during it waits for, and the garbage collector's pauses (``gc/gen<k>``:
+they stop every thread of the process). Nothing here changes an estimate;
+``snapshot()`` gives percentiles for the node's health record (``latency``).
 """
 
 from __future__ import annotations
 
+import gc
 import time
 from collections import defaultdict, deque
 
@@ -53,7 +58,25 @@ class LatencyProbe:
         self.queue: deque[float] = deque(maxlen=WINDOW)
         self.hold: deque[float] = deque(maxlen=WINDOW)
         self.total: deque[float] = deque(maxlen=WINDOW)
+        self.wait: deque[float] = deque(maxlen=WINDOW)
+        self.process: deque[float] = deque(maxlen=WINDOW)
         self.service: defaultdict[str, deque[float]] = defaultdict(lambda: deque(maxlen=WINDOW))
+        self._gc_start = 0.0
+
+    def watch_gc(self) -> None:
+        """Time the garbage collector's runs from now on (``close()`` stops it)."""
+        if self._on_gc not in gc.callbacks:
+            gc.callbacks.append(self._on_gc)
+
+    def close(self) -> None:
+        if self._on_gc in gc.callbacks:
+            gc.callbacks.remove(self._on_gc)
+
+    def _on_gc(self, phase: str, info: dict[str, int]) -> None:
+        if phase == "start":
+            self._gc_start = wall()
+        else:
+            self.service[f"gc/gen{info['generation']}"].append(wall() - self._gc_start)
 
     def _key(self, target_id: str, stamp: float) -> tuple[str, int]:
         return target_id, round(stamp / self._dt)
@@ -67,12 +90,14 @@ class LatencyProbe:
         if key in self._received:
             self.queue.append(t - self._received[key])
 
-    def published(self, target_id: str, stamp: float, t: float) -> None:
+    def published(self, target_id: str, stamp: float, t: float, event_start: float) -> None:
         key = self._key(target_id, stamp)
         dequeued = self._dequeued.pop(key, None)
         received = self._received.pop(key, None)
         if dequeued is not None:
             self.hold.append(t - dequeued)
+            self.wait.append(max(0.0, event_start - dequeued))
+            self.process.append(t - max(event_start, dequeued))
         if received is not None:
             self.total.append(t - received)
 
@@ -91,6 +116,8 @@ class LatencyProbe:
             "queue": _summary(self.queue),
             "hold": _summary(self.hold),
             "total": _summary(self.total),
+            "wait": _summary(self.wait),
+            "process": _summary(self.process),
         }
         for kind, samples in sorted(self.service.items()):
             out[f"service/{kind}"] = _summary(samples)

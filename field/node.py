@@ -92,6 +92,7 @@ class RobotNode:
         self._token: Any = None
         self._round_deadline: float | None = None
         self._jobs: SlamJobWorker | None = None
+        self._event_start = 0.0  # wall time the current event's processing started
         self._next_health: float | None = None
         self.error: BaseException | None = None
         self.shutdown_problems: list[str] = []
@@ -115,6 +116,7 @@ class RobotNode:
         for name, driver in self.drivers.items():
             self._spawn(f"{name}-reader", functools.partial(self._read, name, driver))
         self.estimator.on_released = self._after_detections
+        self.latency.watch_gc()
         self._spawn("estimator", self._estimate)
         if self.config.drive and "base" in self.drivers:
             drive = functools.partial(
@@ -149,6 +151,7 @@ class RobotNode:
         the failures are kept in ``shutdown_problems`` and reported in the last health.
         """
         self._stop.set()
+        self.latency.close()
         for thread in self._threads:
             thread.join(timeout)
         closers: list[tuple[str, Callable[[], None]]] = [
@@ -220,14 +223,16 @@ class RobotNode:
     def _estimate(self) -> None:
         while not self._stop.is_set():
             event = self.events.get(timeout=0.05)
-            start = wall()
+            start = self._event_start = wall()
             if event is not None:
                 self.latency.served(self._dispatch(event), wall() - start)
             self._submit_jobs()
-            start = wall()
+            start = self._event_start = wall()
             if self._rounds():
                 self.latency.served("round", wall() - start)
             self._periodic_health()
+            if not self.events.qsize():  # idle: the next prediction, ahead
+                self.estimator.prepare()
 
     def _dispatch(self, event: Any) -> str:
         """Hand one event to the estimator; its kind, for the service-time statistics."""
@@ -261,7 +266,7 @@ class RobotNode:
             self.outputs.after_detections(self.clock.now(), self.estimator, released)
             now = wall()
             for det in released:
-                self.latency.published(det.target_id, det.stamp, now)
+                self.latency.published(det.target_id, det.stamp, now, self._event_start)
 
     def _detections(self, events: list[MeasurementEvent]) -> None:
         """A burst of detections (one message per target) is one batch: held, then
@@ -339,13 +344,10 @@ class RobotNode:
 
     # ------------------------------------------------------------------ health
     def _periodic_health(self) -> None:
-        """Every ``HEALTH_PERIOD_S`` of node time: the backlog and the links' state.
-
-        Component ``backlog``: the event queue's size, the lidar scans waiting, the
-        held detections and ``lag_s`` (node time minus the SLAM watermark: how far the
-        estimator is behind its inputs); ``link/<peer>``: the rule in force and why a
-        link degraded. A growing backlog is what ``benchmarks/field.py`` looks for.
-        """
+        """Every ``HEALTH_PERIOD_S`` of node time: ``backlog`` (queue size, lidar scans
+        waiting, held detections, ``lag_s`` = node time minus the SLAM watermark: what
+        ``benchmarks/field.py`` watches), ``latency`` and ``link/<peer>`` (rule, why a
+        link degraded)."""
         now = self.clock.monotonic()
         if self._next_health is not None and now < self._next_health:
             return

@@ -9,6 +9,7 @@ session closed, the log finished).
 from __future__ import annotations
 
 import faulthandler
+import gc
 import signal
 import threading
 import time
@@ -128,6 +129,7 @@ def start_robot(config: RobotConfig, run_dir: Path, *, clock_timeout: float = 10
         )
         node = RobotNode(config, estimator, clock, session, drivers, outputs, epoch=epoch)
         node.start()
+        gc.freeze()  # set-up objects leave the collector's scans: no 100+ ms gen-2 pauses
         # bridge detections and LIO-SAM's outputs -> the node's queue
         bridges.attach_node(node.inject, clock.now, outputs, estimator.slam)
     except BaseException:

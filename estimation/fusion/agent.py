@@ -65,6 +65,21 @@ class LinkState:
     rejected: int = 0
 
 
+@dataclass(frozen=True)
+class _Prediction:
+    """A prediction step computed from ``source`` (and the CF states in ``cfs``)."""
+
+    source: InfoGaussian
+    targets: tuple[str, ...]
+    belief: InfoGaussian
+    scale: float
+    local: float
+    cfs: dict[str, tuple[InfoGaussian, InfoGaussian]]  # peer -> (CF before, CF after)
+
+    def matches(self, belief: InfoGaussian, targets: Sequence[str]) -> bool:
+        return self.source is belief and self.targets == tuple(targets)
+
+
 class FusionAgent:
     """Links, rules and channel filters of one robot (no belief of its own)."""
 
@@ -84,6 +99,7 @@ class FusionAgent:
         self.epoch = epoch
         self.links: dict[str, LinkState] = {}
         self.lambdas: list[float] = []
+        self._prepared: _Prediction | None = None
 
     # ------------------------------------------------------------------ set-up
     def add_link(self, peer: str, rule: MessageKind, common: Sequence[str]) -> None:
@@ -106,21 +122,48 @@ class FusionAgent:
         deflated by (1 without conservative filtering): the owner of any other channel
         filter over local variables — the tracking module's SLAM-tracking CF over the
         observation poses — must deflate it by the same factor, as the link CFs are
-        deflated by the common block's factor (ddf-math §6 step 5).
+        deflated by the common block's factor (ddf-math §6 step 5). Uses what
+        ``prepare_prediction`` computed when its inputs are still the same objects.
         """
+        prepared, self._prepared = self._prepared, None
+        if prepared is None or not prepared.matches(belief, targets):
+            prepared = self._prepare(belief, targets)
+        if self.prediction == "conservative" and self.shared:
+            self.lambdas.append(prepared.scale)
+        for peer, link in self.links.items():
+            if link.cf is not None:
+                cf_before, cf_after = prepared.cfs.get(peer, (None, None))
+                if cf_after is None or cf_before is not link.cf.state:  # changed since
+                    cf_after = self._predicted_cf(link, prepared.scale)
+                link.cf.replace(cf_after)
+        return prepared.belief, prepared.local
+
+    def prepare_prediction(self, belief: InfoGaussian, targets: Sequence[str]) -> None:
+        """Compute the next ``predict(belief, targets)`` ahead (the robot node does it
+        while idle, so a detection does not wait for it). Changes nothing: ``predict``
+        commits it if ``belief`` and the CFs are still the objects it was computed from,
+        and the result is the same numbers as computing it then (pure functions)."""
+        if self._prepared is None or not self._prepared.matches(belief, targets):
+            self._prepared = self._prepare(belief, targets)
+
+    def _prepare(self, belief: InfoGaussian, targets: Sequence[str]) -> _Prediction:
         scale = local = 1.0
         if self.prediction == "conservative" and self.shared:
             step = conservative_predict(belief, targets, self.model, self.shared)
-            belief, scale, local = step.state, step.cf_scale, step.lam_local
-            self.lambdas.append(scale)
+            predicted, scale, local = step.state, step.cf_scale, step.lam_local
         else:
-            belief = predict_targets(belief, targets, self.model)
-        for link in self.links.values():
-            if link.cf is not None:
-                link.cf.predict(self.model, link.common)
-                if scale != 1.0:
-                    link.cf.deflate(scale)
-        return belief, local
+            predicted = predict_targets(belief, targets, self.model)
+        cfs = {
+            peer: (link.cf.state, self._predicted_cf(link, scale))
+            for peer, link in self.links.items()
+            if link.cf is not None
+        }
+        return _Prediction(belief, tuple(targets), predicted, scale, local, cfs)
+
+    def _predicted_cf(self, link: LinkState, scale: float) -> InfoGaussian:
+        assert link.cf is not None
+        state = link.cf.predicted(self.model, link.common)
+        return state.scaled(scale) if scale != 1.0 else state
 
     # ------------------------------------------------------------------ step 6: messages
     def close_round(self, peer: str) -> None:

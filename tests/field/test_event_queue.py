@@ -55,7 +55,7 @@ def test_latency_probe_splits_queue_and_hold() -> None:
     probe = LatencyProbe(dt=0.5)
     probe.received("t1", 1.0, 10.000)
     probe.dequeued("t1", 1.0001, 10.004)  # same grid stamp
-    probe.published("t1", 1.0, 10.010)
+    probe.published("t1", 1.0, 10.010, 10.007)  # released by an event started at 10.007
     probe.received("t2", 1.5, 11.0)  # never published: forgotten, not counted
     probe.forget_before(2.0)
     snap = probe.snapshot()
@@ -63,4 +63,6 @@ def test_latency_probe_splits_queue_and_hold() -> None:
     assert abs(snap["queue"]["p50_ms"] - 4.0) < 1e-6
     assert abs(snap["hold"]["p50_ms"] - 6.0) < 1e-6
     assert abs(snap["total"]["p50_ms"] - 10.0) < 1e-6
+    assert abs(snap["wait"]["p50_ms"] - 3.0) < 1e-6
+    assert abs(snap["process"]["p50_ms"] - 3.0) < 1e-6
     assert probe.flat()["total/max_ms"] == snap["total"]["max_ms"]
