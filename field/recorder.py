@@ -42,6 +42,19 @@ def from_ros_time(t: Any) -> float:
     return float(t.sec) + float(t.nanosec) * 1e-9
 
 
+#: every message type the stack records; their serializers and schemas are made when a
+#: recorder opens (rosbags generates them on first use: 20 ms uncontended per nested
+#: type, over 100 ms on a loaded machine, which used to stall the estimator at start-up)
+LOGGED_TYPES = (
+    "fieldstack_msgs/msg/RawFrame",
+    "fieldstack_msgs/msg/JournalEntry",
+    "fieldstack_msgs/msg/TargetEstimate",
+    "fieldstack_msgs/msg/LinkFrame",
+    "nav_msgs/msg/Odometry",
+    "diagnostic_msgs/msg/DiagnosticArray",
+)
+
+
 class RunRecorder:
     """Writes typed messages into one MCAP file; a context manager that always finishes it."""
 
@@ -55,6 +68,9 @@ class RunRecorder:
         self._lock = threading.Lock()
         self._closed = False
         self.counts: dict[str, int] = {}
+        for msgtype in LOGGED_TYPES:
+            typestore().get_msgdef(msgtype)  # generates the nested types' code too
+            self._schema(msgtype)
 
     def __enter__(self) -> RunRecorder:
         return self
@@ -62,15 +78,16 @@ class RunRecorder:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
+    def _schema(self, msgtype: str) -> int:
+        if msgtype not in self._schemas:
+            text, _ = typestore().generate_msgdef(msgtype)
+            self._schemas[msgtype] = self._writer.register_schema(msgtype, "ros2msg", text.encode())
+        return self._schemas[msgtype]
+
     def _channel(self, topic: str, msgtype: str) -> int:
         if topic not in self._channels:
-            if msgtype not in self._schemas:
-                text, _ = typestore().generate_msgdef(msgtype)
-                self._schemas[msgtype] = self._writer.register_schema(
-                    msgtype, "ros2msg", text.encode()
-                )
             self._channels[topic] = self._writer.register_channel(
-                topic, "cdr", self._schemas[msgtype]
+                topic, "cdr", self._schema(msgtype)
             )
         return self._channels[topic]
 
