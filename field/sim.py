@@ -1,7 +1,11 @@
 """``field sim``: the emulated hardware plus one robot process per robot, on real transports.
 
 1. ``python -m sim_hw SCENARIO --hold --truth PATH`` starts the world and every
-   device emulator, prints where each device listens, and holds sim time at 0;
+   device emulator, prints where each device listens, and holds sim time at 0. It
+   runs at niceness ``SIM_HW_NICE``: on a robot the devices compute on their own
+   hardware, so in emulation the world should not take CPU from the robot
+   processes when the machine is busy (measured, 2 x 40 s at speed 1 on 2 cores:
+   detection-to-estimate p99 75-92 ms niced vs 110-125 ms not, same real-time factor);
 2. each robot's launch config gets the printed URLs for its ``auto`` devices, the
    scenario's datum and start pose, and Zenoh endpoints (every robot listens on a
    port of its own, connects to sim_hw and to its neighbours); each robot runs as
@@ -17,6 +21,7 @@ from __future__ import annotations
 
 import os
 import re
+import shutil
 import signal
 import socket
 import subprocess
@@ -33,6 +38,8 @@ from field.config import ConfigError, FleetConfig, RobotConfig, dump, load_fleet
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_FLEET = ROOT / "launch_configs" / "sim_default.yaml"
 SCENARIOS = ROOT / "sim_hw" / "scenarios"
+#: niceness of the sim_hw process (module docstring; 0: none)
+SIM_HW_NICE = 5
 ENDPOINT = re.compile(r"^sim_hw: (\S+)\s+(\S+)\s+(\S+)$")
 
 
@@ -162,7 +169,9 @@ def launch(
     scenario = yaml.safe_load(scenario_file.read_text())
     run_dir.mkdir(parents=True, exist_ok=True)
     logs: list[IO[str]] = []
+    nice = shutil.which("nice")
     args = [
+        *([nice, "-n", str(SIM_HW_NICE)] if nice and SIM_HW_NICE else []),
         sys.executable,
         "-m",
         "sim_hw",
