@@ -197,8 +197,9 @@ class RobotEstimator:
     def prepare(self) -> None:
         """Work ahead while the node is idle: the next prediction step of the targets and
         the link CFs (``FusionAgent.prepare_prediction``), so the next detection or round
-        does not compute it. Changes no estimate (replay, which never calls it, is exact)."""
-        if self.tracking.targets:
+        does not compute it. Changes no estimate (replay, which never calls it, is exact).
+        Only between rounds: an open round's messages still change the belief."""
+        if self._round is None and self.tracking.targets:
             self.agent.prepare_prediction(self.tracking.belief, list(self.tracking.targets))
 
     def take_jobs(self) -> list[Any]:
