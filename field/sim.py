@@ -2,10 +2,10 @@
 
 1. ``python -m sim_hw SCENARIO --hold --truth PATH`` starts the world and every
    device emulator, prints where each device listens, and holds sim time at 0. It
-   runs at niceness ``SIM_HW_NICE``: on a robot the devices compute on their own
-   hardware, so in emulation the world should not take CPU from the robot
-   processes when the machine is busy (measured, 2 x 40 s at speed 1 on 2 cores:
-   detection-to-estimate p99 75-92 ms niced vs 110-125 ms not, same real-time factor);
+   runs at niceness ``SIM_HW_NICE`` (``field sim --sim-nice``): on a robot the
+   devices compute on their own hardware, so in emulation the world should not take
+   CPU from the robot processes when the machine is busy
+   (``benchmarks/field_variants.py`` compares);
 2. each robot's launch config gets the printed URLs for its ``auto`` devices, the
    scenario's datum and start pose, and Zenoh endpoints (every robot listens on a
    port of its own, connects to sim_hw and to its neighbours); each robot runs as
@@ -161,7 +161,12 @@ def _read_endpoints(proc: subprocess.Popen[str], timeout: float) -> dict[tuple[s
 
 
 def launch(
-    fleet_path: Path, run_dir: Path, *, speed: float | None, duration: float | None
+    fleet_path: Path,
+    run_dir: Path,
+    *,
+    speed: float | None,
+    duration: float | None,
+    sim_nice: int = SIM_HW_NICE,
 ) -> tuple[SimProcesses, FleetConfig]:
     """Start sim_hw (holding time) and every robot process; returns when all are up."""
     fleet = load_fleet_config(fleet_path)
@@ -171,7 +176,7 @@ def launch(
     logs: list[IO[str]] = []
     nice = shutil.which("nice")
     args = [
-        *([nice, "-n", str(SIM_HW_NICE)] if nice and SIM_HW_NICE else []),
+        *([nice, "-n", str(sim_nice)] if nice and sim_nice else []),
         sys.executable,
         "-m",
         "sim_hw",

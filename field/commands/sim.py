@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 
 from field.config import ConfigError
-from field.sim import DEFAULT_FLEET, SimError, launch
+from field.sim import DEFAULT_FLEET, SIM_HW_NICE, SimError, launch
 from field.summary import summarize, write_fleet_log
 
 
@@ -68,7 +68,9 @@ def run(args: argparse.Namespace) -> int:
     run_dir = Path(args.run_dir or f"runs/sim-{time.strftime('%Y%m%d-%H%M%S')}").resolve()
     t0 = time.monotonic()
     try:
-        procs, fleet = launch(fleet_path, run_dir, speed=args.speed, duration=args.duration)
+        procs, fleet = launch(
+            fleet_path, run_dir, speed=args.speed, duration=args.duration, sim_nice=args.sim_nice
+        )
     except (ConfigError, SimError) as err:
         print(f"field sim: {err}", file=sys.stderr)
         return 2
@@ -111,6 +113,12 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--speed", type=float, help="sim seconds per wall second (0: max)")
     parser.add_argument("--duration", type=float, help="sim seconds (default: the scenario's)")
     parser.add_argument("--run-dir", help="run directory (default runs/sim-<time>)")
+    parser.add_argument(
+        "--sim-nice",
+        type=int,
+        default=SIM_HW_NICE,
+        help=f"niceness of the emulated hardware process (default {SIM_HW_NICE}; 0: none)",
+    )
     parser.add_argument("--json", help="also write the summary as JSON to this path")
     parser.add_argument(
         "--reference",

@@ -1,0 +1,135 @@
+"""A/B of ``field sim`` run options on this machine: the nodes' in-process latency.
+
+This shared 2-core machine varies about 2x between consecutive identical runs, so a
+variant is judged over alternating repetitions (A, B, A, B, ...), never one run each.
+Each run is ``field sim`` of the default fleet at the given speed; from each robot's
+last ``latency`` health record (field/latency.py) it takes the detection total, wait
+and process percentiles, and the lidar scans the node skipped (``backlog`` record).
+
+Variants: ``sim_nice`` — sim_hw at niceness 5 (the default) vs 0 (``--sim-nice``).
+
+``.venv/bin/python benchmarks/field_variants.py [--repeats N] [--duration S] [--speed X]``
+writes benchmarks/results/field_variants.{json,md}.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import _paths  # noqa: F401  (before any project import: see _paths.py)
+import numpy as np
+
+from field.machine import machine
+from field.recorder import read_log
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "benchmarks" / "results"
+ROBOTS = ("husky1", "husky2")
+VARIANTS: dict[str, list[str]] = {
+    "sim_nice 5": ["--sim-nice", "5"],
+    "sim_nice 0": ["--sim-nice", "0"],
+}
+
+
+def node_record(log: Path, robot: str) -> dict[str, float]:
+    """The last ``latency`` and ``backlog`` values of a robot's run log."""
+    latency: dict[str, str] = {}
+    skipped = 0
+    for m in read_log(log, {f"/{robot}/diagnostics"}):
+        for s in m.message.status:
+            values = {kv.key: kv.value for kv in s.values}
+            if s.name == f"{robot}/latency":
+                latency = values
+            elif s.name == f"{robot}/backlog":
+                skipped = int(values.get("scans_skipped", 0))
+    out = {
+        k: float(v) for k, v in latency.items() if k.split("/")[0] in ("total", "wait", "process")
+    }
+    out["scans_skipped"] = skipped
+    return out
+
+
+def run(variant: str, speed: float, duration: float, run_dir: Path) -> dict[str, Any]:
+    shutil.rmtree(run_dir, ignore_errors=True)
+    cmd = [sys.executable, "-m", "field.cli", "sim", "--speed", str(speed),
+           "--duration", str(duration), "--run-dir", str(run_dir), *VARIANTS[variant]]  # fmt: skip
+    done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
+    if done.returncode != 0:
+        raise RuntimeError(f"field sim failed ({done.returncode}):\n{done.stdout[-3000:]}")
+    return {robot: node_record(run_dir / robot / "run.mcap", robot) for robot in ROBOTS}
+
+
+def markdown(report: dict[str, Any]) -> str:
+    m = report["machine"]
+    lines = [
+        "# field sim variants (alternating repetitions)",
+        "",
+        f"Machine: {m['cpu']}, {m['cores']} cores (shared), Python {m['python']}; "
+        f"1-min load at start {m['load_avg_1m']:.2f}. Speed {report['speed']:g}, "
+        f"{report['duration']:g} s of sim time per run, {report['repeats']} runs per variant.",
+        "",
+        "| variant | robot | total p50 (ms, per run) | total p99 (ms, per run) "
+        "| median of p99 (ms) | wait p50 / process p50 (ms, median) | scans skipped (per run) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for variant, runs in report["runs"].items():
+        for robot in ROBOTS:
+            rows = [r[robot] for r in runs]
+
+            def col(key: str, rows: list[dict[str, float]] = rows) -> str:
+                return ", ".join(f"{r.get(key, float('nan')):.0f}" for r in rows)
+
+            def med(key: str, rows: list[dict[str, float]] = rows) -> float:
+                return float(np.median([r.get(key, np.nan) for r in rows]))
+
+            lines.append(
+                f"| {variant} | {robot} | {col('total/p50_ms')} | {col('total/p99_ms')} "
+                f"| {med('total/p99_ms'):.0f} | {med('wait/p50_ms'):.1f} / "
+                f"{med('process/p50_ms'):.1f} | {col('scans_skipped')} |"
+            )
+    lines += [
+        "",
+        "total = a detection's reader put to its fast estimate published; wait = for "
+        "SLAM's horizon; process = the releasing event's work (field/latency.py).",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--duration", type=float, default=40.0)
+    parser.add_argument("--speed", type=float, default=1.0)
+    parser.add_argument("--work", default="/tmp/field-variants")
+    args = parser.parse_args()
+    work = Path(args.work)
+    work.mkdir(parents=True, exist_ok=True)
+    report: dict[str, Any] = {
+        "machine": machine(),
+        "speed": args.speed,
+        "duration": args.duration,
+        "repeats": args.repeats,
+        "runs": {v: [] for v in VARIANTS},
+    }
+    for k in range(args.repeats):
+        for variant in VARIANTS:
+            run_dir = work / f"{variant.replace(' ', '')}-{k}"
+            report["runs"][variant].append(run(variant, args.speed, args.duration, run_dir))
+            print(f"{variant} run {k}: done", flush=True)
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    (RESULTS / "field_variants.json").write_text(json.dumps(report, indent=2))
+    text = markdown(report)
+    (RESULTS / "field_variants.md").write_text(text)
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
