@@ -89,11 +89,9 @@ class KeyframeMapper:
         self.scan_resolution = scan_resolution
         self.redeskew_velocity = redeskew_velocity
         self._sweeps: dict[int, Sweep] = {}
-        self.jobs_run = 0
 
     def run(self, job: KeyframeJob) -> KeyframeOutcome:
         """Deskew, place the map, register (module docstring); never raises for bad data."""
-        self.jobs_run += 1
         if job.previous is None:
             sweep, cloud = self._deskewed(job)
             self._store(job.keyframe, sweep, cloud)
