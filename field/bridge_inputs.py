@@ -93,8 +93,9 @@ def _reason(err: ValueError) -> str:
 class InputForwarder:
     """Payloads from a bridge -> raw log -> ``decode`` -> the node's queue, as ``device``.
 
-    Until ``attach`` (the node is built after the bridge) and after ``close``, payloads
-    are counted as ignored and neither recorded nor injected.
+    Until ``attach`` (the node is built after the bridge) and after ``close`` (the node
+    is stopping), payloads are counted as ignored (``ignored: not attached`` /
+    ``ignored: closed``) and neither recorded nor injected.
     """
 
     def __init__(self, device: str, decode: Decode) -> None:
@@ -119,7 +120,10 @@ class InputForwarder:
         stamp, which must be on the robot's clock (within ``max_stamp_offset_s``)."""
         # one lock around record + inject: the raw frames and the indices stay in one order
         with self._lock:
-            if self._closed or self._inject is None or self._clock is None:
+            if self._closed:  # the node is stopping
+                self.counts["ignored: closed"] += 1
+                return
+            if self._inject is None or self._clock is None:
                 self.counts["ignored: not attached"] += 1
                 return
             now = self._clock()

@@ -128,10 +128,11 @@ def start_robot(config: RobotConfig, run_dir: Path, *, clock_timeout: float = 10
             make_slam_engine(config.slam, bridge=config.bridge, robot_id=config.id),
         )
         node = RobotNode(config, estimator, clock, session, drivers, outputs, epoch=epoch)
+        # bridge detections and LIO-SAM's outputs -> the node's queue, before the node
+        # starts: nothing that arrives meanwhile is lost (the queue holds it)
+        bridges.attach_node(node.inject, clock.now, outputs, estimator.slam)
         node.start()
         gc.freeze()  # set-up objects leave the collector's scans: no 100+ ms gen-2 pauses
-        # bridge detections and LIO-SAM's outputs -> the node's queue
-        bridges.attach_node(node.inject, clock.now, outputs, estimator.slam)
     except BaseException:
         bridges.stop_inputs()
         for driver in drivers.values():

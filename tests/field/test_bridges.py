@@ -257,7 +257,10 @@ def test_lio_sam_run_consumes_lio_sam_outputs_as_a_device(lio_sam_run: dict) -> 
     assert health["odometry_received"] >= 30 and health["keyframes"] >= 4, health
     log = Path(out["run_dir"]) / "run.mcap"
     raw = list(read_log(log, {"/husky1/raw/lio_sam/odometry", "/husky1/raw/lio_sam/path"}))
-    assert out["lio_sam"] == {"injected": len(raw)}  # every message recorded, decoded, queued
+    # every message recorded, decoded, queued; none lost before the node was attached; the
+    # double keeps publishing while the robot stops: those are counted, not recorded
+    counts = dict(out["lio_sam"])
+    assert counts.pop("injected") == len(raw) and set(counts) <= {"ignored: closed"}, counts
     consumed = [
         m.message.index for m in read_log(log, {"/husky1/journal"}) if m.message.source == "lio_sam"
     ]
