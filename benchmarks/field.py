@@ -36,6 +36,7 @@ from estimation.fusion.wire import decode
 from field.clock import SimClockFollower
 from field.config import load_robot_config
 from field.journal import CLOSE_ROUND, MEASUREMENT
+from field.latency import read_latency
 from field.machine import machine
 from field.recorder import from_ros_time, read_log, read_metadata
 
@@ -206,21 +207,6 @@ def backlog(log: Path, robot: str) -> dict[str, Any]:
         "detections_late": int(last.get("estimator/detections_late", 0)),
         "rounds": int(last.get("rounds", 0)),
     }
-
-
-def node_latency(log: Path, robot: str) -> dict[str, dict[str, float]]:
-    """The node's own latency record (field/latency.py), the last one of the run:
-    per series (``queue``, ``hold``, ``total``, ``service/<kind>``) n and p50/p99/max ms."""
-    last: dict[str, str] = {}
-    for m in read_log(log, {f"/{robot}/diagnostics"}):
-        for s in m.message.status:
-            if s.name == f"{robot}/latency":
-                last = {kv.key: kv.value for kv in s.values}
-    out: dict[str, dict[str, float]] = {}
-    for key, value in last.items():
-        series, _, stat = key.rpartition("/")
-        out.setdefault(series, {})[stat] = float(value)
-    return out
 
 
 #: the device whose stamps move each engine's ``horizon()`` (estimation/slam): the wheel
@@ -412,7 +398,7 @@ def run_once(speed: float, duration: float, work: Path, latency_s: float = 0.0) 
         result["robots"][robot] = {
             "backlog": backlog(robot_dir / "run.mcap", robot),
             "latency": lat,
-            "node_latency": node_latency(robot_dir / "run.mcap", robot),
+            "node_latency": read_latency(robot_dir / "run.mcap", robot),
             "nees_mean_common": float(
                 np.mean([summary["robots"][robot][t]["nees_mean"] for t in ("t1", "t2", "t5")])
             ),

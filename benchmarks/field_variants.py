@@ -25,6 +25,7 @@ from typing import Any
 import _paths  # noqa: F401  (before any project import: see _paths.py)
 import numpy as np
 
+from field.latency import read_latency
 from field.machine import machine
 from field.recorder import read_log
 
@@ -38,20 +39,20 @@ VARIANTS: dict[str, list[str]] = {
 
 
 def node_record(log: Path, robot: str) -> dict[str, float]:
-    """The last ``latency`` and ``backlog`` values of a robot's run log."""
-    latency: dict[str, str] = {}
-    skipped = 0
+    """Detection total / wait / process percentiles (the robot's last ``latency`` record)
+    and the lidar scans it skipped (its last ``backlog`` record)."""
+    out = {
+        f"{series}/{stat}": value
+        for series, stats in read_latency(log, robot).items()
+        if series in ("total", "wait", "process")
+        for stat, value in stats.items()
+    }
+    out["scans_skipped"] = 0
     for m in read_log(log, {f"/{robot}/diagnostics"}):
         for s in m.message.status:
-            values = {kv.key: kv.value for kv in s.values}
-            if s.name == f"{robot}/latency":
-                latency = values
-            elif s.name == f"{robot}/backlog":
-                skipped = int(values.get("scans_skipped", 0))
-    out = {
-        k: float(v) for k, v in latency.items() if k.split("/")[0] in ("total", "wait", "process")
-    }
-    out["scans_skipped"] = skipped
+            if s.name == f"{robot}/backlog":
+                values = {kv.key: kv.value for kv in s.values}
+                out["scans_skipped"] = int(values.get("scans_skipped", 0))
     return out
 
 

@@ -24,6 +24,7 @@ from __future__ import annotations
 import gc
 import time
 from collections import defaultdict, deque
+from pathlib import Path
 
 import numpy as np
 
@@ -130,3 +131,21 @@ class LatencyProbe:
             for series, summary in self.snapshot().items()
             for key, value in summary.items()
         }
+
+
+def read_latency(log: str | Path, robot: str) -> dict[str, dict[str, float]]:
+    """The last ``latency`` health record of ``robot`` in a run log, by series
+    (``queue``, ``hold``, ``total``, ``wait``, ``process``, ``service/<kind>``):
+    ``n`` and p50/p99/max in ms (the inverse of ``LatencyProbe.flat``)."""
+    from field.recorder import read_log
+
+    last: dict[str, str] = {}
+    for m in read_log(log, {f"/{robot}/diagnostics"}):
+        for status in m.message.status:
+            if status.name == f"{robot}/latency":
+                last = {kv.key: kv.value for kv in status.values}
+    out: dict[str, dict[str, float]] = {}
+    for key, value in last.items():
+        series, _, stat = key.rpartition("/")
+        out.setdefault(series, {})[stat] = float(value)
+    return out

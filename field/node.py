@@ -47,7 +47,7 @@ from field.events import EventQueue, JobOutcomeEvent, MeasurementEvent, is_detec
 from field.journal import Journal, belief_digest, digest
 from field.latency import LatencyProbe, wall
 from field.links import LinkEvent, LinkEventKind, ZenohLink, alive_key
-from field.outputs import Outputs
+from field.outputs import Outputs, link_components
 from field.slam_worker import SlamJobWorker
 
 MEASUREMENTS = (WheelOdometry, ImuSample, GpsFix, LidarScan, TargetDetection)
@@ -374,13 +374,8 @@ class RobotNode:
         }
         self.latency.forget_before(est.tracking.time)
         components = {"backlog": backlog, "latency": self.latency.flat()}
-        for peer, link in est.agent.links.items():
-            components[f"link/{peer}"] = {
-                "ok": link.degraded is None,
-                "reason": link.degraded or link.rule.value,
-                "rule": link.rule.value,
-                "peer_alive": self._peer_alive(peer),
-            }
+        for name, link in link_components(est.agent).items():
+            components[name] = {**link, "peer_alive": self._peer_alive(name.split("/", 1)[1])}
         recorder.health(self.config.id, stamp, components)
 
     def health(self) -> dict[str, Any]:

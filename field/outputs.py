@@ -35,6 +35,7 @@ from field.log_types import typestore
 from field.recorder import RunRecorder, to_ros_time
 
 if TYPE_CHECKING:
+    from estimation.fusion.agent import FusionAgent
     from field.estimator import RobotEstimator, TargetEstimate
     from field.node import RobotNode
 
@@ -273,13 +274,7 @@ class Outputs:
                 **{k: v for k, v in health["counts"].items()},
             },
         }
-        for peer, rule in health["rules"].items():
-            degraded = health["degraded_links"].get(peer)
-            components[f"link/{peer}"] = {
-                "ok": degraded is None,
-                "reason": degraded or rule,
-                "rule": rule,
-            }
+        components.update(link_components(node.estimator.agent))
         self._to_sinks("health", stamp, components)
         if self.sink_errors:
             components["sinks"] = {"ok": False, "reason": "sink errors", **self.sink_errors}
@@ -294,6 +289,18 @@ class Outputs:
             if pub is not None:
                 pub.undeclare()
         self._pub_targets = self._pub_pose = self._pub_fast = None
+
+
+def link_components(agent: FusionAgent) -> dict[str, dict[str, Any]]:
+    """Health components ``link/<peer>``: the rule in force and, if degraded, why."""
+    return {
+        f"link/{peer}": {
+            "ok": link.degraded is None,
+            "reason": link.degraded or link.rule.value,
+            "rule": link.rule.value,
+        }
+        for peer, link in agent.links.items()
+    }
 
 
 def _target_json(t: TargetEstimate) -> dict[str, Any]:
