@@ -187,11 +187,17 @@ class Sampler:
 # ---------------------------------------------------------------------- log analysis
 def backlog(log: Path, robot: str) -> dict[str, Any]:
     rows = []
+    links: dict[str, dict[str, Any]] = {}
     for m in read_log(log, {f"/{robot}/diagnostics"}):
         for s in m.message.status:
+            v = {kv.key: kv.value for kv in s.values}
             if s.name == f"{robot}/backlog":
-                v = {kv.key: kv.value for kv in s.values}
                 rows.append((m.log_time, int(v["queue"]), float(v["lag_s"]), v))
+            elif s.name.startswith(f"{robot}/link/"):
+                link = links.setdefault(s.name.rsplit("/", 1)[1], {"degraded_at": None})
+                link["rule"] = v.get("rule", "")
+                if v.get("ok") == "False" and link["degraded_at"] is None:
+                    link["degraded_at"], link["reason"] = m.log_time, v.get("reason", "")
     queue = np.array([q for _, q, _, _ in rows])
     lag = np.array([lag for _, _, lag, _ in rows if math.isfinite(lag)])  # none before data
     quarter = max(1, len(rows) // 4)
@@ -206,6 +212,8 @@ def backlog(log: Path, robot: str) -> dict[str, Any]:
         "scans_skipped": int(last.get("scans_skipped", 0)),
         "detections_late": int(last.get("estimator/detections_late", 0)),
         "rounds": int(last.get("rounds", 0)),
+        "rounds_missed": int(last.get("estimator/rounds_missed", 0)),
+        "links": links,
     }
 
 
@@ -380,6 +388,10 @@ def run_once(speed: float, duration: float, work: Path, latency_s: float = 0.0) 
         "links_bytes_per_wall_s": {
             name: link["bytes"] / (w1 - w0) for name, link in summary["links"].items()
         },
+        "links_counts": {
+            name: {k: link[k] for k in ("messages", "acks", "rejected")}
+            for name, link in summary["links"].items()
+        },
         "robots": {},
     }
     for robot in ROBOTS:
@@ -476,13 +488,23 @@ def markdown(report: dict[str, Any]) -> str:
             )
     lines += [
         "",
-        "| speed | link | bytes/s (sim) | bytes/s (wall) | sim_hw CPU (cores) | load 1 min after |",
-        "|---|---|---|---|---|---|",
+        "| speed | detector latency (ms) | link | bytes/s (sim) | bytes/s (wall) "
+        "| messages / acks | rule at end | degraded at (sim s): why "
+        "| sim_hw CPU (cores) | load 1 min after |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in report["runs"]:
         for name, bps in r["links_bytes_per_sim_s"].items():
+            sender, peer = name.split("->")
+            counts = r.get("links_counts", {}).get(name, {})
+            state = r["robots"][sender]["backlog"].get("links", {}).get(peer, {})
+            when = state.get("degraded_at")
+            why = f"{when:.1f}: {state.get('reason', '')}" if when is not None else "-"
             lines.append(
-                f"| {r['speed']:g} | {name} | {bps:.0f} | {r['links_bytes_per_wall_s'][name]:.0f} "
+                f"| {r['speed']:g} | {1e3 * r.get('detector_latency_s', 0.0):.0f} | {name} "
+                f"| {bps:.0f} | {r['links_bytes_per_wall_s'][name]:.0f} "
+                f"| {counts.get('messages', '?')} / {counts.get('acks', '?')} "
+                f"| {state.get('rule', '?')} | {why} "
                 f"| {r['cpu_core_share']['sim_hw']:.2f} | {r['load_avg_1m_after']:.2f} |"
             )
     lines += ["", report["definitions"], ""]
@@ -522,7 +544,11 @@ DEFINITIONS = (
     "estimate includes it; it includes the wait for the round (rounds every 0.5 s on "
     "the detection grid) and for the neighbour's message. round send: round stamp to our message "
     "for it leaving (local work: held detections, prediction, message); round close: round "
-    "stamp to its close (the neighbour's message fused, or the 0.5 s ack timeout). "
+    "stamp to its close (the neighbour's message fused and, on the HS-CF link, ours "
+    "acknowledged; or the timeout: `fusion.cf_timeout_s`, 2 s, for HS-CF). messages / "
+    "acks: fusion messages sent and acks sent on the link; rule at end / degraded at: "
+    "the link's `link/<peer>` health (an HS-CF link that missed a round or an ack runs "
+    "HS-CI for the rest of the run). "
     "Inside the node: queue = reader's put to the estimator thread taking the detection "
     "(waiting behind the event in progress and other urgent events), hold = taken to its "
     "fast estimate published (waiting for SLAM's horizon, SLAM marginal, update, "

@@ -11,6 +11,7 @@ config (defaults filled in) is written into every run directory (``dump``).
 from __future__ import annotations
 
 import difflib
+from collections.abc import Iterable
 from enum import StrEnum
 from pathlib import Path
 from typing import Annotated, Any, TypeVar
@@ -116,8 +117,28 @@ class Neighbour(_Section):
 
 
 class FusionSchedule(_Section):
+    """When rounds happen and how long one waits for a live neighbour.
+
+    A round closes when every live neighbour's message was fused (and, on an HS-CF
+    link, our message acknowledged), at once for a neighbour whose liveliness token is
+    gone, else after the timeout of the link's rule: ``ack_timeout_s`` for HS-CI
+    (a late message is just not fused), ``cf_timeout_s`` for HS-CF, where a miss
+    degrades the link to HS-CI for the rest of the epoch (ddf-math §8). Waiting holds
+    this robot's detections after the round stamp, so a long ``cf_timeout_s`` costs
+    latency only while a live neighbour is behind.
+    """
+
     period_s: Positive = 0.5
     ack_timeout_s: Positive = 0.5
+    cf_timeout_s: Positive = 2.0
+
+    def wait_s(self, awaited: Iterable[str]) -> float:
+        """How long a round may stay open while these rules' live neighbours are awaited
+        (0 when none is: the round closes at once)."""
+        rules = set(awaited)
+        if FusionRule.HS_CF in rules:
+            return self.cf_timeout_s
+        return self.ack_timeout_s if rules else 0.0
 
 
 class LoggingConfig(_Section):

@@ -327,11 +327,26 @@ class RobotEstimator:
         self.counts["messages_fused"] += 1
         return ack
 
-    def round_complete(self) -> bool:
-        """Every neighbour's message for the open round has been fused."""
-        return self._round is not None and self._round.peers >= {
-            link.peer for link in self.spec.links
+    def round_awaiting(self) -> dict[str, MessageKind]:
+        """The neighbours the open round still waits for, with their link's rule.
+
+        A neighbour is awaited until its message for the round has been fused and, on
+        an HS-CF link, the ack of our message has arrived: the next round's message is
+        the marginal minus our CF copy, which must first absorb the acknowledged one
+        (else that round would find the message unacknowledged and degrade the link).
+        """
+        if self._round is None:
+            return {}
+        return {
+            link.peer: state.rule
+            for link in self.spec.links
+            for state in (self.agent.links[link.peer],)
+            if link.peer not in self._round.peers or state.pending
         }
+
+    def round_complete(self) -> bool:
+        """Nothing is awaited for the open round (see :meth:`round_awaiting`)."""
+        return self._round is not None and not self.round_awaiting()
 
     def close_round(self) -> None:
         if self._round is None:

@@ -21,8 +21,9 @@ Estimates: right after a batch of held detections is processed, before their pos
 information goes back to SLAM, the detected targets' estimates go out
 (``RobotEstimator.on_released`` → ``Outputs.after_detections``); the full estimates
 (targets and SLAM pose) at every round close. Rounds: when the estimator says one is
-due, its frames go out on the links; it closes when every neighbour's message was
-fused or after ``fusion.ack_timeout_s`` on the node's clock (missing links degrade).
+due, its frames go out on the links; it closes when nothing is awaited from a live
+neighbour, or after the ``FusionSchedule`` timeout on the node's clock (missing links
+degrade).
 """
 
 from __future__ import annotations
@@ -90,7 +91,7 @@ class RobotNode:
         self._threads: list[threading.Thread] = []
         self._links: dict[str, ZenohLink] = {}
         self._token: Any = None
-        self._round_deadline: float | None = None
+        self._round_opened: float | None = None
         self._jobs: SlamJobWorker | None = None
         self._event_start = 0.0  # wall time the current event's processing started
         self._next_health: float | None = None
@@ -100,14 +101,9 @@ class RobotNode:
     # ------------------------------------------------------------------ lifecycle
     def start(self) -> None:
         self._token = self.session.liveliness().declare_token(alive_key(self.config.id))
+        me, epoch = self.config.id, self.epoch
         for n in self.config.neighbours:
-            self._links[n.id] = ZenohLink(
-                self.session,
-                self.config.id,
-                n.id,
-                self.epoch,
-                self.events,
-            )
+            self._links[n.id] = ZenohLink(self.session, me, n.id, epoch, self.events)
         runner = self.estimator.slam.job_runner()
         if runner is not None:
             done = lambda outcome: self.events.put(JobOutcomeEvent(outcome))  # noqa: E731
@@ -324,19 +320,28 @@ class RobotNode:
                     if isinstance(frame, FusionMessage) and not self._peer_alive(frame.recipient):
                         continue  # nobody to talk to: the round will mark it missed
                     self._send(frame)
-                self._round_deadline = self.clock.monotonic() + self.config.fusion.ack_timeout_s
+                self._round_opened = self.clock.monotonic()
                 self.counts["rounds"] += 1
             if not est.round_open:
                 return acted
-            deadline = self._round_deadline
-            timed_out = deadline is not None and self.clock.monotonic() >= deadline
-            if not (est.round_complete() or timed_out):
+            if not self._round_may_close():
                 return acted
             acted = True
             self.journal.close_round(self.clock.now(), belief_digest(est.tracking.belief))
             est.close_round()
-            self._round_deadline = None
+            self._round_opened = None
             self.outputs.estimates(self.clock.now(), est)
+
+    def _round_may_close(self) -> bool:
+        """Nothing awaited from a live neighbour, or the awaited rules' timeout passed
+        (``FusionSchedule``: HS-CF links wait ``cf_timeout_s``, HS-CI ``ack_timeout_s``)."""
+        awaited = [
+            r.value for p, r in self.estimator.round_awaiting().items() if self._peer_alive(p)
+        ]
+        opened = self._round_opened
+        return opened is None or self.clock.monotonic() >= opened + self.config.fusion.wait_s(
+            awaited
+        )
 
     def _peer_alive(self, peer: str) -> bool:
         link = self._links.get(peer)
@@ -386,9 +391,7 @@ class RobotNode:
             "estimator": self.estimator.health(),
             "links": {peer: link.stats() for peer, link in self._links.items()},
             "degraded_links": {
-                peer: link.degraded
-                for peer, link in self.estimator.agent.links.items()
-                if link.degraded
+                p: link.degraded for p, link in self.estimator.agent.links.items() if link.degraded
             },
             "rules": {peer: link.rule.value for peer, link in self.estimator.agent.links.items()},
             "error": repr(self.error) if self.error else "",

@@ -20,6 +20,6 @@ zenoh:
   connect: ["tcp/192.168.131.12:7447"]              # husky2 on the team LAN
 neighbours:
   - {id: husky2, rule: hs_cf, common_targets: [t1, t2, t5]}
-fusion: {period_s: 0.5, ack_timeout_s: 0.5}
+fusion: {period_s: 0.5, ack_timeout_s: 0.5, cf_timeout_s: 2.0}
 logging: {run_dir: /var/log/fieldstack, record_raw: true}
 bridge: {ros2: true, ros2_namespace: /husky1}

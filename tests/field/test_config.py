@@ -11,6 +11,7 @@ from field.config import (
     ConfigError,
     FleetConfig,
     FusionRule,
+    FusionSchedule,
     RobotConfig,
     dump,
     load_fleet_config,
@@ -127,3 +128,11 @@ def test_edges_on_cycles() -> None:
     assert edges_on_cycles(chain) == set()
     triangle_with_tail = [("a", "b"), ("b", "c"), ("c", "a"), ("c", "d")]
     assert edges_on_cycles(triangle_with_tail) == {("a", "b"), ("b", "c"), ("a", "c")}
+
+
+def test_a_round_waits_longest_for_a_channel_filter_link() -> None:
+    schedule = FusionSchedule(ack_timeout_s=0.4, cf_timeout_s=3.0)
+    assert schedule.wait_s([]) == 0.0  # nothing awaited from a live neighbour: close now
+    assert schedule.wait_s(["hs_ci"]) == 0.4
+    assert schedule.wait_s(["hs_ci", "hs_cf"]) == 3.0
+    assert FusionSchedule().cf_timeout_s > FusionSchedule().period_s

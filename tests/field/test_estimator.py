@@ -166,3 +166,60 @@ def test_frames_for_other_rounds_wait_or_are_late() -> None:
     assert e.receive(msg) is None and e.counts["messages_late"] == before + 1
     assert isinstance(e.target_estimates()[0].mean, np.ndarray)
     assert not any(isinstance(m, TargetDetection) for m in e._early)
+
+
+def test_an_hs_cf_round_waits_for_the_ack_of_our_message() -> None:
+    """The next round's message is built on our CF copy, which absorbs the last message
+    only when its ack arrives: a round that closed on the neighbour's message alone
+    would open the next one with the ack still pending and degrade the link."""
+    world = LinearWorld(
+        WorldConfig(seed=1, duration=4.0, detection_period=0.5),
+        [RobotSpec("r1", radius=6.0), RobotSpec("r2", radius=5.0, phase=2.0)],
+        TARGETS,
+    )
+    ests = {
+        name: RobotEstimator(
+            EstimatorSpec(
+                name,
+                ("T1", "T2"),
+                (LinkSpec(peer, MessageKind.HS_CF, ("T1",)),),
+                dt=0.1,
+                process_noise=world.model.q,
+                prior_variance=25.0,
+                prediction="conservative",
+                fusion_period=0.5,
+                max_poses=4,
+            ),
+            engine,
+        )
+        for name, peer, engine in (
+            ("r1", "r2", LandmarkSmoother(world.prior("r1"))),
+            ("r2", "r1", GpsLagFilter(world.prior("r2"), lag=4.0)),
+        )
+    }
+    events = sorted(
+        ((m.stamp, i, name, m) for name in ests for i, m in enumerate(world.stream(name))),
+        key=lambda e: (e[0], e[2], e[1]),
+    )
+    for _, _, name, m in events:
+        ests[name].ingest(m)
+        if all(e.round_due() for e in ests.values()):
+            break
+    r1, r2 = ests["r1"], ests["r2"]
+    assert r1.round_awaiting() == {}  # no round open
+    to_r2 = [f for f in r1.open_round() if isinstance(f, FusionMessage)]
+    to_r1 = [f for f in r2.open_round() if isinstance(f, FusionMessage)]
+    assert r1.round_awaiting() == {"r2": MessageKind.HS_CF}
+    ack_for_r2 = r1.receive(to_r1[0])  # r2's message fused, our ack not yet back
+    assert ack_for_r2 is not None
+    assert r1.round_awaiting() == {"r2": MessageKind.HS_CF} and not r1.round_complete()
+    ack_for_r1 = r2.receive(to_r2[0])
+    assert ack_for_r1 is not None and r1.receive(ack_for_r1) is None
+    assert r1.round_complete() and r1.round_awaiting() == {}
+    assert r2.round_awaiting() == {"r1": MessageKind.HS_CF}  # r2 still waits for its ack
+    r2.receive(ack_for_r2)
+    assert r2.round_complete()
+    for e in (r1, r2):
+        e.close_round()
+        assert e.counts["rounds_missed"] == 0
+        assert all(link.degraded is None for link in e.agent.links.values())
