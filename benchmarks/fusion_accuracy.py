@@ -47,6 +47,7 @@ def rows_for(sc: Scenario, res: McResult) -> list[dict[str, object]]:
     team_dim = sum(d for _, d in sc.team_blocks)
     for spec in sc.robots:
         mean, above, below = res.nees_summary(spec.name)
+        c_mean, c_above, _ = res.nees_summary(spec.name, centralized=True)
         for var, _ in spec.blocks:
             key = (spec.name, var)
             nv = res.nees_var[key].mean(axis=0)
@@ -68,6 +69,8 @@ def rows_for(sc: Scenario, res: McResult) -> list[dict[str, object]]:
                     "robot_nees_mean": mean,
                     "nees_above_pct": 100.0 * above,
                     "nees_below_pct": 100.0 * below,
+                    "centralized_nees_mean": c_mean,
+                    "centralized_nees_above_pct": 100.0 * c_above,
                     "bytes_per_message": res.bytes_per_message,
                     "bytes_homogeneous": hom,
                     "bytes_saved_pct": 100.0 * (1.0 - res.bytes_per_message / hom),
@@ -122,9 +125,9 @@ def summary(rows: list[dict[str, object]]) -> list[str]:
     """One line per (scenario, mode): target trace ratios, worst NEES exceedance, bytes."""
     out = [
         "| scenario | mode | M | N | tr ratio targets (mean / max) | tr ratio biases (mean) "
-        "| robot NEES mean (min-max) | max >UB % | max <LB % | bytes/msg | saved % bytes "
-        "| saved % payload | max info err |",
-        "|" + "---|" * 13,
+        "| robot NEES mean (min-max) | max >UB % | max <LB % | centralized: max >UB % "
+        "| bytes/msg | saved % bytes | saved % payload | max info err |",
+        "|" + "---|" * 14,
     ]
     keys = dict.fromkeys((r["scenario"], r["mode"]) for r in rows)
     for sc, mode in keys:
@@ -143,6 +146,7 @@ def summary(rows: list[dict[str, object]]) -> list[str]:
             f"| {np.mean(tb):.2f} | {np.mean(nees_r):.2f} ({min(nees_r):.2f}-{max(nees_r):.2f}) "
             f"| {max(float(r['nees_above_pct']) for r in group):.0f} "
             f"| {max(float(r['nees_below_pct']) for r in group):.0f} "
+            f"| {max(float(r['centralized_nees_above_pct']) for r in group):.0f} "
             f"| {g['bytes_per_message']:.0f} | {g['bytes_saved_pct']:.2f} "
             f"| {g['payload_saved_pct']:.2f} | {f'{max(errs):.1e}' if errs else ''} |"
         )
@@ -152,8 +156,9 @@ def summary(rows: list[dict[str, object]]) -> list[str]:
 def markdown(rows: list[dict[str, object]], hazards: list[str], info: dict[str, object]) -> str:
     head = (
         "| scenario | mode | robot | var | M | N | RMSE vs cent | RMSE vs truth "
-        "| tr ratio | NEES (var) | robot NEES | >UB % | <LB % | bytes/msg | bytes hom. "
-        "| saved % (bytes / payload) | max info err | s/step |\n|" + "---|" * 18
+        "| tr ratio | NEES (var) | robot NEES | >UB % | <LB % | cent. NEES | cent. >UB % "
+        "| bytes/msg | bytes hom. | saved % (bytes / payload) | max info err | s/step |\n|"
+        + ("---|" * 20)
     )
     lines = [
         "# Fusion accuracy (ddf-math §12 check 16)\n",
@@ -162,7 +167,11 @@ def markdown(rows: list[dict[str, object]], hazards: list[str], info: dict[str, 
         "M = Monte Carlo runs, N = steps per run (per row). `tr ratio` = tr P_ddf / tr P_cent "
         "of the variable at the last step; `NEES (var)` the run- and step-averaged NEES of "
         "the variable's marginal; `robot NEES`, `>UB %`, `<LB %` are for the robot's whole "
-        "state against the two-sided 95 % χ² bounds for M runs (ddf-math §11). "
+        "state against the two-sided 95 % χ² bounds for M runs (ddf-math §11); "
+        "`centralized` / `cent.` the same for the centralized estimator's marginal over the "
+        "robot's variables in the same runs: an exact estimator's M-run average is above the "
+        "95 % two-sided bound at 2.5 % of steps on average, and steps are correlated, so one "
+        "seed's rate scatters around that (the yardstick for reading `>UB %`). "
         "`max info err` = max |Λ_ddf − Λ_cent| over steps (exact modes, run 0). "
         "`s/step` = wall time of one fleet step (all robots, all replicas) from the "
         "benchmark's timer.\n",
@@ -179,6 +188,7 @@ def markdown(rows: list[dict[str, object]], hazards: list[str], info: dict[str, 
             f"| {r['rmse_vs_centralized']:.3g} | {r['rmse_vs_truth']:.3g} "
             f"| {r['trace_ratio']:.3f} | {r['nees_mean']:.2f} | {r['robot_nees_mean']:.2f} "
             f"| {r['nees_above_pct']:.0f} | {r['nees_below_pct']:.0f} "
+            f"| {r['centralized_nees_mean']:.2f} | {r['centralized_nees_above_pct']:.0f} "
             f"| {r['bytes_per_message']:.0f} | {r['bytes_homogeneous']} "
             f"| {r['bytes_saved_pct']:.2f} / {r['payload_saved_pct']:.2f} "
             f"| {'' if err is None else f'{err:.1e}'} "

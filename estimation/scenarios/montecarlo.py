@@ -45,9 +45,13 @@ class McResult:
     seconds_per_step: float = 0.0
     lambdas: dict[str, FloatArray] = field(default_factory=dict)
 
-    def nees_summary(self, robot: str, confidence: float = 0.95) -> tuple[float, float, float]:
-        """(mean NEES over runs and steps, fraction of steps above, below the bounds)."""
-        avg = self.nees_robot[robot].mean(axis=0)
+    def nees_summary(
+        self, robot: str, confidence: float = 0.95, *, centralized: bool = False
+    ) -> tuple[float, float, float]:
+        """(mean NEES over runs and steps, fraction of steps above, below the bounds) of
+        the robot's state, or with ``centralized`` of the centralized estimator's
+        marginal over the same variables: the yardstick's own excursions at this M, N."""
+        avg = (self.nees_central if centralized else self.nees_robot)[robot].mean(axis=0)
         above, below = fraction_outside(avg, self.runs, self.dims[robot], confidence)
         return float(avg.mean()), above, below
 

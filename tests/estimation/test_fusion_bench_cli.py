@@ -9,6 +9,7 @@ KEYS = {
     "scenario", "mode", "robot", "variable", "rmse_vs_centralized", "rmse_vs_truth",
     "trace_ratio", "nees_mean", "nees_above_pct", "nees_below_pct", "bytes_per_message",
     "bytes_homogeneous", "max_info_error_vs_centralized", "time_per_fusion_step_s",
+    "centralized_nees_mean", "centralized_nees_above_pct",
 }
 
 
@@ -29,6 +30,9 @@ def test_bench_fusion_quick_json(tmp_path: Path) -> None:
              or r["mode"] == "hs_cf_augmented_diameter"]
     assert {r["scenario"] for r in exact} == {"2T_2A", "5T_3A"}
     assert max(r["max_info_error_vs_centralized"] for r in exact) <= 1e-9
+    # the yardstick's own NEES is reported per robot: an exact mode's equals it
+    assert max(abs(r["robot_nees_mean"] - r["centralized_nees_mean"]) for r in exact) < 1e-6
+    assert min(r["centralized_nees_mean"] for r in rows) > 0.0
     lag = [r for r in rows if r["mode"] == "hs_cf_augmented" and r["scenario"] == "5T_3A"]
     assert max(r["max_info_error_vs_centralized"] for r in lag) > 1e-2
     # wire bytes (32-byte header included) and payload doubles (§10: 96.3 % for 5T_3A)
