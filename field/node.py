@@ -5,9 +5,10 @@ Threads (all stopped by ``stop()``; the node closes what it opened):
 - one reader per device: ``recv`` → the event queue. Backpressure policy: IMU, CAN
   and GPS values are never dropped (the queue is unbounded for them; a backlog shows
   in ``health()['queue']``); a lidar scan is skipped, and counted, when
-  ``max_pending_scans`` scans are already waiting. Detections, link frames and SLAM
-  job outcomes overtake the device measurements waiting (``field.events``); a burst of
-  detections is taken at once and processed as one batch. Measurements keep their
+  ``max_pending_scans`` (4 = 0.4 s at 10 Hz, more than the estimator's bursts of work)
+  scans are already waiting. Detections, link frames and SLAM job outcomes overtake
+  the device measurements waiting (``field.events``); a burst of detections is taken
+  at once and processed as one batch. Measurements keep their
   order among themselves (deprioritising scans starved them when the queue was busy);
 - Zenoh's callback threads put link events (frames, liveliness) in the same queue;
 - SLAM's deferred jobs (keyframe registration) run in a worker process
@@ -70,7 +71,7 @@ class RobotNode:
         outputs: Outputs,
         *,
         epoch: int = 0,
-        max_pending_scans: int = 2,
+        max_pending_scans: int = 4,
     ) -> None:
         self.config = config
         self.estimator = estimator
