@@ -60,7 +60,8 @@ def solve(run_dir: Path, robots: list[str]) -> dict[str, tuple[np.ndarray, np.nd
         qs.add(q)
     if len(dts) != 1 or len(qs) != 1:
         raise ValueError(f"robots track on different grids or models: dt {dts}, q {qs}")
-    solution = CentralizedReference(inputs, TargetModel(dt=dts.pop(), q=qs.pop())).solve()
+    model = TargetModel(dt=dts.pop(), q=qs.pop())
+    solution = CentralizedReference(inputs, model).solve(covariances=False)
     return {
         tid: (solution.target_times[tid], solution.target_means[tid])
         for tid in solution.target_means

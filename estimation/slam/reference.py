@@ -142,24 +142,26 @@ class SparseMarginals:
     iSAM2 runs QR for the same reason, inertial_graph.py). Here the whitened Jacobian A
     of the linearized graph gives the sparse information Λ = AᵀA, factorized once by
     sparse LU (SuperLU with partial pivoting) and solved for the columns of the wanted
-    keys only: exact, and cheap for the ~10³ variables of a short fleet run.
+    keys only: exact, and cheap for the ~10³ variables of a short fleet run. A is read
+    as sparse triplets (``GaussianFactorGraph.sparseJacobian_``: 1-based, columns in
+    key order, the right-hand side b as the last column), never as a dense matrix.
     """
 
     def __init__(
         self, graph: gtsam.NonlinearFactorGraph, solution: gtsam.Values, wanted: Sequence[int]
     ) -> None:
         zero = solution.zeroVectors()
-        ordering = gtsam.Ordering()
         cols: dict[int, slice] = {}
         start = 0
-        all_keys = solution.keys()
-        for key in all_keys:
-            ordering.push_back(key)
+        stored = solution.keys()  # a gtsam KeyVector
+        for key in sorted(int(k) for k in stored):
             dim = int(zero.at(key).shape[0])
-            cols[int(key)] = slice(start, start + dim)
+            cols[key] = slice(start, start + dim)
             start += dim
-        A, _ = graph.linearize(solution).jacobian(ordering)
-        As = scipy.sparse.csc_matrix(A)
+        rows, columns, values = graph.linearize(solution).sparseJacobian_()
+        r, c = rows.astype(np.int64) - 1, columns.astype(np.int64) - 1
+        a = c < start  # the last column is b
+        As = scipy.sparse.csc_matrix((values[a], (r[a], c[a])), shape=(int(r.max()) + 1, start))
         try:
             lu = scipy.sparse.linalg.splu((As.T @ As).tocsc())
         except RuntimeError as exc:
@@ -250,8 +252,10 @@ class CentralizedReference:
         except KeyError:
             raise SlamError(f"{robot_id} exported no pose node at stamp {stamp}") from None
 
-    def solve(self, max_iterations: int = 50) -> ReferenceSolution:
-        """Levenberg-Marquardt from the engines' estimates, then marginals."""
+    def solve(self, max_iterations: int = 50, *, covariances: bool = True) -> ReferenceSolution:
+        """Levenberg-Marquardt from the engines' estimates, then marginals; without
+        ``covariances`` (field summaries score means only) every covariance is NaN and
+        the marginals, the costly part of a long run, are not computed."""
         params = gtsam.LevenbergMarquardtParams()
         params.setMaxIterations(max_iterations)
         params.setLinearSolverType("MULTIFRONTAL_QR")  # see SparseMarginals on Cholesky
@@ -260,7 +264,7 @@ class CentralizedReference:
         wanted = [self._target_key(i, k) for i, tid in enumerate(self._target_ids)
                   for k in range(self._grid[tid][0], self._grid[tid][1] + 1)]
         wanted += [key for by_stamp in self._pose_key.values() for key in by_stamp.values()]
-        marginals = SparseMarginals(self.graph, result, wanted)
+        marginals = SparseMarginals(self.graph, result, wanted) if covariances else None
         times: dict[str, FloatArray] = {}
         means: dict[str, FloatArray] = {}
         covs: dict[str, FloatArray] = {}
@@ -269,14 +273,22 @@ class CentralizedReference:
             keys = [self._target_key(t_index, k) for k in range(k0, k1 + 1)]
             times[tid] = np.arange(k0, k1 + 1, dtype=np.float64) * float(self.model.dt)
             means[tid] = np.array([result.atVector(k) for k in keys])
-            covs[tid] = np.array([marginals.covariance(k) for k in keys])
+            covs[tid] = (
+                np.array([marginals.covariance(k) for k in keys])
+                if marginals
+                else np.full((len(keys), 4, 4), np.nan)
+            )
         robots: dict[str, dict[float, tuple[FloatArray, FloatArray]]] = {}
         for rid, by_stamp in self._pose_key.items():
             kind = self._pose_kind[rid]
             robots[rid] = {}
             for stamp, key in by_stamp.items():
                 pose = result.atPose2(key) if kind == "pose2" else result.atPose3(key)
-                cov = position_covariance(pose, marginals.covariance(key))
+                cov = (
+                    position_covariance(pose, marginals.covariance(key))
+                    if marginals
+                    else np.full((2, 2), np.nan)
+                )
                 robots[rid][stamp] = (np.asarray(pose.translation())[:2], cov)
         return ReferenceSolution(
             times, means, covs, robots, float(self.graph.error(self.initial)),

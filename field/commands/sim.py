@@ -124,7 +124,7 @@ def register(parser: argparse.ArgumentParser) -> None:
         "--reference",
         action="store_true",
         help="also solve the centralized reference (one batch problem over every robot's "
-        "SLAM factors and detections) for rmse_vs_centralized; for long runs it costs more "
-        "than the run itself, so it is off by default",
+        "SLAM factors and detections, rebuilt from the raw logs after the run) for "
+        "rmse_vs_centralized; it adds minutes of CPU to a long run, so it is off by default",
     )
     parser.set_defaults(func=run)
