@@ -328,24 +328,16 @@ class RobotEstimator:
         return ack
 
     def round_awaiting(self) -> dict[str, MessageKind]:
-        """The neighbours the open round still waits for, with their link's rule.
-
-        A neighbour is awaited until its message for the round has been fused and, on
-        an HS-CF link, the ack of our message has arrived: the next round's message is
-        the marginal minus our CF copy, which must first absorb the acknowledged one
-        (else that round would find the message unacknowledged and degrade the link).
-        """
+        """The neighbours the open round waits for, with their link's rule: their message
+        is not fused yet or, on an HS-CF link, ours is not acknowledged yet (the next
+        message is the marginal minus our CF copy, which must absorb ours first)."""
         if self._round is None:
             return {}
-        return {
-            link.peer: state.rule
-            for link in self.spec.links
-            for state in (self.agent.links[link.peer],)
-            if link.peer not in self._round.peers or state.pending
-        }
+        links, fused = self.agent.links, self._round.peers
+        peers = [link.peer for link in self.spec.links]
+        return {p: links[p].rule for p in peers if p not in fused or links[p].pending}
 
     def round_complete(self) -> bool:
-        """Nothing is awaited for the open round (see :meth:`round_awaiting`)."""
         return self._round is not None and not self.round_awaiting()
 
     def close_round(self) -> None:
