@@ -336,13 +336,10 @@ class RobotNode:
     def _round_may_close(self) -> bool:
         """Nothing awaited from a live neighbour, or the awaited rules' timeout passed
         (``FusionSchedule``: HS-CF links wait ``cf_timeout_s``, HS-CI ``ack_timeout_s``)."""
-        awaited = [
-            r.value for p, r in self.estimator.round_awaiting().items() if self._peer_alive(p)
-        ]
+        awaiting = self.estimator.round_awaiting().items()
+        wait = self.config.fusion.wait_s(r.value for p, r in awaiting if self._peer_alive(p))
         opened = self._round_opened
-        return opened is None or self.clock.monotonic() >= opened + self.config.fusion.wait_s(
-            awaited
-        )
+        return opened is None or self.clock.monotonic() >= opened + wait
 
     def _peer_alive(self, peer: str) -> bool:
         link = self._links.get(peer)
