@@ -100,7 +100,7 @@ def run(runs: int, quick: bool) -> tuple[list[dict[str, object]], list[str]]:
                     if mode in AUGMENTED_MODES:
                         hazards.append(f"{sc.name}/{mode}: skipped, state too large")
                         continue
-                    m, k = (1, 3) if quick else (max(1, min(runs, 10)), min(steps, 50))
+                    m, k = (1, 3) if quick else (runs, min(steps, 50))
                 if mode in AUGMENTED_MODES:
                     m, k = max(1, min(runs, 5)), min(steps, 20)
                 t0 = time.perf_counter()
