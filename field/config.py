@@ -11,7 +11,7 @@ config (defaults filled in) is written into every run directory (``dump``).
 from __future__ import annotations
 
 import difflib
-from collections.abc import Iterable
+from collections.abc import Container, Mapping
 from enum import StrEnum
 from pathlib import Path
 from typing import Annotated, Any, TypeVar
@@ -132,10 +132,11 @@ class FusionSchedule(_Section):
     ack_timeout_s: Positive = 0.5
     cf_timeout_s: Positive = 2.0
 
-    def wait_s(self, awaited: Iterable[str]) -> float:
-        """How long a round may stay open while these rules' live neighbours are awaited
-        (0 when none is: the round closes at once)."""
-        rules = set(awaited)
+    def wait_s(self, awaited: Mapping[str, str], alive: Container[str]) -> float:
+        """How long a round may stay open while ``awaited`` (neighbour -> its link's
+        rule) are awaited; neighbours not ``alive`` are not waited for, and with none
+        left the round closes at once (0)."""
+        rules = {rule for peer, rule in awaited.items() if peer in alive}
         if FusionRule.HS_CF in rules:
             return self.cf_timeout_s
         return self.ack_timeout_s if rules else 0.0

@@ -336,8 +336,8 @@ class RobotNode:
     def _round_may_close(self) -> bool:
         """Nothing awaited from a live neighbour, or the awaited rules' timeout passed
         (``FusionSchedule``: HS-CF links wait ``cf_timeout_s``, HS-CI ``ack_timeout_s``)."""
-        awaiting = self.estimator.round_awaiting().items()
-        wait = self.config.fusion.wait_s(r.value for p, r in awaiting if self._peer_alive(p))
+        awaiting = {p: r.value for p, r in self.estimator.round_awaiting().items()}
+        wait = self.config.fusion.wait_s(awaiting, {p for p in awaiting if self._peer_alive(p)})
         opened = self._round_opened
         return opened is None or self.clock.monotonic() >= opened + wait
 

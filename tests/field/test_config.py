@@ -132,7 +132,11 @@ def test_edges_on_cycles() -> None:
 
 def test_a_round_waits_longest_for_a_channel_filter_link() -> None:
     schedule = FusionSchedule(ack_timeout_s=0.4, cf_timeout_s=3.0)
-    assert schedule.wait_s([]) == 0.0  # nothing awaited from a live neighbour: close now
-    assert schedule.wait_s(["hs_ci"]) == 0.4
-    assert schedule.wait_s(["hs_ci", "hs_cf"]) == 3.0
+    both = {"a", "b"}
+    assert schedule.wait_s({}, both) == 0.0  # nothing awaited: close now
+    assert schedule.wait_s({"a": "hs_ci"}, both) == 0.4
+    assert schedule.wait_s({"a": "hs_ci", "b": "hs_cf"}, both) == 3.0
+    # a neighbour whose liveliness is gone is not waited for, whatever its rule
+    assert schedule.wait_s({"a": "hs_ci", "b": "hs_cf"}, {"a"}) == 0.4
+    assert schedule.wait_s({"b": "hs_cf"}, {"a"}) == 0.0
     assert FusionSchedule().cf_timeout_s > FusionSchedule().period_s
