@@ -360,7 +360,7 @@ def run_once(speed: float, duration: float, work: Path, latency_s: float = 0.0) 
     cmd = [sys.executable, "-m", "field.cli", "sim", "--speed", str(speed)]
     if latency_s:
         cmd.append(str(fleet_with_detector_latency(work, latency_s)))
-    cmd += ["--duration", str(duration), "--run-dir", str(run_dir)]
+    cmd += ["--duration", str(duration), "--run-dir", str(run_dir), "--no-reference"]
     t0 = time.monotonic()
     proc = subprocess.Popen(
         cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True

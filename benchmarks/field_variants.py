@@ -59,7 +59,8 @@ def node_record(log: Path, robot: str) -> dict[str, float]:
 def run(variant: str, speed: float, duration: float, run_dir: Path) -> dict[str, Any]:
     shutil.rmtree(run_dir, ignore_errors=True)
     cmd = [sys.executable, "-m", "field.cli", "sim", "--speed", str(speed),
-           "--duration", str(duration), "--run-dir", str(run_dir), *VARIANTS[variant]]  # fmt: skip
+           "--duration", str(duration), "--run-dir", str(run_dir), "--no-reference",
+           *VARIANTS[variant]]  # fmt: skip
     done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
     if done.returncode != 0:
         raise RuntimeError(f"field sim failed ({done.returncode}):\n{done.stdout[-3000:]}")

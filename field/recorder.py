@@ -234,6 +234,13 @@ def read_metadata(path: str | Path) -> dict[str, dict[str, str]]:
         return {m.name: dict(m.metadata) for m in make_reader(f).iter_metadata()}
 
 
+def read_topics(path: str | Path) -> set[str]:
+    """The topics of a run log (from its summary; empty when it has none)."""
+    with Path(path).open("rb") as f:
+        summary = make_reader(f).get_summary()
+    return {c.topic for c in summary.channels.values()} if summary else set()
+
+
 def read_log(
     path: str | Path, topics: set[str] | None = None, *, file_order: bool = False
 ) -> Iterator[LoggedMessage]:

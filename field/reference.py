@@ -11,6 +11,9 @@ decentralized estimates are scored against (``rmse_vs_centralized`` in the summa
 
 from __future__ import annotations
 
+import os
+from concurrent.futures import ProcessPoolExecutor
+from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
@@ -21,7 +24,7 @@ from field.config import load_robot_config
 from field.devices import replay_device
 from field.engines import make_slam_engine
 from field.journal import MEASUREMENT
-from field.replay import Measurements, device_of, journal, raw_frames
+from field.replay import Measurements, device_of, recording
 
 
 def robot_input(run_dir: Path) -> tuple[RobotInput, float, float]:
@@ -29,12 +32,13 @@ def robot_input(run_dir: Path) -> tuple[RobotInput, float, float]:
     config = load_robot_config(run_dir / "config.yaml")
     log = run_dir / "run.mcap"
     engine = make_slam_engine(config.slam)
+    recorded = recording(log, config.id)
     devices = {
         kind: Measurements(replay_device(kind, frames, config.id))
-        for kind, frames in raw_frames(log, config.id).items()
+        for kind, frames in recorded.frames.items()
     }
     detections: list[TargetDetection] = []
-    for entry in journal(log, config.id):
+    for entry in recorded.journal:
         if entry.kind != MEASUREMENT:
             continue
         value = device_of(devices, entry.source, log).get(int(entry.index))
@@ -50,11 +54,25 @@ def robot_input(run_dir: Path) -> tuple[RobotInput, float, float]:
     return RobotInput(config.id, export, usable), tracking.dt_s, tracking.process_noise
 
 
-def solve(run_dir: Path, robots: list[str]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """Centralized target means on the grid: id -> (times, means [K, 4])."""
+def solve(
+    run_dir: Path, robots: list[str], workers: int | None = None
+) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Centralized target means on the grid: id -> (times, means [K, 4]).
+
+    The robots' logs are re-decoded in parallel, one process per robot up to
+    ``workers`` (default: the CPU count; 1 decodes in this process): decoding the
+    raw bytes and re-running a fresh engine is most of the cost, and each robot's is
+    independent. The engines' exports are plain GTSAM factors and values, which
+    pickle."""
+    dirs = [run_dir / robot for robot in robots]
+    workers = min(len(dirs), workers or os.cpu_count() or 1)
+    if workers > 1:
+        with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
+            results = list(pool.map(robot_input, dirs))
+    else:
+        results = [robot_input(d) for d in dirs]
     inputs, dts, qs = [], set(), set()
-    for robot in robots:
-        item, dt, q = robot_input(run_dir / robot)
+    for item, dt, q in results:
         inputs.append(item)
         dts.add(dt)
         qs.add(q)

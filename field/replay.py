@@ -19,7 +19,6 @@ are fed in journal order like any device's; the engine sends nothing, no ROS is 
 from __future__ import annotations
 
 from collections import defaultdict
-from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -46,7 +45,7 @@ from field.journal import (
 )
 from field.node import MEASUREMENTS
 from field.outputs import Outputs
-from field.recorder import read_log, read_metadata
+from field.recorder import read_log, read_metadata, read_topics
 from field.run import estimator_spec
 
 
@@ -110,14 +109,27 @@ def device_of(devices: dict[str, Measurements], name: str, log: Path) -> Measure
         ) from None
 
 
-def raw_frames(log: Path, robot: str) -> dict[str, list[tuple[str, float, bytes]]]:
-    prefix = f"/{robot}/raw/"
+@dataclass(frozen=True)
+class Recording:
+    """What replay needs of one robot's log, read in one pass: the raw frames per device
+    (channel, stamp, bytes; in the order received) and the journal entries."""
+
+    frames: dict[str, list[tuple[str, float, bytes]]]
+    journal: list[Any]
+
+
+def recording(log: Path, robot: str) -> Recording:
+    prefix, journal_topic = f"/{robot}/raw/", f"/{robot}/journal"
+    topics = {t for t in read_topics(log) if t.startswith(prefix)} | {journal_topic}
     frames: dict[str, list[tuple[str, float, bytes]]] = defaultdict(list)
-    for m in read_log(log, file_order=True):  # per device, in the order received
-        if m.topic.startswith(prefix):
+    entries: list[Any] = []
+    for m in read_log(log, topics, file_order=True):
+        if m.topic == journal_topic:
+            entries.append(m.message)
+        else:
             device, _, channel = m.topic[len(prefix) :].partition("/")
             frames[device].append((channel, float(m.message.stamp_s), bytes(m.message.data)))
-    return frames
+    return Recording(dict(frames), entries)
 
 
 def replayed_device(kind: str, frames: list[tuple[str, float, bytes]], robot: str) -> Measurements:
@@ -136,11 +148,6 @@ def replayed_engine(config: RobotConfig) -> SlamEngine:
     if config.slam.engine is SlamEngineName.LIO_SAM:
         return replay_lio_sam(config.slam)
     return make_slam_engine(config.slam)
-
-
-def journal(log: Path, robot: str) -> Iterator[Any]:
-    for m in read_log(log, {f"/{robot}/journal"}, file_order=True):
-        yield m.message
 
 
 def _run_job(runner: Any, jobs: dict[int, Any], job_id: int, fingerprint: bytes, log: Path) -> Any:
@@ -166,7 +173,8 @@ def replay(run_dir: str | Path) -> ReplayResult:
         raise ReplayError(f"{log}: no 'run' metadata (start stamp, epoch)")
     spec = estimator_spec(config, float(info["start"]), int(info["epoch"]))
     estimator = RobotEstimator(spec, replayed_engine(config))
-    devices = {k: replayed_device(k, v, config.id) for k, v in raw_frames(log, config.id).items()}
+    recorded = recording(log, config.id)
+    devices = {k: replayed_device(k, v, config.id) for k, v in recorded.frames.items()}
     outputs = Outputs(config.id)  # no log, no Zenoh: the same calls into the estimator
     result = ReplayResult()
     for m in read_log(log, {f"/{config.id}/targets"}):
@@ -181,7 +189,7 @@ def replay(run_dir: str | Path) -> ReplayResult:
         )
     runner = estimator.slam.job_runner()
     jobs: dict[int, Any] = {}  # made by SLAM, not yet applied
-    for entry in journal(log, config.id):
+    for entry in recorded.journal:
         result.events += 1
         if entry.kind == MEASUREMENT:
             value = device_of(devices, entry.source, log).get(int(entry.index))

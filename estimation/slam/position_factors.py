@@ -5,7 +5,11 @@
   (:func:`position_information_factor`). Choice: a custom factor, not a
   ``LinearContainerFactor``, because position is nonlinear in the pose tangent
   (the translation perturbation is rotated by R), so a linear factor frozen at one
-  linearization point would be wrong after relinearization.
+  linearization point would be wrong after relinearization. Its cost: inside iSAM2
+  every call of a Python factor gets a copy of the whole ``Values`` (the binding
+  cannot reference the C++ object), O(variables) per relinearization.
+- GPS fixes and headings, which touch one pose, are native GTSAM factors
+  (:func:`position_measurement_factor`, :func:`yaw_factor`) for that reason.
 - Marginals: iSAM2's (joint) tangent-space marginal covariance converted to the
   world-frame position covariance. GTSAM's pose tangent is body-frame: a Pose2
   tangent is (v_x, v_y, ω) and a Pose3 tangent (ω, v), with the world translation
@@ -31,6 +35,8 @@ from estimation.slam.gtsam_support import (
     PoseKind,
 )
 from estimation.types import POSITION_DIM, GpsFix, PoseFactor
+
+VERTICAL_SIGMA_SCALE = 1e4  # a GPS factor's height sigma / its horizontal one
 
 ErrorFn = Callable[[gtsam.CustomFactor, gtsam.Values, "list | None"], FloatArray]
 ErrorMaker = Callable[[list[int]], ErrorFn]
@@ -124,33 +130,43 @@ def _position_error(keys: list[int], kind: PoseKind, W: FloatArray, c: FloatArra
 
 def position_measurement_factor(
     key: int, kind: PoseKind, position: npt.ArrayLike, covariance: npt.ArrayLike
-) -> RekeyableFactor:
-    """A world XY position measurement z ~ N(p, R) of one pose (GPS in ENU)."""
+) -> gtsam.NonlinearFactor:
+    """A world XY position measurement z ~ N(p, R) of one pose (GPS in ENU).
+
+    A native ``PoseTranslationPrior2D/3D`` (error: world translation − z, Jacobian
+    [R, 0] / [0, R] as in :func:`position_jacobian`), not a ``CustomFactor``: inside
+    iSAM2 every call of a Python factor copies the whole ``Values`` (the binding cannot
+    reference the C++ object), so a custom GPS factor costs O(variables) per
+    relinearization. On a Pose3 the height gets a standard deviation
+    ``VERTICAL_SIGMA_SCALE`` times the largest horizontal one: no usable information.
+    """
     R = np.asarray(covariance, dtype=np.float64)
     z = np.asarray(position, dtype=np.float64).reshape(-1)
+    if R.shape != (POSITION_DIM, POSITION_DIM) or z.shape != (POSITION_DIM,):
+        raise InvalidPoseFactorError(f"position {z.shape} / covariance {R.shape} are not 2-D")
+    if not (np.all(np.isfinite(R)) and np.all(np.isfinite(z))):
+        raise InvalidPoseFactorError("position measurement has non-finite entries")
     try:
-        lam = np.linalg.inv(np.linalg.cholesky(R))
+        np.linalg.cholesky(R)
     except np.linalg.LinAlgError as exc:
         raise InvalidPoseFactorError("position covariance is not positive definite") from exc
-    info = lam.T @ lam
-    return position_information_factor([key], kind, info, info @ z)
+    if kind == "pose2":
+        return gtsam.PoseTranslationPrior2D(
+            int(key), z, gtsam.noiseModel.Gaussian.Covariance(0.5 * (R + R.T)))
+    vertical = VERTICAL_SIGMA_SCALE**2 * float(np.linalg.eigvalsh(R).max())
+    R3 = np.zeros((3, 3))
+    R3[:2, :2], R3[2, 2] = 0.5 * (R + R.T), vertical
+    return gtsam.PoseTranslationPrior3D(
+        int(key), np.array([z[0], z[1], 0.0]), gtsam.noiseModel.Gaussian.Covariance(R3))
 
 
-def yaw_factor(key: int, yaw: float, sigma: float) -> RekeyableFactor:
-    """An absolute heading measurement of a Pose2 key (error wrapped to (−π, π])."""
+def yaw_factor(key: int, yaw: float, sigma: float) -> gtsam.NonlinearFactor:
+    """An absolute heading measurement of a Pose2 key: a native ``PoseRotationPrior2D``
+    (error: the heading difference wrapped to (−π, π], over ``sigma``)."""
     if not sigma > 0:
         raise InvalidPoseFactorError(f"yaw sigma must be positive, got {sigma}")
-
-    def make_error(keys: list[int]) -> ErrorFn:
-        def error(this: gtsam.CustomFactor, values: gtsam.Values, H: list | None) -> FloatArray:
-            theta = values.atPose2(keys[0]).theta()
-            if H is not None:
-                H[0] = np.array([[0.0, 0.0, 1.0 / sigma]])
-            return np.array([np.arctan2(np.sin(theta - yaw), np.cos(theta - yaw)) / sigma])
-
-        return error
-
-    return RekeyableFactor([int(key)], make_error, 1)
+    return gtsam.PoseRotationPrior2D(
+        int(key), gtsam.Rot2(float(yaw)), gtsam.noiseModel.Isotropic.Sigma(1, float(sigma)))
 
 
 def position_covariance(pose: Pose, tangent_covariance: npt.ArrayLike) -> FloatArray:

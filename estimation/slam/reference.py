@@ -16,7 +16,7 @@ centralized.py`` as the linear yardstick, this is its nonlinear counterpart). On
   created by the engine by splitting, not snapped) and the target state at the grid
   point k ≤ t, propagated noise-free over τ = t − k·dt.
 
-It is solved by Levenberg-Marquardt from the engines' estimates, and
+It is solved by Gauss-Newton from the engines' estimates (:func:`gauss_newton`), and
 ``gtsam.Marginals`` gives target and robot-position covariances (world frame, via
 ``position_factors.position_covariance``). Factors enter as the engine holds them,
 i.e. with its ``noise_inflation`` applied to its own factors (pose factors at face value).
@@ -132,6 +132,41 @@ def prediction_factor(k0: int, k1: int, model: TargetModel) -> gtsam.CustomFacto
         return np.asarray(s * (values.atVector(k1) - F @ values.atVector(k0)))
 
     return gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(4), [k0, k1], error)
+
+
+def gauss_newton(
+    graph: gtsam.NonlinearFactorGraph,
+    initial: gtsam.Values,
+    max_iterations: int = 50,
+    rtol: float = 1e-9,
+) -> gtsam.Values:
+    """Gauss-Newton steps (QR) driven from Python; should a step raise the error or the
+    linear system be indeterminate, Levenberg-Marquardt (QR) from the last good point.
+
+    Why not GTSAM's optimizers directly: they call every ``CustomFactor`` (the
+    reference's detection and prediction factors) with a *copy* of the whole
+    ``Values``, since the Python binding cannot reference the optimizer's C++ object;
+    one LM iteration over a 120 s run then takes seconds. ``NonlinearFactorGraph
+    .linearize`` called from Python passes the Python-owned ``Values`` by reference
+    (0.1 s). In the reference the target part is linear given the poses, so the first
+    step solves it and the rest converges in two or three steps."""
+    values, error = gtsam.Values(initial), float(graph.error(initial))
+    for _ in range(max_iterations):
+        try:
+            step = values.retract(graph.linearize(values).optimize(gtsam.EliminateQR))
+        except RuntimeError:  # indeterminate: LM's damping copes with it
+            break
+        new_error = float(graph.error(step))
+        if not new_error <= error:
+            break
+        converged = error - new_error <= rtol * max(error, 1.0)
+        values, error = step, new_error
+        if converged:
+            return values
+    params = gtsam.LevenbergMarquardtParams()
+    params.setMaxIterations(max_iterations)
+    params.setLinearSolverType("MULTIFRONTAL_QR")  # see SparseMarginals on Cholesky
+    return gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()
 
 
 class SparseMarginals:
@@ -253,14 +288,10 @@ class CentralizedReference:
             raise SlamError(f"{robot_id} exported no pose node at stamp {stamp}") from None
 
     def solve(self, max_iterations: int = 50, *, covariances: bool = True) -> ReferenceSolution:
-        """Levenberg-Marquardt from the engines' estimates, then marginals; without
+        """Gauss-Newton from the engines' estimates (:func:`gauss_newton`), then marginals; without
         ``covariances`` (field summaries score means only) every covariance is NaN and
         the marginals, the costly part of a long run, are not computed."""
-        params = gtsam.LevenbergMarquardtParams()
-        params.setMaxIterations(max_iterations)
-        params.setLinearSolverType("MULTIFRONTAL_QR")  # see SparseMarginals on Cholesky
-        optimizer = gtsam.LevenbergMarquardtOptimizer(self.graph, self.initial, params)
-        result = optimizer.optimize()
+        result = gauss_newton(self.graph, self.initial, max_iterations)
         wanted = [self._target_key(i, k) for i, tid in enumerate(self._target_ids)
                   for k in range(self._grid[tid][0], self._grid[tid][1] + 1)]
         wanted += [key for by_stamp in self._pose_key.values() for key in by_stamp.values()]

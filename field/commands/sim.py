@@ -59,7 +59,10 @@ def _table(summary: dict) -> str:
     console = Console(record=True, width=100, file=io.StringIO())
     console.print(table)
     console.print(links)
-    console.print(f"wall {summary['wall_s']:.1f} s for {summary['sim_s']:.1f} s of sim time")
+    console.print(
+        f"wall {summary['wall_s']:.1f} s for {summary['sim_s']:.1f} s of sim time"
+        f" (+ {summary['reference_s']:.1f} s for the centralized reference)"
+    )
     return console.export_text()
 
 
@@ -90,12 +93,16 @@ def run(args: argparse.Namespace) -> int:
             f"field sim: processes failed: {failed} (logs in {run_dir}/*/process.log)",
             file=sys.stderr,
         )
-    reference = None
+    reference, reference_s = None, 0.0
     if args.reference and not failed:
         from field.reference import solve
 
+        print("field sim: solving the centralized reference from the logs", flush=True)
+        started = time.monotonic()
         reference = solve(run_dir, robots)
+        reference_s = time.monotonic() - started
     summary = summarize(run_dir, robots, wall, reference)
+    summary["reference_s"] = round(reference_s, 3)
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
     if args.json:
         Path(args.json).write_text(json.dumps(summary, indent=2))
@@ -105,6 +112,7 @@ def run(args: argparse.Namespace) -> int:
     from field.review_report import write_report
 
     print(f"report: {write_report(run_dir, None)}")
+    print(f"field sim: done in {time.monotonic() - t0:.1f} s of wall time")
     return 1 if failed else 0
 
 
@@ -122,9 +130,11 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", help="also write the summary as JSON to this path")
     parser.add_argument(
         "--reference",
-        action="store_true",
-        help="also solve the centralized reference (one batch problem over every robot's "
-        "SLAM factors and detections, rebuilt from the raw logs after the run) for "
-        "rmse_vs_centralized; it adds minutes of CPU to a long run, so it is off by default",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="after the run, solve the centralized reference (one batch problem over every "
+        "robot's SLAM factors and detections, rebuilt from the raw logs) for "
+        "rmse_vs_centralized (default; about 20 s for the 120 s default run); "
+        "--no-reference skips it",
     )
     parser.set_defaults(func=run)

@@ -73,7 +73,7 @@ def test_released_detections_are_read_without_changing_the_estimates() -> None:
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("fast") / "run"
-    assert main(["sim", "--duration", "10", "--run-dir", str(out)]) == 0
+    assert main(["sim", "--duration", "10", "--run-dir", str(out), "--no-reference"]) == 0
     return out
 
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from field.cli import main
@@ -39,6 +40,17 @@ def test_both_robots_track_the_common_targets_consistently(run_dir: Path) -> Non
             assert row["rmse_vs_centralized"] is not None
             assert row["rmse_vs_centralized"] < 1.0, (robot, tid, row)
     assert summary["sim_s"] > 11.0 and summary["wall_s"] > 0
+
+
+def test_the_reference_is_the_same_decoded_in_parallel_or_in_process(run_dir: Path) -> None:
+    from field.reference import solve
+
+    parallel = solve(run_dir / "run", ["husky1", "husky2"], workers=2)
+    serial = solve(run_dir / "run", ["husky1", "husky2"], workers=1)
+    assert set(parallel) == set(serial) and len(serial) >= 3
+    for tid, (times, means) in serial.items():
+        np.testing.assert_array_equal(parallel[tid][0], times)
+        np.testing.assert_allclose(parallel[tid][1], means, rtol=0, atol=1e-12)
 
 
 def test_links_exchange_only_the_common_targets(run_dir: Path) -> None:

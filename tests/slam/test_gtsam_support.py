@@ -240,3 +240,33 @@ def test_pose_factor_from_moments_is_canonical() -> None:
     np.testing.assert_allclose(np.linalg.solve(f.information, f.information_vector), [3, -1])
     with pytest.raises(SlamError):
         pose_factor_from_moments([1.0], [0.0, 0.0], -np.eye(2))
+
+
+@pytest.mark.parametrize("kind", ["pose2", "pose3"])
+def test_position_measurement_is_native_exact_and_carries_no_height(kind: str) -> None:
+    """The GPS factor's error over the world XY is (p − z)ᵀR⁻¹(p − z) at any pose; on a
+    Pose3 the height carries at most 1e-8 of the horizontal information; it pickles
+    and rekeys (the reference decodes robots in worker processes and moves keys)."""
+    import pickle
+
+    R = np.array([[0.3, 0.05], [0.05, 0.2]])
+    z = np.array([4.0, -2.0])
+    factor = position_measurement_factor(7, kind, z, R)
+    assert not isinstance(factor, gtsam.CustomFactor)
+    values = gtsam.Values()
+    if kind == "pose2":
+        values.insert(7, gtsam.Pose2(4.5, -1.0, 2.0))
+    else:
+        values.insert(7, gtsam.Pose3(gtsam.Rot3.RzRyRx(0.1, -0.2, 2.0), gtsam.Point3(4.5, -1.0, 9)))
+    p = np.asarray(values.atPose2(7).translation() if kind == "pose2"
+                   else values.atPose3(7).translation())[:2]  # fmt: skip
+    expected = 0.5 * (p - z) @ np.linalg.solve(R, p - z)
+    assert factor.error(values) == pytest.approx(expected, rel=1e-6)
+    if kind == "pose3":  # 100 m of height costs less than 2 cm along the weakest XY axis
+        pose = values.atPose3(7)
+        higher = gtsam.Values()
+        higher.insert(7, gtsam.Pose3(pose.rotation(), pose.translation() + np.array([0, 0, 100.0])))
+        weakest = float(np.linalg.eigvalsh(R).max())
+        assert abs(factor.error(higher) - factor.error(values)) < 0.5 * 0.02**2 / weakest
+    assert pickle.loads(pickle.dumps(factor)).error(values) == pytest.approx(factor.error(values))
+    assert list(factor.rekey([9]).keys()) == [9]

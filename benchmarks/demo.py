@@ -1,0 +1,119 @@
+"""Benchmark of the embedded default demo (issue 5): what `make demo` runs, timed.
+
+Runs ``field sim`` with no fleet argument (the default two-robot emulation, its
+default speed and duration, the centralized reference rebuilt from the logs after
+the run) as a child process, ``--runs`` times, and records per run: the whole
+command's wall time (process start to exit: the "within 2 minutes" of the issue),
+the run phase (``wall_s`` of the summary), the centralized reference
+(``reference_s``), the rest (summary, fleet log, report, start-up), and the table the
+demo prints (per robot and target RMSE vs truth, RMSE vs the centralized reference,
+NEES; per link bytes vs the homogeneous state).
+
+``.venv/bin/python benchmarks/demo.py [--runs N]`` writes benchmarks/results/demo.{json,md}.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import _paths  # noqa: F401  (before any project import: see _paths.py)
+
+from field.machine import machine
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "benchmarks" / "results"
+LIMIT_S = 120.0
+
+
+def run_demo(work: Path) -> dict[str, Any]:
+    summary_path = work / "summary.json"
+    cmd = [sys.executable, "-m", "field.cli", "sim", "--run-dir", str(work / "run"),
+           "--json", str(summary_path)]  # fmt: skip
+    started = time.monotonic()
+    done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
+    total = time.monotonic() - started
+    if done.returncode != 0:
+        raise RuntimeError(f"field sim failed ({done.returncode}): {done.stderr[-2000:]}")
+    summary = json.loads(summary_path.read_text())
+    return {"total_wall_s": total, "summary": summary}
+
+
+def markdown(report: dict[str, Any]) -> str:
+    m = report["machine"]
+    lines = [
+        "# The default demo (`make demo` = `field sim`), timed",
+        "",
+        f"Machine: {m['cpu']}, {m['cores']} cores (shared), Python {m['python']}, "
+        f"{m['platform']}; 1-min load at start {m['load_avg_1m']:.2f}.",
+        "",
+        "| run | sim s | run phase (s) | centralized reference (s) | rest (s) "
+        f"| whole command (s) | within {LIMIT_S:.0f} s |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for i, r in enumerate(report["runs"]):
+        s = r["summary"]
+        rest = r["total_wall_s"] - s["wall_s"] - s["reference_s"]
+        lines.append(
+            f"| {i + 1} | {s['sim_s']:.1f} | {s['wall_s']:.1f} | {s['reference_s']:.1f} "
+            f"| {rest:.1f} | {r['total_wall_s']:.1f} | {r['total_wall_s'] <= LIMIT_S} |"
+        )
+    last = report["runs"][-1]["summary"]
+    lines += [
+        "",
+        "Last run's table (decentralized estimates per robot and target):",
+        "",
+        "| robot | target | RMSE vs truth (m) | RMSE vs centralized (m) | NEES mean (4-D) |",
+        "|---|---|---|---|---|",
+    ]
+    for robot, targets in last["robots"].items():
+        for tid, row in targets.items():
+            central = row["rmse_vs_centralized"]
+            lines.append(
+                f"| {robot} | {tid} | {row['rmse_vs_truth']:.3f} "
+                f"| {'-' if central is None else f'{central:.3f}'} | {row['nees_mean']:.2f} |"
+            )
+    lines += ["", "| link | messages | bytes | homogeneous | saved | rejected |",
+              "|---|---|---|---|---|---|"]  # fmt: skip
+    for name, link in last["links"].items():
+        saved = 1 - link["bytes"] / link["bytes_homogeneous"] if link["bytes_homogeneous"] else 0
+        lines.append(
+            f"| {name} | {link['messages']} | {link['bytes']} | {link['bytes_homogeneous']} "
+            f"| {100 * saved:.1f} % | {link['rejected']} |"
+        )
+    lines += [
+        "",
+        "run phase: `field sim` launch to the robots' and sim_hw's exit (the summary's "
+        "`wall_s`); centralized reference: `field.reference.solve` (each robot's log "
+        "re-decoded by a fresh engine in its own process, then one batch problem); rest: "
+        "summary, fleet log, HTML report and interpreter start-up; whole command: the "
+        "child process from start to exit, as `make demo` after its install step.",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--runs", type=int, default=2, help="repetitions (default 2)")
+    args = parser.parse_args()
+    report: dict[str, Any] = {"machine": machine(), "runs": []}
+    for i in range(args.runs):
+        print(f"field sim (the default demo), run {i + 1} of {args.runs} ...", flush=True)
+        with tempfile.TemporaryDirectory(prefix="demo-bench-") as work:
+            report["runs"].append(run_demo(Path(work)))
+    RESULTS.mkdir(exist_ok=True)
+    (RESULTS / "demo.json").write_text(json.dumps(report, indent=2))
+    (RESULTS / "demo.md").write_text(markdown(report))
+    print(markdown(report))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
