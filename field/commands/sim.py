@@ -3,8 +3,10 @@
 With no FLEET it runs the embedded default (``launch_configs/sim_default.yaml``):
 sim_hw plus two robots with different SLAM engines, five targets of which three are
 seen by both, over real transports (python-can-remote CAN, MAVLink over TCP, VLP-16
-over UDP, Zenoh). It prints a table per robot and target (RMSE vs truth, NEES) and
-the bytes exchanged versus sending the whole state, writes the run directory
+over UDP, Zenoh). After the run it rebuilds the centralized reference from the robots'
+logs (``field.reference``; ``--no-reference`` skips it). It prints a table per robot
+and target (RMSE vs truth, RMSE vs the centralized reference, NEES) and the bytes
+exchanged versus sending the whole state, writes the run directory
 (``runs/sim-<time>/``: truth, each robot's log and config, the fleet log, the
 summary) and the report, and exits 0 when every process ended cleanly.
 """
