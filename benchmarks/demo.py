@@ -79,6 +79,10 @@ def markdown(report: dict[str, Any]) -> str:
                 f"| {robot} | {tid} | {row['rmse_vs_truth']:.3f} "
                 f"| {'-' if central is None else f'{central:.3f}'} | {row['nees_mean']:.2f} |"
             )
+    for tid, row in last.get("centralized", {}).items():
+        rmse = row["rmse_vs_truth"]
+        lines.append(f"| centralized (batch) | {tid} | {'-' if rmse is None else f'{rmse:.3f}'} "
+                     "| - | - |")
     lines += ["", "| link | messages | bytes | homogeneous | saved | rejected |",
               "|---|---|---|---|---|---|"]  # fmt: skip
     for name, link in last["links"].items():
@@ -106,8 +110,9 @@ def main() -> int:
     report: dict[str, Any] = {"machine": machine(), "runs": []}
     for i in range(args.runs):
         print(f"field sim (the default demo), run {i + 1} of {args.runs} ...", flush=True)
-        with tempfile.TemporaryDirectory(prefix="demo-bench-") as work:
-            report["runs"].append(run_demo(Path(work)))
+        work = Path(tempfile.mkdtemp(prefix=f"demo-bench-{i + 1}-"))
+        report["runs"].append(run_demo(work))
+        report["runs"][-1]["run_dir"] = str(work / "run")  # kept for `field review`
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / "demo.json").write_text(json.dumps(report, indent=2))
     (RESULTS / "demo.md").write_text(markdown(report))

@@ -51,7 +51,9 @@ def summarize(
     reference: dict[str, tuple[np.ndarray, np.ndarray]] | None = None,
 ) -> dict[str, Any]:
     """The run's summary (module docstring); ``reference`` (``field.reference.solve``)
-    adds ``rmse_vs_centralized`` against the centralized target estimates."""
+    adds ``rmse_vs_centralized`` against the centralized target estimates, and the
+    centralized estimates' own RMSE vs truth (``centralized``: a batch smoother, so
+    expect it below the robots' filtered estimates)."""
     times, _, truth_targets = load_truth(run_dir / "truth.jsonl")
     out: dict[str, Any] = {
         "robots": {},
@@ -107,7 +109,26 @@ def summarize(
                 "acks": link["acks"],
                 "rejected": link["rejected"],
             }
+    if reference:
+        out["centralized"] = {
+            tid: {"rmse_vs_truth": _rmse_vs_truth(ref_times, ref_means, times, truth_targets[tid])}
+            for tid, (ref_times, ref_means) in sorted(reference.items())
+            if tid in truth_targets
+        }
     return out
+
+
+def _rmse_vs_truth(
+    ref_times: np.ndarray, ref_means: np.ndarray, times: np.ndarray, truth: np.ndarray
+) -> float | None:
+    """Position RMSE of the centralized (batch, smoothed) estimates on their grid."""
+    inside = [(t, m) for t, m in zip(ref_times, ref_means, strict=True)
+              if times[0] <= t <= times[-1]]  # fmt: skip
+    if not inside:
+        return None
+    sq = [(m[0] - e[0]) ** 2 + (m[2] - e[2]) ** 2
+          for t, m in inside for e in [_interp(times, truth, float(t))]]  # fmt: skip
+    return float(np.sqrt(np.mean(sq)))
 
 
 def write_fleet_log(run_dir: Path, robots: list[str]) -> Path:

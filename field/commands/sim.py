@@ -45,6 +45,9 @@ def _table(summary: dict) -> str:
                 f"{row['nees_mean']:.2f}",
                 str(row["estimates"]),
             )
+    for tid, row in summary.get("centralized", {}).items():
+        rmse = row["rmse_vs_truth"]
+        table.add_row("centralized", tid, "-" if rmse is None else f"{rmse:.3f}", "-", "-", "-")
     links = Table(title="links: bytes sent vs sending the whole state")
     for col in ("link", "messages", "bytes", "homogeneous", "saved", "rejected"):
         links.add_column(col)

@@ -39,7 +39,9 @@ def test_both_robots_track_the_common_targets_consistently(run_dir: Path) -> Non
             # decentralized vs the centralized batch reference on the same data
             assert row["rmse_vs_centralized"] is not None
             assert row["rmse_vs_centralized"] < 1.0, (robot, tid, row)
-    assert summary["sim_s"] > 11.0 and summary["wall_s"] > 0
+    for tid in COMMON:  # the centralized batch estimate itself, against truth
+        assert summary["centralized"][tid]["rmse_vs_truth"] < 1.0, summary["centralized"]
+    assert summary["sim_s"] > 11.0 and summary["wall_s"] > 0 and summary["reference_s"] > 0
 
 
 def test_the_reference_is_the_same_decoded_in_parallel_or_in_process(run_dir: Path) -> None:
