@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from field.recorder import RunRecorder, read_log
+from field.recorder import LoggedMessage, RunRecorder, read_log
 
 FLEET_TOPICS = ("targets", "slam/odometry", "links", "diagnostics")
 
@@ -44,11 +44,22 @@ def _interp(times: np.ndarray, rows: np.ndarray, t: float) -> np.ndarray:
     return np.array([np.interp(t, times, rows[:, j]) for j in range(rows.shape[1])])
 
 
+def robot_records(run_dir: Path, robots: list[str]) -> dict[str, list[LoggedMessage]]:
+    """Each robot's fleet-log topics (``FLEET_TOPICS``), read once for both the summary
+    and the fleet log (reading a robot log is most of their cost)."""
+    out = {}
+    for robot in robots:
+        topics = {f"/{robot}/{name}" for name in FLEET_TOPICS}
+        out[robot] = list(read_log(run_dir / robot / "run.mcap", topics))
+    return out
+
+
 def summarize(
     run_dir: Path,
     robots: list[str],
     wall_s: float,
     reference: dict[str, tuple[np.ndarray, np.ndarray]] | None = None,
+    records: dict[str, list[LoggedMessage]] | None = None,
 ) -> dict[str, Any]:
     """The run's summary (module docstring); ``reference`` (``field.reference.solve``)
     adds ``rmse_vs_centralized`` against the centralized target estimates, and the
@@ -66,8 +77,11 @@ def summarize(
         central: dict[str, list[float]] = defaultdict(list)
         nees: dict[str, list[float]] = defaultdict(list)
         links: dict[str, dict[str, int]] = defaultdict(lambda: defaultdict(int))
-        log = run_dir / robot / "run.mcap"
-        for m in read_log(log, {f"/{robot}/targets", f"/{robot}/links"}):
+        logged = records[robot] if records else read_log(
+            run_dir / robot / "run.mcap", {f"/{robot}/targets", f"/{robot}/links"})
+        for m in logged:
+            if not m.topic.endswith(("/targets", "/links")):
+                continue
             msg = m.message
             if m.topic.endswith("/targets"):
                 tid, t = msg.target_id, m.log_time
@@ -131,8 +145,11 @@ def _rmse_vs_truth(
     return float(np.sqrt(np.mean(sq)))
 
 
-def write_fleet_log(run_dir: Path, robots: list[str]) -> Path:
-    """``run_dir/run.mcap``: truth plus every robot's estimates, links and health."""
+def write_fleet_log(
+    run_dir: Path, robots: list[str], records: dict[str, list[LoggedMessage]] | None = None
+) -> Path:
+    """``run_dir/run.mcap``: truth plus every robot's estimates, links and health
+    (``records``: :func:`robot_records`, read here when not given)."""
     path = run_dir / "run.mcap"
     times, truth_robots, truth_targets = load_truth(run_dir / "truth.jsonl")
     with RunRecorder(path) as rec:
@@ -143,8 +160,7 @@ def write_fleet_log(run_dir: Path, robots: list[str]) -> Path:
                 rec.truth_pose(robot, float(t), [x, y, z], q)
             for tid, rows in truth_targets.items():
                 rec.truth_target(tid, float(t), rows[i])
-        for robot in robots:
-            topics = {f"/{robot}/{name}" for name in FLEET_TOPICS}
-            for m in read_log(run_dir / robot / "run.mcap", topics):
+        for logged in (records or robot_records(run_dir, robots)).values():
+            for m in logged:
                 rec.write(m.topic, m.msgtype, m.log_time, m.message)
     return path

@@ -22,7 +22,7 @@ from pathlib import Path
 
 from field.config import ConfigError
 from field.sim import DEFAULT_FLEET, SIM_HW_NICE, SimError, launch
-from field.summary import summarize, write_fleet_log
+from field.summary import robot_records, summarize, write_fleet_log
 
 
 def _table(summary: dict) -> str:
@@ -106,12 +106,13 @@ def run(args: argparse.Namespace) -> int:
         started = time.monotonic()
         reference = solve(run_dir, robots)
         reference_s = time.monotonic() - started
-    summary = summarize(run_dir, robots, wall, reference)
+    records = robot_records(run_dir, robots)
+    summary = summarize(run_dir, robots, wall, reference, records)
     summary["reference_s"] = round(reference_s, 3)
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
     if args.json:
         Path(args.json).write_text(json.dumps(summary, indent=2))
-    write_fleet_log(run_dir, robots)
+    write_fleet_log(run_dir, robots, records)
     (run_dir / "config.yaml").write_text(fleet_path.read_text())
     print(_table(summary))
     from field.review_report import write_report
