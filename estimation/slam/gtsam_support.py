@@ -15,7 +15,7 @@ reference/style-anchors.md "GTSAM Python examples", reference/ddf-math.md §2):
 
 from __future__ import annotations
 
-from collections.abc import Hashable
+from collections.abc import Hashable, Sequence
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -84,8 +84,13 @@ class IsamGraph:
         self.factors_removed = 0
         self.updates = 0
 
-    def commit(self, batch: UpdateBatch) -> None:
-        """Run one ``ISAM2.update`` with the batch's content, then clear the batch."""
+    def commit(self, batch: UpdateBatch, root_keys: Sequence[int] = ()) -> None:
+        """Run one ``ISAM2.update`` with the batch's content, then clear the batch.
+
+        ``root_keys`` are re-eliminated into the root clique by this update (iSAM2's
+        constrained ordering plus extra re-elimination; the estimate is the same, only
+        the elimination order changes): a joint marginal over them right after is then
+        read from the root instead of walking the tree once per key."""
         if batch.empty:
             return
         graph = gtsam.NonlinearFactorGraph()
@@ -94,7 +99,14 @@ class IsamGraph:
         removed = {tag: self._index_of_tag.pop(tag) for tag in batch.remove_tags}
         remove = list(removed.values())
         try:
-            result = self.isam.update(graph, batch.values, remove)
+            if root_keys:
+                groups, extra = gtsam.KeyGroupMap(), gtsam.KeyList()
+                for key in root_keys:
+                    groups.insert2(int(key), 1)
+                    extra.push_back(int(key))
+                result = self.isam.update(graph, batch.values, remove, groups, None, extra)
+            else:
+                result = self.isam.update(graph, batch.values, remove)
         except RuntimeError as exc:  # e.g. an indeterminate linear system
             self._index_of_tag.update(removed)
             stored = batch.values.keys()  # a gtsam KeyVector

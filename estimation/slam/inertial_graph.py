@@ -60,8 +60,8 @@ class InertialGraph:
     def imu_config(self) -> ImuConfig:
         return self.imu.config
 
-    def commit(self) -> None:
-        self.graph.commit(self.batch)
+    def commit(self, root_keys: Sequence[int] = ()) -> None:
+        self.graph.commit(self.batch, root_keys)
 
     # ------------------------------------------------------------------ values
     def value(self, kind: str, index: int) -> Any:

@@ -315,13 +315,15 @@ class LidarInertialEngine(SlamEngine):
         return self.states.ensure_node(float(stamp))
 
     def pose_marginal(self, stamps: Sequence[float]) -> PoseFactor:
-        """Joint marginal over world XY positions at ``stamps`` (nodes created if needed)."""
+        """Joint marginal over world XY positions at ``stamps`` (nodes created if needed).
+        The commit moves these poses into iSAM2's root clique, so the marginal, and the
+        pose factor over them that follows, touch only the root (``IsamGraph.commit``)."""
         if not stamps or len({round(float(s) * 1e9) for s in stamps}) != len(stamps):
             raise SlamError("pose_marginal needs distinct stamps")
         self._check_stamps(stamps)
-        nodes = [self._node_at(s) for s in stamps]
-        self.states.commit()
-        mean, cov = pf.joint_position_marginal(self.graph, [X(n.index) for n in nodes], "pose3")
+        keys = [X(self._node_at(s).index) for s in stamps]
+        self.states.commit(root_keys=keys if len(keys) > 1 else ())
+        mean, cov = pf.joint_position_marginal(self.graph, keys, "pose3")
         meta = pf.marginal_metadata(self.name, self.config.noise_inflation)
         return pf.pose_factor_from_moments(stamps, mean, cov, meta)
 

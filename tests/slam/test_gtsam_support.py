@@ -300,3 +300,31 @@ def test_a_failed_update_is_rolled_back_and_the_graph_stays_usable() -> None:
     assert graph.pose(1, "pose2").equals(expected, 1e-9)
     np.testing.assert_allclose(  # the prior counted once: its own covariance at key 0
         graph.isam.marginalCovariance(0), np.diag([0.01, 0.01, 0.0025]), atol=1e-12)
+
+
+def test_root_keys_change_the_elimination_order_not_the_marginal() -> None:
+    """``commit(batch, root_keys)`` re-eliminates the keys into the root clique; the
+    estimate and their joint marginal are those of a plain commit. (With the engines'
+    relinearization threshold the two differ by iSAM2's own approximation, which
+    depends on the elimination order: relinearizing everything here takes it out.)"""
+    params = gtsam.ISAM2Params()
+    params.setRelinearizeThreshold(0.0)
+    graphs = [IsamGraph(params), IsamGraph(params)]
+    odo = gtsam.noiseModel.Diagonal.Sigmas([0.05, 0.02, 0.01])
+    for root in (False, True):
+        graph = graphs[int(root)]
+        batch = UpdateBatch()
+        prior = gtsam.noiseModel.Isotropic.Sigma(3, 0.1)
+        batch.add(gtsam.PriorFactorPose2(0, gtsam.Pose2(), prior))
+        batch.values.insert(0, gtsam.Pose2())
+        for k in range(1, 30):
+            batch.add(gtsam.BetweenFactorPose2(k - 1, k, gtsam.Pose2(1.0, 0.0, 0.05), odo))
+            batch.values.insert(k, gtsam.Pose2(float(k), 0.1 * k, 0.05 * k))
+            if k % 5 == 0:
+                batch.add(position_measurement_factor(k, "pose2", [float(k), 0.0], np.eye(2)))
+            graph.commit(batch, [3, 12, 21] if root and k == 29 else ())
+    keys = [3, 12, 21]
+    mean_a, cov_a = joint_position_marginal(graphs[0], keys, "pose2")
+    mean_b, cov_b = joint_position_marginal(graphs[1], keys, "pose2")
+    np.testing.assert_allclose(mean_b, mean_a, atol=1e-9)
+    np.testing.assert_allclose(cov_b, cov_a, atol=1e-9)
