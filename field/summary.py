@@ -4,7 +4,9 @@ Per robot and target: RMSE of the position estimate against truth, mean NEES
 (ε = eᵀP⁻¹e over the 4-D state, truth interpolated at the estimate's stamp) and
 the number of estimates; per link (from the sender's log): bytes sent, the
 homogeneous equivalent (the sender's whole state, N(N+3)/2 doubles per message,
-ddf-math §10), messages and rejections. The fleet log ``run.mcap`` gathers the truth
+ddf-math §10), messages and rejections; with the centralized reference, each
+target's RMSE against it and (``centralized``) the reference's own RMSE vs truth. The
+fleet log ``run.mcap`` gathers the truth
 and every robot's estimates, link frames and health (not the raw bytes, which stay
 in each robot's own log for ``field replay``), so ``field review`` sees the fleet.
 """
@@ -136,12 +138,13 @@ def _rmse_vs_truth(
     ref_times: np.ndarray, ref_means: np.ndarray, times: np.ndarray, truth: np.ndarray
 ) -> float | None:
     """Position RMSE of the centralized (batch, smoothed) estimates on their grid."""
-    inside = [(t, m) for t, m in zip(ref_times, ref_means, strict=True)
-              if times[0] <= t <= times[-1]]  # fmt: skip
-    if not inside:
+    sq = []
+    for t, m in zip(ref_times, ref_means, strict=True):
+        if times[0] <= t <= times[-1]:
+            e = m - _interp(times, truth, float(t))
+            sq.append(e[0] ** 2 + e[2] ** 2)
+    if not sq:
         return None
-    sq = [(m[0] - e[0]) ** 2 + (m[2] - e[2]) ** 2
-          for t, m in inside for e in [_interp(times, truth, float(t))]]  # fmt: skip
     return float(np.sqrt(np.mean(sq)))
 
 

@@ -6,9 +6,7 @@ reference/style-anchors.md "GTSAM Python examples", reference/ddf-math.md §2):
 - :class:`IsamGraph` wraps one ``gtsam.ISAM2``. Factors reach it only through
   :class:`UpdateBatch`, and each batch is passed to exactly one ``ISAM2.update`` and
   then cleared, so no factor is ever added twice; it counts factors added/removed.
-  Factors may carry a *tag* so that they can be removed later by tag. An update that
-  throws is rolled back (iSAM2 rebuilt from the ledger) and reported as a
-  :class:`SlamError`.
+  Factors may carry a *tag* so that they can be removed later by tag.
 - Pose-node chains with on-demand splitting live in ``pose_chain.py``; world-position
   factors and the world-frame position marginals in ``position_factors.py``.
 """
@@ -76,8 +74,7 @@ class IsamGraph:
     """One iSAM2 instance fed only by :class:`UpdateBatch` es (each factor passed once)."""
 
     def __init__(self, params: gtsam.ISAM2Params | None = None) -> None:
-        self._params = params if params is not None else default_isam2_params()
-        self.isam = gtsam.ISAM2(self._params)
+        self.isam = gtsam.ISAM2(params if params is not None else default_isam2_params())
         self._index_of_tag: dict[Hashable, int] = {}
         self._live: dict[int, gtsam.NonlinearFactor] = {}  # iSAM2 index -> the factor
         self.factors_added = 0
@@ -88,32 +85,31 @@ class IsamGraph:
         """Run one ``ISAM2.update`` with the batch's content, then clear the batch.
 
         ``root_keys`` are re-eliminated into the root clique by this update (iSAM2's
-        constrained ordering plus extra re-elimination; the estimate is the same, only
-        the elimination order changes): a joint marginal over them right after is then
-        read from the root instead of walking the tree once per key."""
+        constrained ordering: the batch's new keys in group 1, as iSAM2 does by default,
+        ``root_keys`` after them in group 2, plus extra re-elimination), so a joint
+        marginal over them right after is read from the root instead of walking the
+        tree once per key. The model is unchanged; iSAM2's partial relinearization makes
+        its estimate depend on the order at the level of its own approximation. An
+        empty batch commits nothing (``root_keys`` then stay where they are)."""
         if batch.empty:
             return
         graph = gtsam.NonlinearFactorGraph()
         for factor in batch.factors:
             graph.add(factor)
-        removed = {tag: self._index_of_tag.pop(tag) for tag in batch.remove_tags}
-        remove = list(removed.values())
-        try:
-            if root_keys:
-                groups, extra = gtsam.KeyGroupMap(), gtsam.KeyList()
-                for key in root_keys:
-                    groups.insert2(int(key), 1)
-                    extra.push_back(int(key))
-                result = self.isam.update(graph, batch.values, remove, groups, None, extra)
-            else:
-                result = self.isam.update(graph, batch.values, remove)
-        except RuntimeError as exc:  # e.g. an indeterminate linear system
-            self._index_of_tag.update(removed)
+        remove = [self._index_of_tag.pop(tag) for tag in batch.remove_tags]
+        if root_keys:
+            groups, extra = gtsam.KeyGroupMap(), gtsam.KeyList()
+            root = {int(k) for k in root_keys}
             stored = batch.values.keys()  # a gtsam KeyVector
-            new_keys = {int(k) for k in stored}
-            self._clear(batch)
-            self._rebuild(new_keys)
-            raise SlamError(f"iSAM2 update failed and was rolled back: {exc}") from exc
+            for key in stored:
+                if int(key) not in root:
+                    groups.insert2(int(key), 1)
+            for key in root:
+                groups.insert2(int(key), 2)
+                extra.push_back(int(key))
+            result = self.isam.update(graph, batch.values, remove, groups, None, extra)
+        else:
+            result = self.isam.update(graph, batch.values, remove)
         for index in remove:
             del self._live[index]
         new_indices = result.getNewFactorsIndices()
@@ -124,33 +120,10 @@ class IsamGraph:
         self.factors_added += len(batch.factors)
         self.factors_removed += len(remove)
         self.updates += 1
-        self._clear(batch)
-
-    @staticmethod
-    def _clear(batch: UpdateBatch) -> None:
         batch.factors.clear()
         batch.tags.clear()
         batch.remove_tags.clear()
         batch.values = gtsam.Values()
-
-    def _rebuild(self, new_keys: set[int]) -> None:
-        """Undo a failed ``ISAM2.update``: iSAM2 keeps the factors and values of an
-        update that threw (adding them again would double count them; their keys
-        "already exist"), so a fresh iSAM2 takes the ledger's live factors, in their
-        order, from the linearization point without the failed batch's new keys."""
-        theta = gtsam.Values(self.isam.getLinearizationPoint())
-        for key in new_keys:
-            if theta.exists(key):
-                theta.erase(key)
-        order = sorted(self._live)
-        graph = gtsam.NonlinearFactorGraph()
-        for index in order:
-            graph.add(self._live[index])
-        self.isam = gtsam.ISAM2(self._params)
-        self.isam.update(graph, theta)
-        position = {old: new for new, old in enumerate(order)}
-        self._live = {position[i]: self._live[i] for i in order}
-        self._index_of_tag = {tag: position[i] for tag, i in self._index_of_tag.items()}
 
     def live_factors(self) -> list[gtsam.NonlinearFactor]:
         """The factors iSAM2 holds now (added and not removed), as they were added."""

@@ -17,7 +17,7 @@ centralized.py`` as the linear yardstick, this is its nonlinear counterpart). On
   point k ≤ t, propagated noise-free over τ = t − k·dt.
 
 It is solved by Gauss-Newton from the engines' estimates (:func:`gauss_newton`), and
-``gtsam.Marginals`` gives target and robot-position covariances (world frame, via
+``SparseMarginals`` gives target and robot-position covariances (world frame, via
 ``position_factors.position_covariance``). Factors enter as the engine holds them,
 i.e. with its ``noise_inflation`` applied to its own factors (pose factors at face value).
 
@@ -140,8 +140,9 @@ def gauss_newton(
     max_iterations: int = 50,
     rtol: float = 1e-9,
 ) -> gtsam.Values:
-    """Gauss-Newton steps (QR) driven from Python; should a step raise the error or the
-    linear system be indeterminate, Levenberg-Marquardt (QR) from the last good point.
+    """Gauss-Newton steps (QR) driven from Python; should a step raise the error, the
+    linear system be indeterminate or ``max_iterations`` pass without convergence,
+    Levenberg-Marquardt (QR) from the last good point.
 
     Why not GTSAM's optimizers directly: they call every ``CustomFactor`` (the
     reference's detection and prediction factors) with a *copy* of the whole

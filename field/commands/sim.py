@@ -19,6 +19,7 @@ import json
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 from field.config import ConfigError
 from field.sim import DEFAULT_FLEET, SIM_HW_NICE, SimError, launch
@@ -64,11 +65,28 @@ def _table(summary: dict) -> str:
     console = Console(record=True, width=100, file=io.StringIO())
     console.print(table)
     console.print(links)
+    reference_s = summary.get("reference_s")
     console.print(
         f"wall {summary['wall_s']:.1f} s for {summary['sim_s']:.1f} s of sim time"
-        f" (+ {summary['reference_s']:.1f} s for the centralized reference)"
+        + (f" (+ {reference_s:.1f} s for the centralized reference)" if reference_s else "")
     )
     return console.export_text()
+
+
+def solve_reference(
+    run_dir: Path, robots: list[str]
+) -> tuple[dict[str, Any] | None, float, str | None]:
+    """(reference, seconds, error): a failure is reported on stderr and returned, so the
+    run's summary, fleet log and report are still written (and the exit code says it)."""
+    from field.reference import solve
+
+    started = time.monotonic()
+    try:
+        reference, error = solve(run_dir, robots), None
+    except Exception as err:  # reported, returned, and in the summary: not swallowed
+        reference, error = None, f"{type(err).__name__}: {err}"
+        print(f"field sim: the centralized reference failed: {error}", file=sys.stderr)
+    return reference, round(time.monotonic() - started, 3), error
 
 
 def run(args: argparse.Namespace) -> int:
@@ -98,17 +116,15 @@ def run(args: argparse.Namespace) -> int:
             f"field sim: processes failed: {failed} (logs in {run_dir}/*/process.log)",
             file=sys.stderr,
         )
-    reference, reference_s = None, 0.0
+    reference, reference_s, reference_error = None, None, None
     if args.reference and not failed:
-        from field.reference import solve
-
         print("field sim: solving the centralized reference from the logs", flush=True)
-        started = time.monotonic()
-        reference = solve(run_dir, robots)
-        reference_s = time.monotonic() - started
+        reference, reference_s, reference_error = solve_reference(run_dir, robots)
     records = robot_records(run_dir, robots)
     summary = summarize(run_dir, robots, wall, reference, records)
-    summary["reference_s"] = round(reference_s, 3)
+    summary["reference_s"] = reference_s
+    if reference_error:
+        summary["reference_error"] = reference_error
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
     if args.json:
         Path(args.json).write_text(json.dumps(summary, indent=2))
@@ -119,7 +135,7 @@ def run(args: argparse.Namespace) -> int:
 
     print(f"report: {write_report(run_dir, None)}")
     print(f"field sim: done in {time.monotonic() - t0:.1f} s of wall time")
-    return 1 if failed else 0
+    return 1 if failed or reference_error else 0
 
 
 def register(parser: argparse.ArgumentParser) -> None:
@@ -140,7 +156,7 @@ def register(parser: argparse.ArgumentParser) -> None:
         default=True,
         help="after the run, solve the centralized reference (one batch problem over every "
         "robot's SLAM factors and detections, rebuilt from the raw logs) for "
-        "rmse_vs_centralized (default; about 20 s for the 120 s default run); "
+        "rmse_vs_centralized (default; about 17 s for the 120 s default run); "
         "--no-reference skips it",
     )
     parser.set_defaults(func=run)

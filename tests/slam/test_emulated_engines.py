@@ -174,6 +174,22 @@ def _solve(seed: int, robots: tuple[str, ...]) -> tuple[dict, dict]:
     return sq, nees
 
 
+def test_engine_exports_pickle_for_the_parallel_reference() -> None:
+    """field.reference decodes each robot in its own process and sends the engine's
+    export back: every factor an engine holds on its own (no tracking pose factors,
+    which are Python CustomFactors and do not pickle) must pickle."""
+    import pickle
+
+    run = run_for(SEEDS[0])
+    for name, engine in engines_for(SEEDS[0], 1.0).items():
+        stamps = sorted({d.stamp for d in run.robots[ROBOT_OF[name]].detections
+                         if 0.5 <= d.stamp <= DURATION - 0.1})[:5]  # fmt: skip
+        export = engine.export_graph(stamps)
+        copy = pickle.loads(pickle.dumps(export))
+        assert len(copy.factors) == len(export.factors) > 0, name
+        assert copy.values.size() == export.values.size(), name
+
+
 def test_reference_beats_each_robot_alone_and_is_consistent() -> None:
     both_sq = {"husky1": 0.0, "husky2": 0.0}
     alone_sq = {"husky1": 0.0, "husky2": 0.0}

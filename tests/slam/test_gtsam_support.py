@@ -272,36 +272,6 @@ def test_position_measurement_is_native_exact_and_carries_no_height(kind: str) -
     assert list(factor.rekey([9]).keys()) == [9]
 
 
-def test_a_failed_update_is_rolled_back_and_the_graph_stays_usable() -> None:
-    """iSAM2 keeps what an update that threw had added; the ledger rebuilds it without
-    the failed batch, so the next batch commits (no "key already exists") and nothing
-    is counted twice. Cholesky cannot eliminate key 1 with only its translation held."""
-    params = gtsam.ISAM2Params()
-    params.setFactorization("CHOLESKY")
-    graph = IsamGraph(params)
-    batch = UpdateBatch()
-    prior = gtsam.noiseModel.Diagonal.Sigmas([0.1, 0.1, 0.05])
-    batch.add(gtsam.PriorFactorPose2(0, gtsam.Pose2(1.0, 2.0, 0.3), prior), "prior")
-    batch.values.insert(0, gtsam.Pose2(1.0, 2.0, 0.3))
-    graph.commit(batch)
-    batch.add(gtsam.PoseTranslationPrior2D(1, np.array([5.0, 5.0]),
-                                           gtsam.noiseModel.Isotropic.Sigma(2, 0.1)))
-    batch.values.insert(1, gtsam.Pose2(5.0, 5.0, 0.0))
-    batch.remove_tags.append("prior")
-    with pytest.raises(SlamError, match="rolled back"):
-        graph.commit(batch)
-    assert batch.empty and graph.has_tag("prior")
-    assert graph.active_factors == graph.graph_factor_count() == 1
-    batch.add(gtsam.BetweenFactorPose2(0, 1, gtsam.Pose2(1.0, 0.0, 0.0), prior))
-    batch.values.insert(1, gtsam.Pose2(2.0, 2.0, 0.3))
-    graph.commit(batch)
-    assert graph.active_factors == graph.graph_factor_count() == 2
-    expected = gtsam.Pose2(1.0, 2.0, 0.3).compose(gtsam.Pose2(1.0, 0.0, 0.0))
-    assert graph.pose(1, "pose2").equals(expected, 1e-9)
-    np.testing.assert_allclose(  # the prior counted once: its own covariance at key 0
-        graph.isam.marginalCovariance(0), np.diag([0.01, 0.01, 0.0025]), atol=1e-12)
-
-
 def test_root_keys_change_the_elimination_order_not_the_marginal() -> None:
     """``commit(batch, root_keys)`` re-eliminates the keys into the root clique; the
     estimate and their joint marginal are those of a plain commit. (With the engines'
