@@ -156,7 +156,7 @@ def register(parser: argparse.ArgumentParser) -> None:
         default=True,
         help="after the run, solve the centralized reference (one batch problem over every "
         "robot's SLAM factors and detections, rebuilt from the raw logs) for "
-        "rmse_vs_centralized (default; about 17 s for the 120 s default run); "
+        "rmse_vs_centralized (default; about 16 s for the 120 s default run); "
         "--no-reference skips it",
     )
     parser.set_defaults(func=run)
