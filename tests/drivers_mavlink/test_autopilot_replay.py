@@ -78,6 +78,10 @@ def test_replay_reproduces_live_exactly(signed: bool) -> None:
             emulator.step(world.t)
             while (value := live.recv(timeout=0.0)) is not None:
                 values.append(value)
+        # drain what is still in flight on the loopback socket (a loaded machine delivers
+        # late; polling with timeout 0 inside the loop can leave most of it unread)
+        while (value := live.recv(timeout=0.2)) is not None:
+            values.append(value)
     finally:
         emulator.close()
         foreign.close()
