@@ -66,8 +66,10 @@ def summarize(
     """The run's summary (module docstring); ``reference`` (``field.reference.solve``)
     adds ``rmse_vs_centralized`` against the centralized target estimates, and the
     centralized estimates' own RMSE vs truth (``centralized``: a batch smoother, so
-    expect it below the robots' filtered estimates)."""
+    expect it below the robots' filtered estimates). ``records``: :func:`robot_records`,
+    read here when not given."""
     times, _, truth_targets = load_truth(run_dir / "truth.jsonl")
+    records = records or robot_records(run_dir, robots)
     out: dict[str, Any] = {
         "robots": {},
         "links": {},
@@ -79,13 +81,11 @@ def summarize(
         central: dict[str, list[float]] = defaultdict(list)
         nees: dict[str, list[float]] = defaultdict(list)
         links: dict[str, dict[str, int]] = defaultdict(lambda: defaultdict(int))
-        logged = records[robot] if records else read_log(
-            run_dir / robot / "run.mcap", {f"/{robot}/targets", f"/{robot}/links"})
-        for m in logged:
-            if not m.topic.endswith(("/targets", "/links")):
+        for m in records[robot]:
+            if m.topic not in (f"/{robot}/targets", f"/{robot}/links"):
                 continue
             msg = m.message
-            if m.topic.endswith("/targets"):
+            if m.topic == f"/{robot}/targets":
                 tid, t = msg.target_id, m.log_time
                 if tid not in truth_targets or not times[0] <= t <= times[-1]:
                     continue
