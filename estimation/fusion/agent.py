@@ -149,7 +149,10 @@ class FusionAgent:
     def _prepare(self, belief: InfoGaussian, targets: Sequence[str]) -> _Prediction:
         scale = local = 1.0
         if self.prediction == "conservative" and self.shared:
-            step = conservative_predict(belief, targets, self.model, self.shared)
+            # uniform: the SLAM-tracking CF over the local poses needs a scalar local factor
+            step = conservative_predict(belief, targets, self.model, self.shared,
+                                        policy="uniform")
+            assert step.lam_local is not None
             predicted, scale, local = step.state, step.cf_scale, step.lam_local
         else:
             predicted = predict_targets(belief, targets, self.model)

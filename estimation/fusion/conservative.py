@@ -11,7 +11,7 @@ by a decoupled, deflated approximation Λ_new ⪯ Λ_t with the true mean:
    marginals of the augmented joint gives the same blocks); inside Λ̃_C the cross
    blocks of common targets whose past states were not adjacent (zero information
    block) are deleted, as ``distributeFactor`` does (§6 step 3);
-2. deflate: Λ_new = D Λ_s D with a scalar per block, chosen so that Λ_t − Λ_new ⪰ 0;
+2. deflate: a Λ_new with Λ_s's block structure and Λ_t − Λ_new ⪰ 0 (per policy, below);
    η_new = Λ_new μ_t keeps the mean.
 
 Two policies for the deflation:
@@ -19,32 +19,40 @@ Two policies for the deflation:
 - ``"uniform"`` (the authors' semantics, §6 step 4): one λ = λ_min(Λ_s^{-1/2} Λ_t
   Λ_s^{-1/2}) from ``scipy.linalg.eigh(Λt, Λs)`` on every block; λ ∈ [1/b, 1] for b
   blocks. The robot's channel filters are deflated by the same λ.
-- ``"split"`` (ours): local block by a, common block by b, on the feasibility frontier
-  a_max(b) = λ_min(Λ_LL − Λ_LC (Λ_CC − bΛ̃_C)⁻¹ Λ_CL, Λ̄_L), with b chosen to maximise
-  ``common_weight``·n_C log b + n_L log a (a weighted log-det of the kept information).
-  Only the common block crosses a link, so only b is applied to the channel filters.
-  The search runs only where a_max(b) > 0 (found by ``brentq``), so every cost it
-  evaluates is finite.
+- ``"split"`` (ours): the common block by a scalar b (only the common block crosses a
+  link, so only b is applied to the channel filters) and the local block by the largest
+  matrix b allows, S(b) = Λ_LL − Λ_LC (Λ_CC − bΛ̃_C)⁻¹ Λ_CL (the Schur complement
+  condition for Λ_t − blkdiag(D_L, bΛ̃_C) ⪰ 0), instead of a second scalar a on Λ̄_L:
+  S(b) ⪰ aΛ̄_L for every feasible a, and S(b) differs from Λ̄_L only in the at most n_C
+  local directions coupled to the commons, so local targets that no common is coupled
+  to keep their information. b maximises ``common_weight``·n_C log b + log det S(b),
+  searched only where S(b) ≻ 0 (its end found by ``brentq``), so every cost it
+  evaluates is finite. The local block is then not a scaled copy of Λ̄_L: a channel
+  filter over local variables (the tracking module's SLAM-tracking CF) cannot follow
+  it, so the robot node uses ``"uniform"``.
 
-Measured (anchor, M = 50, N = 100, seed 1; tr P_ddf / tr P_cent at k = 59, targets T /
-biases S; 0 % of steps above the NEES bound in every case):
+Measured (benchmarks/conservative_policies.py → benchmarks/results/conservative_policies.md,
+M = 50, N = 100, seed 1; tr P_ddf / tr P_cent at the last step, targets T mean / max and
+biases S mean; 0 % of steps above the NEES bound in every conservative row):
 
-==================  ======  ======  =========
-policy              T       S       mean NEES
-==================  ======  ======  =========
-uniform             2.99    —       3.90
-split, weight 0.3   3.33    4.38    3.78
-split, weight 1     2.65    11.5    3.96
-split, weight 3     2.03    24.2    4.40
-split, weight 10    1.49    36.6    5.03
-==================  ======  ======  =========
+==================  ============  ============  ============
+policy              anchor T / S  2T_2A T / S   5T_3A T / S
+==================  ============  ============  ============
+uniform             2.89 / 10.5   4.89 / 12.7   3.30 / 10.7
+split, weight 1     2.21 / 9.8    1.81 / 12.2   2.03 / 11.3
+split, weight 3     1.60 / 16.6   1.47 / 20.7   2.06 / 17.8
+split, weight 10    1.29 / 23.3   1.33 / 33.8   2.33 / 30.9
+no fusion           1.27 / 1.32   1.23 / 1.30   1.14 / 1.56
+==================  ============  ============  ============
 
-The weight only moves the deflation between targets and biases: with static biases
-the deflation makes their information a fading memory (I = a(I + r) has the fixed
-point ar/(1 − a)). No setting reaches tr ratio ≤ 1.5 on targets and biases at once;
-on 5T_3A, where local targets share the local block, larger weights are worse
-(weight 10: T 37-129). Each robot's own filter without any fusion has ratio 1.27
-(anchor): conservative filtering pays more for consistency than fusion gains here.
+(``no fusion`` is ``ci_full``, which fuses nothing on these scenarios.) The weight only
+moves the deflation between commons and biases: with static biases the deflation makes
+their information a fading memory (I = a(I + r) has the fixed point ar/(1 − a)). The
+target maximum on 5T_3A (weight 1: 3.35) is the middle robot's two commons, whose cross
+block the decoupling deletes (step 1), which bounds b whatever the local block does.
+On these scenarios, where every robot measures each of its targets at every step, no
+policy beats each robot's own unfused filter: conservative filtering pays more for
+consistency than fusion gains.
 """
 
 from __future__ import annotations
@@ -70,7 +78,10 @@ class ConservativeStep:
 
     state: InfoGaussian  #: Λ_new, η_new over the robot's current variables
     cf_scale: float  #: the factor every channel filter of this robot must be deflated by
-    lam_local: float  #: factor applied to the local block (== cf_scale for "uniform")
+    #: the factor the local block was deflated by (== cf_scale for "uniform"); None for
+    #: "split", whose local block S(b) is not a scaled copy of Λ̄_L, so no other channel
+    #: filter over local variables (the SLAM-tracking one) can follow it
+    lam_local: float | None
     true_state: InfoGaussian  #: Λ_t, the exactly filtered joint
     approximation: InfoGaussian  #: Λ_s, the decoupled (undeflated) joint
 
@@ -114,9 +125,18 @@ def min_generalized_eigenvalue(lam_t: FloatArray, lam_s: FloatArray) -> float:
     return float(scipy.linalg.eigh(lam_t, lam_s, eigvals_only=True).min())
 
 
-def _split_factors(
+def _split_blocks(
     lam_t: FloatArray, lam_s: FloatArray, li: np.ndarray, ci: np.ndarray, common_weight: float
-) -> tuple[float, float]:
+) -> tuple[FloatArray, float]:
+    """The ``"split"`` deflation: (local block S(b*), common factor b*).
+
+    For a common factor b < b_max = λ_min(Λ_CC, Λ̃_C), Λ_t − blkdiag(D_L, bΛ̃_C) ⪰ 0 holds
+    exactly when D_L ⪯ S(b) = Λ_LL − Λ_LC (Λ_CC − bΛ̃_C)⁻¹ Λ_CL (Schur complement of
+    the positive definite block Λ_CC − bΛ̃_C), so S(b) is the largest local block that
+    b allows in the Loewner order. S(0) = Λ̄_L, and S(b) − Λ̄_L is negative semidefinite
+    of rank at most rank(Λ_LC): only the local directions coupled to the commons lose
+    information. b* maximises ``common_weight``·n_C log b + log det S(b).
+    """
     L_LL = lam_t[np.ix_(li, li)]
     L_LC = lam_t[np.ix_(li, ci)]
     L_CC = lam_t[np.ix_(ci, ci)]
@@ -124,19 +144,22 @@ def _split_factors(
     S_C = lam_s[np.ix_(ci, ci)]
     b_max = min(1.0, min_generalized_eigenvalue(L_CC, S_C))
 
-    def a_max(b: float) -> float:
-        D = L_CC - b * S_C
-        schur = L_LL - L_LC @ np.linalg.solve(D, L_LC.T)
-        return min(1.0, min_generalized_eigenvalue(0.5 * (schur + schur.T), S_L))
+    def local_block(b: float) -> FloatArray:
+        schur = L_LL - L_LC @ np.linalg.solve(L_CC - b * S_C, L_LC.T)
+        return 0.5 * (schur + schur.T)
 
-    # a_max(0) = 1 and a_max decreases in b: search only where a_max(b) > 0, so that every
+    def a_max(b: float) -> float:
+        """The largest a with aΛ̄_L ⪯ S(b): S(b) ≻ 0 exactly while it is positive."""
+        return min_generalized_eigenvalue(local_block(b), S_L)
+
+    # a_max(0) = 1 and a_max decreases in b: search only where S(b) ≻ 0, so that every
     # cost evaluation is finite (an infinite cost breaks the bounded search's parabola step)
     b_hi = b_max * (1 - 1e-9)
     if a_max(b_hi) <= 0.0:
         b_hi = float(brentq(a_max, 0.0, b_hi, xtol=1e-12 * b_max)) * (1 - 1e-6)
 
     def cost(b: float) -> float:
-        return -(common_weight * ci.size * np.log(b) + li.size * np.log(a_max(b)))
+        return -(common_weight * ci.size * np.log(b) + np.linalg.slogdet(local_block(b))[1])
 
     res = minimize_scalar(
         cost,
@@ -145,9 +168,8 @@ def _split_factors(
         options={"xatol": 1e-6},
     )
     b = float(res.x)
-    # stay strictly inside the feasible set despite the search's rounding
-    a = a_max(b) * (1 - 1e-9)
-    return a, b
+    # stay strictly inside the feasible set despite rounding: S(b) itself is on its edge
+    return local_block(b) * (1 - 1e-9), b
 
 
 def conservative_predict(
@@ -172,23 +194,26 @@ def conservative_predict(
     adjacent = _block_support(joint, commons) if commons else np.zeros((0, 0), bool)
     approx = _decoupled(true_state, local, commons, adjacent)
     lam_t, lam_s = true_state.information, approx.information
+    li, ci = true_state.indices(local), true_state.indices(commons)
+    lam_new = lam_s.copy()
+    local_factor: float | None
     if not local or not commons:
-        a = b = 1.0
+        b = 1.0
         if commons and len(commons) > 1:
-            a = b = min(1.0, min_generalized_eigenvalue(lam_t, lam_s))
+            b = min(1.0, min_generalized_eigenvalue(lam_t, lam_s))
+        lam_new *= b
+        local_factor = b
     elif policy == "uniform":
-        a = b = min(1.0, min_generalized_eigenvalue(lam_t, lam_s))
+        b = min(1.0, min_generalized_eigenvalue(lam_t, lam_s))
+        lam_new *= b
+        local_factor = b
     elif policy == "split":
-        a, b = _split_factors(
-            lam_t, lam_s, true_state.indices(local), true_state.indices(commons), common_weight
-        )
+        local_block, b = _split_blocks(lam_t, lam_s, li, ci, common_weight)
+        lam_new[np.ix_(li, li)] = local_block
+        lam_new[np.ix_(ci, ci)] *= b
+        local_factor = None
     else:
         raise ValueError(f"unknown deflation policy {policy!r}")
-    scale = np.ones(true_state.dim)
-    scale[true_state.indices(local)] = a
-    scale[true_state.indices(commons)] = b
-    root = np.sqrt(scale)
-    lam_new = root[:, None] * lam_s * root[None, :]
     eta_new = lam_new @ true_state.mean()
     state = InfoGaussian(true_state.blocks, lam_new, eta_new)
-    return ConservativeStep(state, b, a, true_state, approx)
+    return ConservativeStep(state, b, local_factor, true_state, approx)

@@ -17,7 +17,7 @@ Per 0-based step k (k = 0 starts from the priors and has no prediction):
    tree (a static-tree argument, check 4, applied to the smoothing joint).
 
 Modes: ``hs_cf`` (plain filtering, overconfident, check 8), ``hs_cf_conservative``
-(§6, one λ), ``hs_cf_split`` (§6 with a local and a common factor), ``hs_cf_augmented``
+(§6, one λ), ``hs_cf_split`` (§6, a common factor and the Schur local block), ``hs_cf_augmented``
 (one round per step), ``hs_cf_augmented_diameter``, ``hs_ci`` (the paper's §7 rule)
 and ``ci_full`` (full-joint CI, :mod:`estimation.fusion.ci_full`, provably consistent).
 """

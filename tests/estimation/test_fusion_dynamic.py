@@ -117,6 +117,41 @@ def test_check9_conservative_bounds_mean_and_cf_scaling() -> None:
     assert np.max(np.abs(step.approximation.information[4:, :4])) == 0.0  # decoupled
 
 
+def test_split_local_block_is_the_largest_the_common_factor_allows() -> None:
+    """``"split"``: the local block is S(b) = Λ_LL − Λ_LC (Λ_CC − bΛ̃_C)⁻¹ Λ_CL, which no
+    local block can exceed in any direction (the Schur complement of Λ_t − Λ_new over the
+    common block is zero), still Λ_new ⪯ Λ_t, decoupled, mean kept; it loses information
+    only in the local directions coupled to the commons (rank ≤ n_C = 4 of n_L = 6) and
+    holds at least what one scalar a on Λ̄_L would at the same b."""
+    model = ConstantVelocityModel()
+    rng = np.random.default_rng(7)
+    g = InfoGaussian.from_moments([("T1", 4), ("S1", 2), ("T2", 4)], rng.normal(size=10),
+                                  np.diag([50.0] * 4 + [10.0, 10.0] + [50.0] * 4))
+    for target in ("T1", "T2"):
+        g = g.add(target_position_factor(target, "S1", rng.normal(size=2), np.diag([1.0, 5.0])))
+    step = conservative_predict(g, ["T1", "T2"], model, {"T2"}, policy="split")
+    t, new = step.true_state, step.state
+    li, ci = t.indices(["T1", "S1"]), t.indices(["T2"])
+    lam_t, lam_new, lam_s = t.information, new.information, step.approximation.information
+    b = step.cf_scale
+    assert step.lam_local is None and 0.0 < b <= 1.0
+    scale = np.abs(lam_t).max()
+    assert np.linalg.eigvalsh(lam_t - lam_new).min() >= -1e-9 * scale
+    assert np.max(np.abs(lam_new[np.ix_(li, ci)])) == 0.0
+    assert np.max(np.abs(lam_new[np.ix_(ci, ci)] - b * lam_s[np.ix_(ci, ci)])) <= 1e-12 * scale
+    assert np.max(np.abs(new.mean() - t.mean())) <= 1e-9
+    gap = lam_t - lam_new
+    schur = gap[np.ix_(li, li)] - gap[np.ix_(li, ci)] @ np.linalg.solve(
+        gap[np.ix_(ci, ci)], gap[np.ix_(ci, li)])
+    assert np.max(np.abs(schur)) <= 1e-7 * scale
+    marginal_l = lam_s[np.ix_(li, li)]
+    loss = np.linalg.eigvalsh(marginal_l - lam_new[np.ix_(li, li)])
+    assert loss.min() >= -1e-9 * scale and np.sum(loss > 1e-9 * scale) <= 4
+    a = scipy.linalg.eigh(lam_new[np.ix_(li, li)], marginal_l, eigvals_only=True).min()
+    assert np.linalg.eigvalsh(lam_new[np.ix_(li, li)] - a * marginal_l).min() >= -1e-9 * scale
+    assert np.linalg.eigvalsh(lam_new[np.ix_(li, li)] - a * marginal_l).max() > 1e-3 * scale
+
+
 def test_check9_anchor_lambdas_and_every_cf_deflated() -> None:
     fleet, _, out = anchor_traces("hs_cf_conservative")
     lam = fleet.nodes["r0"].lambdas

@@ -1,0 +1,90 @@
+"""Conservative filtering policies: uniform λ vs the local/common split at several weights.
+
+Runs the anchor, 2T_2A and 5T_3A scenarios (M = 50, N = 100, seed 1) for
+``hs_cf_conservative`` (the authors' one λ, ddf-math §6), ``hs_cf_split`` with
+``common_weight`` 1, 3 and 10 (:mod:`estimation.fusion.conservative`), and ``ci_full``,
+which on these scenarios fuses nothing (ω* = 1 at every exchange,
+tests/estimation/test_fusion_ci.py) and so is each robot's own filter: the no-fusion
+baseline that a conservative rule has to beat. Writes JSON rows (the keys of
+benchmarks/fusion_accuracy.py plus ``common_weight``) and a markdown summary.
+
+    .venv/bin/python benchmarks/conservative_policies.py [--runs 50] [--steps 100]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import _paths  # noqa: F401  (before any project import: see _paths.py)
+from fusion_accuracy import rows_for, summary
+from threadpoolctl import threadpool_limits
+
+from estimation.scenarios.definitions import anchor, five_targets_chain, two_targets_two_robots
+from estimation.scenarios.montecarlo import run_monte_carlo
+from field.machine import machine
+
+RESULTS = Path(__file__).resolve().parent / "results"
+VARIANTS: tuple[tuple[str, float], ...] = (
+    ("hs_cf_conservative", 1.0),
+    ("hs_cf_split", 1.0),
+    ("hs_cf_split", 3.0),
+    ("hs_cf_split", 10.0),
+    ("ci_full", 1.0),
+)
+
+
+def run(runs: int, steps: int, seed: int) -> list[dict[str, object]]:
+    rows: list[dict[str, object]] = []
+    with threadpool_limits(1):
+        for make in (anchor, two_targets_two_robots, five_targets_chain):
+            sc = make()
+            for mode, weight in VARIANTS:
+                t0 = time.perf_counter()
+                res = run_monte_carlo(sc, mode, runs=runs, steps=steps, seed=seed,  # type: ignore[arg-type]
+                                      common_weight=weight)
+                label = f"{mode} w={weight:g}" if mode == "hs_cf_split" else mode
+                for row in rows_for(sc, res):
+                    rows.append({**row, "mode": label, "common_weight": weight})
+                print(f"{sc.name:8s} {label:20s} {time.perf_counter() - t0:6.1f} s",
+                      file=sys.stderr)
+    return rows
+
+
+def markdown(rows: list[dict[str, object]], info: dict[str, object], seed: int) -> str:
+    lines = [
+        "# Conservative filtering policies (ddf-math §6)\n",
+        f"Machine: {info['cpu']}, {info['cores']} cores, Python {info['python']}, "
+        f"numpy {info['numpy']}; one BLAS thread. Seed {seed}.\n",
+        "`tr ratio` = tr P_ddf / tr P_cent at the last step, targets T and biases S; "
+        "NEES columns for each robot's whole state against the two-sided 95 % χ² bounds "
+        "(as in fusion_accuracy.md). `ci_full` fuses nothing here (ω* = 1): each robot's "
+        "own filter, the no-fusion baseline.\n",
+        *summary(rows),
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--runs", type=int, default=50)
+    p.add_argument("--steps", type=int, default=100)
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--json", type=Path, default=None)
+    args = p.parse_args(argv)
+    info = machine()
+    rows = run(args.runs, args.steps, args.seed)
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    out = args.json or RESULTS / "conservative_policies.json"
+    out.write_text(json.dumps({"machine": info, "seed": args.seed, "rows": rows}, indent=1))
+    md = out.with_suffix(".md")
+    md.write_text(markdown(rows, info, args.seed))
+    print(f"wrote {out} and {md}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
