@@ -2,7 +2,8 @@
 
 Runs the anchor, 2T_2A and 5T_3A scenarios (M = 50, N = 100, seed 1) for
 ``hs_cf_conservative`` (the authors' one λ, ddf-math §6), ``hs_cf_split`` with
-``common_weight`` 1, 3 and 10 (:mod:`estimation.fusion.conservative`), and ``ci_full``,
+``common_weight`` 1, 3 and 10, ``hs_cf_window`` (W = 5, split, weight 1; all in
+:mod:`estimation.fusion.conservative`), and ``ci_full``,
 which on these scenarios fuses nothing (ω* = 1 at every exchange,
 tests/estimation/test_fusion_ci.py) and so is each robot's own filter: the no-fusion
 baseline that a conservative rule has to beat. Writes JSON rows (the keys of
@@ -33,6 +34,7 @@ VARIANTS: tuple[tuple[str, float], ...] = (
     ("hs_cf_split", 1.0),
     ("hs_cf_split", 3.0),
     ("hs_cf_split", 10.0),
+    ("hs_cf_window", 1.0),
     ("ci_full", 1.0),
 )
 

@@ -21,7 +21,7 @@ import _paths  # noqa: F401  (before any project import: see _paths.py)
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from estimation.fusion.accounting import homogeneous_bytes, payload_saved
+from estimation.fusion.accounting import homogeneous_bytes, reduction, upper_triangle_floats
 from estimation.scenarios.definitions import (
     Scenario,
     cycle3,
@@ -34,11 +34,6 @@ from estimation.scenarios.montecarlo import McResult, run_monte_carlo
 from field.machine import machine
 
 RESULTS = Path(__file__).resolve().parent / "results"
-
-
-def _link_dim(sc: Scenario) -> int:
-    """Dimension of the largest common set over the scenario's links."""
-    return max(sum(dict(sc.robot(a).blocks)[c] for c in sc.common(a, b)) for a, b in sc.edges)
 
 
 def rows_for(sc: Scenario, res: McResult) -> list[dict[str, object]]:
@@ -65,6 +60,9 @@ def rows_for(sc: Scenario, res: McResult) -> list[dict[str, object]]:
                         np.sqrt(np.mean(np.sum(res.err_central_truth[key] ** 2, axis=-1)))
                     ),
                     "trace_ratio": res.trace_ratio(*key),
+                    "trace_ratio_last10_max": max(
+                        res.trace_ratio(*key, step=k) for k in range(-min(10, res.steps), 0)
+                    ),
                     "nees_mean": float(nv.mean()),
                     "robot_nees_mean": mean,
                     "nees_above_pct": 100.0 * above,
@@ -74,7 +72,9 @@ def rows_for(sc: Scenario, res: McResult) -> list[dict[str, object]]:
                     "bytes_per_message": res.bytes_per_message,
                     "bytes_homogeneous": hom,
                     "bytes_saved_pct": 100.0 * (1.0 - res.bytes_per_message / hom),
-                    "payload_saved_pct": 100.0 * payload_saved(_link_dim(sc), team_dim),
+                    "payload_saved_pct": 100.0 * reduction(
+                        res.payload_floats_per_message, upper_triangle_floats(team_dim)
+                    ),
                     "max_info_error_vs_centralized": (
                         res.max_info_error if res.mode in AUGMENTED_MODES else None
                     ),
@@ -124,15 +124,18 @@ def run(runs: int, quick: bool) -> tuple[list[dict[str, object]], list[str]]:
 def summary(rows: list[dict[str, object]]) -> list[str]:
     """One line per (scenario, mode): target trace ratios, worst NEES exceedance, bytes."""
     out = [
-        "| scenario | mode | M | N | tr ratio targets (mean / max) | tr ratio biases (mean) "
+        "| scenario | mode | M | N | tr ratio targets (mean / max) "
+        "| targets: worst of the last 10 steps | tr ratio biases (mean) "
         "| robot NEES mean (min-max) | max >UB % | max <LB % | centralized: max >UB % "
         "| bytes/msg | saved % bytes | saved % payload | max info err |",
-        "|" + "---|" * 14,
+        "|" + "---|" * 15,
     ]
     keys = dict.fromkeys((r["scenario"], r["mode"]) for r in rows)
     for sc, mode in keys:
         group = [r for r in rows if (r["scenario"], r["mode"]) == (sc, mode)]
         tt = [float(r["trace_ratio"]) for r in group if str(r["variable"]).startswith("T")]
+        tt10 = [float(r["trace_ratio_last10_max"]) for r in group
+                if str(r["variable"]).startswith("T")]
         tb = [float(r["trace_ratio"]) for r in group if str(r["variable"]).startswith("S")]
         nees_r = [float(r["robot_nees_mean"]) for r in group]
         errs = [
@@ -143,6 +146,7 @@ def summary(rows: list[dict[str, object]]) -> list[str]:
         g = group[0]
         out.append(
             f"| {sc} | {mode} | {g['runs']} | {g['steps']} | {np.mean(tt):.3f} / {max(tt):.3f} "
+            f"| {max(tt10):.3f} "
             f"| {np.mean(tb):.2f} | {np.mean(nees_r):.2f} ({min(nees_r):.2f}-{max(nees_r):.2f}) "
             f"| {max(float(r['nees_above_pct']) for r in group):.0f} "
             f"| {max(float(r['nees_below_pct']) for r in group):.0f} "
@@ -165,7 +169,9 @@ def markdown(rows: list[dict[str, object]], hazards: list[str], info: dict[str, 
         f"Machine: {info['cpu']}, {info['cores']} cores, Python {info['python']}, "
         f"numpy {info['numpy']} ({info['platform']}); one BLAS thread.\n",
         "M = Monte Carlo runs, N = steps per run (per row). `tr ratio` = tr P_ddf / tr P_cent "
-        "of the variable at the last step; `NEES (var)` the run- and step-averaged NEES of "
+        "of the variable at the last step (`worst of the last 10 steps`: its maximum over "
+        "them, which for `hs_cf_window` includes the step right after a window's "
+        "marginalization); `NEES (var)` the run- and step-averaged NEES of "
         "the variable's marginal; `robot NEES`, `>UB %`, `<LB %` are for the robot's whole "
         "state against the two-sided 95 % χ² bounds for M runs (ddf-math §11); "
         "`centralized` / `cent.` the same for the centralized estimator's marginal over the "

@@ -17,7 +17,11 @@ from estimation.fusion.accounting import (
     message_bytes,
     upper_triangle_floats,
 )
-from estimation.fusion.conservative import ConservativeStep, conservative_predict
+from estimation.fusion.conservative import (
+    ConservativeStep,
+    conservative_marginalize,
+    conservative_predict,
+)
 from estimation.fusion.hs_cf import (
     cf_update_on_ack,
     cf_update_on_receipt,
@@ -56,6 +60,7 @@ __all__ = [
     "cf_update_on_receipt",
     "ci_weight",
     "common_variables",
+    "conservative_marginalize",
     "conservative_predict",
     "full_matrix_floats",
     "fuse_cf_message",

@@ -31,6 +31,18 @@ Two policies for the deflation:
   filter over local variables (the tracking module's SLAM-tracking CF) cannot follow
   it, so the robot node uses ``"uniform"``.
 
+**Windowed (ours, ``hs_cf_window`` in estimation/scenarios/fleet.py).** Keep the past
+states of the common targets for up to W steps (the augmented state of HS-CF, exact
+within the window: no fill-in between local and common variables arises while the
+past is kept) and every W steps marginalize them all at once with
+:func:`conservative_marginalize` (steps 1 and 2 on the joint with the whole window's
+past removed). The deflation then happens once per W steps instead of every step, so
+the fading memory's loss per step shrinks, at the price of messages over up to W + 1
+states of each common target (anchor, W = 5: 895 bytes per message on average instead
+of 144). W = 1 is per-step conservative filtering (equal to 1e-9,
+tests/estimation/test_fusion_window.py). Conservative for the same reason: every
+window starts from a decoupled Λ_new ⪯ Λ_t, and the augmented rule inside it is exact.
+
 Measured (benchmarks/conservative_policies.py → benchmarks/results/conservative_policies.md,
 M = 50, N = 100, seed 1; tr P_ddf / tr P_cent at the last step, targets T mean / max and
 biases S mean; 0 % of steps above the NEES bound in every conservative row):
@@ -57,7 +69,7 @@ consistency than fusion gains.
 
 from __future__ import annotations
 
-from collections.abc import Collection, Sequence
+from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Literal
 
@@ -86,13 +98,11 @@ class ConservativeStep:
     approximation: InfoGaussian  #: Λ_s, the decoupled (undeflated) joint
 
 
-def _block_support(g: InfoGaussian, names: Sequence[str]) -> np.ndarray:
-    """Boolean matrix: does the information block (a, b) have a nonzero entry?"""
-    idx = g.indices(names)
-    nz = (g.information[np.ix_(idx, idx)] != 0.0).astype(np.int64)
-    starts = np.cumsum([0] + [g.dim_of(n) for n in names])[:-1]
-    rows = np.add.reduceat(nz, starts, axis=0)
-    return np.add.reduceat(rows, starts, axis=1) > 0
+def _block_support(g: InfoGaussian, groups: Sequence[Sequence[str]]) -> np.ndarray:
+    """Boolean matrix: does any information entry between groups a and b differ from 0?"""
+    idx = [g.indices(list(group)) for group in groups]
+    lam = g.information
+    return np.array([[bool(np.any(lam[np.ix_(a, b)] != 0.0)) for b in idx] for a in idx])
 
 
 def _decoupled(
@@ -188,10 +198,41 @@ def conservative_predict(
     """
     augmented, scratch = add_prediction_factors(joint, targets, model)
     true_state = augmented.marginalize(list(targets)).rename({scratch[t]: t for t in targets})
-    names = list(true_state.names)
-    local = [n for n in names if n not in set(common)]
-    commons = [n for n in names if n in set(common)]
-    adjacent = _block_support(joint, commons) if commons else np.zeros((0, 0), bool)
+    commons = [n for n in true_state.names if n in set(common)]
+    adjacent = _block_support(joint, [[c] for c in commons])
+    return _decouple_and_deflate(true_state, commons, adjacent, policy, common_weight)
+
+
+def conservative_marginalize(
+    joint: InfoGaussian,
+    history: Mapping[str, str],
+    common: Collection[str],
+    *,
+    policy: DeflationPolicy = "uniform",
+    common_weight: float = 1.0,
+) -> ConservativeStep:
+    """Marginalize the past states ``history`` (past name → the current variable it is
+    a past state of) out of ``joint`` conservatively: the windowed mode's step (module
+    docstring). Two commons are adjacent when any of their states, past or current,
+    share an information entry. With only the newest past state of each target this is
+    exactly :func:`conservative_predict` on the joint before that prediction.
+    """
+    true_state = joint.marginalize(list(history))
+    commons = [n for n in true_state.names if n in set(common)]
+    groups = [[c, *(p for p, now in history.items() if now == c)] for c in commons]
+    adjacent = _block_support(joint, groups)
+    return _decouple_and_deflate(true_state, commons, adjacent, policy, common_weight)
+
+
+def _decouple_and_deflate(
+    true_state: InfoGaussian,
+    commons: list[str],
+    adjacent: np.ndarray,
+    policy: DeflationPolicy,
+    common_weight: float,
+) -> ConservativeStep:
+    """Steps 1 and 2 of the module docstring on the exactly filtered joint Λ_t."""
+    local = [n for n in true_state.names if n not in set(commons)]
     approx = _decoupled(true_state, local, commons, adjacent)
     lam_t, lam_s = true_state.information, approx.information
     li, ci = true_state.indices(local), true_state.indices(commons)

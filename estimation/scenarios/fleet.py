@@ -5,7 +5,10 @@ Per 0-based step k (k = 0 starts from the priors and has no prediction):
 1. every robot predicts its targets (k ≥ 1): plain filtering, conservative filtering
    (then its CFs are predicted and deflated by the same factor, "code order"), or the
    augmented state (past common targets kept as ``"T@<k-1>"``); CFs are predicted with
-   the same model and u = 0;
+   the same model and u = 0; ``hs_cf_window`` keeps the augmented state and, at every
+   ``window``-th step, marginalizes the kept past conservatively
+   (:func:`~estimation.fusion.conservative_marginalize`, split policy; CFs marginalized
+   and deflated by the common factor), so it holds at most ``window`` past states;
 2. every robot adds its local measurements (the same factors also go to the
    centralized estimator, the yardstick);
 3. every robot prepares one message per neighbour from its pre-fusion state; each is
@@ -17,9 +20,11 @@ Per 0-based step k (k = 0 starts from the priors and has no prediction):
    tree (a static-tree argument, check 4, applied to the smoothing joint).
 
 Modes: ``hs_cf`` (plain filtering, overconfident, check 8), ``hs_cf_conservative``
-(§6, one λ), ``hs_cf_split`` (§6, a common factor and the Schur local block), ``hs_cf_augmented``
-(one round per step), ``hs_cf_augmented_diameter``, ``hs_ci`` (the paper's §7 rule)
-and ``ci_full`` (full-joint CI, :mod:`estimation.fusion.ci_full`, provably consistent).
+(§6, one λ), ``hs_cf_split`` (§6, a common factor and the Schur local block),
+``hs_cf_window`` (the augmented state within a window, split deflation per window),
+``hs_cf_augmented`` (one round per step), ``hs_cf_augmented_diameter``, ``hs_ci`` (the
+paper's §7 rule) and ``ci_full`` (full-joint CI, :mod:`estimation.fusion.ci_full`,
+provably consistent).
 """
 
 from __future__ import annotations
@@ -36,6 +41,7 @@ from estimation.fusion import (
     FusionMessage,
     cf_update_on_ack,
     cf_update_on_receipt,
+    conservative_marginalize,
     conservative_predict,
     fuse_cf_message,
     fuse_ci_message,
@@ -64,17 +70,19 @@ from estimation.scenarios.definitions import (
 from estimation.scenarios.truth import Truth, bias_measurement, target_measurement
 
 Mode = Literal[
-    "hs_cf", "hs_cf_conservative", "hs_cf_split", "hs_cf_augmented",
+    "hs_cf", "hs_cf_conservative", "hs_cf_split", "hs_cf_window", "hs_cf_augmented",
     "hs_cf_augmented_diameter", "hs_ci", "ci_full",
 ]
 MODES: tuple[Mode, ...] = (
-    "hs_cf", "hs_cf_conservative", "hs_cf_split", "hs_cf_augmented",
+    "hs_cf", "hs_cf_conservative", "hs_cf_split", "hs_cf_window", "hs_cf_augmented",
     "hs_cf_augmented_diameter", "hs_ci", "ci_full",
 )
 #: modes whose messages are plain marginals (no channel filter)
 CI_MODES = ("hs_ci", "ci_full")
 #: modes that keep the past common target states (the state grows every step)
 AUGMENTED_MODES = ("hs_cf_augmented", "hs_cf_augmented_diameter")
+#: steps of past common target states ``hs_cf_window`` keeps before it marginalizes them
+DEFAULT_WINDOW = 5
 
 
 def prior(blocks: Sequence[tuple[str, int]]) -> InfoGaussian:
@@ -186,9 +194,13 @@ class Fleet:
         zero_cf: bool = False,
         delivery: float = 1.0,
         common_weight: float = 1.0,
+        window: int = DEFAULT_WINDOW,
     ) -> None:
+        if window < 1:
+            raise ValueError(f"window must be at least 1 step, got {window}")
         self.scenario = scenario
         self.mode = mode
+        self.window = window
         self.delivery = delivery
         self.common_weight = common_weight
         self.k = 0
@@ -229,7 +241,7 @@ class Fleet:
                 for cf in node.cfs.values():
                     _predict_cf(cf, model, targets)
                     cf.deflate(step.cf_scale)
-            elif aug:
+            elif aug or self.mode == "hs_cf_window":
                 shared = [t for t in targets if t in self.shared(name)]
                 local = [t for t in targets if t not in self.shared(name)]
                 node.joint = predict_targets(node.joint, shared, model, keep_past_as=past)
@@ -243,6 +255,8 @@ class Fleet:
                 node.joint = predict_targets(node.joint, targets, model)
                 for cf in node.cfs.values():
                     _predict_cf(cf, model, targets)
+        if self.mode == "hs_cf_window" and self.k % self.window == 0:
+            self._marginalize_window()
         if aug:
             keep = {t: past[t] for t in self.scenario.targets if self._shared_by_any(t)}
             self.central.predict(list(keep), model, keep_past_as=keep)
@@ -250,6 +264,19 @@ class Fleet:
             self.central.predict(rest, model)
         else:
             self.central.predict(list(self.scenario.targets), model)
+
+    def _marginalize_window(self) -> None:
+        """``hs_cf_window``: every robot marginalizes its kept past common states with
+        the split conservative step; its CFs marginalize them and take the common factor."""
+        for name, node in self.nodes.items():
+            history = {n: n.split("@", 1)[0] for n in node.joint.names if "@" in n}
+            step = conservative_marginalize(node.joint, history, self.shared(name),
+                                            policy="split", common_weight=self.common_weight)
+            node.joint = step.state
+            node.lambdas.append(step.cf_scale)
+            for j, cf in node.cfs.items():
+                past = [n for n in cf.variables if "@" in n]
+                node.cfs[j] = ChannelFilter(cf.state.marginalize(past).scaled(step.cf_scale))
 
     def _shared_by_any(self, target: str) -> bool:
         return sum(target in r.targets for r in self.scenario.robots) > 1

@@ -14,11 +14,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from estimation.fusion import FusionMessage
 from estimation.fusion.accounting import DOUBLE_BYTES, header_bytes, upper_triangle_floats
 from estimation.gaussian import FloatArray
 from estimation.metrics import chi2_bounds, fraction_outside, nees, rmse
 from estimation.scenarios.definitions import RobotSpec, Scenario
-from estimation.scenarios.fleet import AUGMENTED_MODES, Fleet, Mode
+from estimation.scenarios.fleet import AUGMENTED_MODES, DEFAULT_WINDOW, Fleet, Mode
 from estimation.scenarios.truth import Truth, generate_truth
 
 
@@ -42,6 +43,7 @@ class McResult:
     trace_central: dict[tuple[str, str], FloatArray] = field(default_factory=dict)
     max_info_error: float = 0.0
     bytes_per_message: float = 0.0
+    payload_floats_per_message: float = 0.0  #: upper triangle of Λ plus η, mean
     seconds_per_step: float = 0.0
     lambdas: dict[str, FloatArray] = field(default_factory=dict)
 
@@ -77,6 +79,7 @@ def run_monte_carlo(
     seed: int = 0,
     delivery: float = 1.0,
     common_weight: float = 1.0,
+    window: int = DEFAULT_WINDOW,
     replicas: int = 10,
     timer: Callable[[], float] | None = None,
 ) -> McResult:
@@ -105,14 +108,15 @@ def run_monte_carlo(
             res.trace[(r.name, name)] = np.zeros(steps)
             res.trace_central[(r.name, name)] = np.zeros(steps)
     fusion_time = 0.0
-    nbytes: list[int] = []
+    sizes: list[tuple[int, int]] = []  # (payload doubles, wire bytes) of each message
     first = 0
     while first < runs:
         copies = min(replicas, runs - first)
         batch = scenario.replicated(copies)
         rng = np.random.default_rng([seed, first])
         truth = generate_truth(batch, steps, rng)
-        fleet = Fleet(batch, mode, delivery=delivery, common_weight=common_weight)
+        fleet = Fleet(batch, mode, delivery=delivery, common_weight=common_weight,
+                      window=window)
         team = [n for n, _ in batch.team_blocks]
         offsets = np.cumsum([0] + [d for _, d in batch.team_blocks])
         where = {n: np.arange(offsets[i], offsets[i + 1]) for i, n in enumerate(team)}
@@ -123,22 +127,33 @@ def run_monte_carlo(
             c_mean, c_cov = _central_moments(fleet, team, offsets, copies)
             for spec, base in zip(batch.robots, scenario.robots, strict=True):
                 _record(res, fleet, spec, base, truth, k, first, copies, c_mean, c_cov, where)
-            nbytes.extend(fleet.bytes_sent)
+            sizes.extend(_one_copy_size(m) for m in fleet.messages)
             fleet.bytes_sent.clear()
         if first == 0:
             res.lambdas = {r: np.asarray(n.lambdas) for r, n in fleet.nodes.items()}
         first += copies
-    # bytes of one run's message: measured without replicas, else from the base link sets
-    if replicas == 1 or mode in AUGMENTED_MODES:
-        per_copy = float(np.mean(nbytes)) / (1 if replicas == 1 else min(replicas, runs))
-    else:
-        sizes = [message_bytes_for(scenario.robot(a).blocks, scenario.common(a, b), a, b)
-                 for a, b in scenario.edges]
-        per_copy = float(np.mean(sizes))
-    res.bytes_per_message = per_copy if nbytes else 0.0
+    if sizes:
+        res.payload_floats_per_message = float(np.mean([f for f, _ in sizes]))
+        res.bytes_per_message = float(np.mean([b for _, b in sizes]))
     n_steps = -(-runs // replicas) * steps
     res.seconds_per_step = fusion_time / n_steps if timer else float("nan")
     return res
+
+
+def _one_copy_size(message: FusionMessage) -> tuple[int, int]:
+    """(payload doubles, wire bytes) of the message one run (replica 0, names without
+    the replica tag) would have sent: a replicated message is over every replica's copy
+    of the common variables, and its upper triangle grows with the square of their
+    number."""
+    blocks = []
+    for name, dim in message.blocks:
+        base, rest = name.split("#", 1)
+        tag, at, past = rest.partition("@")
+        if tag == "0":
+            blocks.append((base + at + past, dim))
+    floats = upper_triangle_floats(sum(d for _, d in blocks))
+    head = header_bytes(blocks, sender=message.sender, recipient=message.recipient)
+    return floats, floats * DOUBLE_BYTES + head
 
 
 def _replica(name: str) -> str:
@@ -167,16 +182,6 @@ def _central_moments(
         mean[idx] = mu
         cov[np.ix_(idx, idx)] = P
     return mean, cov
-
-
-def message_bytes_for(
-    blocks: list[tuple[str, int]], common: tuple[str, ...], sender: str, recipient: str
-) -> int:
-    """Wire bytes of a message over ``common`` (upper triangle + vector + header, §10)."""
-    dims = dict(blocks)
-    n = sum(dims[c] for c in common)
-    head = header_bytes([(c, dims[c]) for c in common], sender=sender, recipient=recipient)
-    return upper_triangle_floats(n) * DOUBLE_BYTES + head
 
 
 def _record(
