@@ -54,17 +54,22 @@ uniform             2.89 / 10.5   4.89 / 12.7   3.30 / 10.7
 split, weight 1     2.21 / 9.8    1.81 / 12.2   2.03 / 11.3
 split, weight 3     1.60 / 16.6   1.47 / 20.7   2.06 / 17.8
 split, weight 10    1.29 / 23.3   1.33 / 33.8   2.33 / 30.9
+window, W = 5       1.17 / 3.56   1.16 / 4.50   1.14 / 4.18
 no fusion           1.27 / 1.32   1.23 / 1.30   1.14 / 1.56
 ==================  ============  ============  ============
 
-(``no fusion`` is ``ci_full``, which fuses nothing on these scenarios.) The weight only
+(``window`` is ``hs_cf_window`` with the split policy, weight 1; its worst target over
+the last 10 steps, right after a window's marginalization, is 1.29 / 1.35 / 1.48, and
+its messages average 894 bytes instead of 144. ``no fusion`` is ``ci_full``, which
+fuses nothing on these scenarios.) The weight only
 moves the deflation between commons and biases: with static biases the deflation makes
 their information a fading memory (I = a(I + r) has the fixed point ar/(1 − a)). The
 target maximum on 5T_3A (weight 1: 3.35) is the middle robot's two commons, whose cross
 block the decoupling deletes (step 1), which bounds b whatever the local block does.
 On these scenarios, where every robot measures each of its targets at every step, no
-policy beats each robot's own unfused filter: conservative filtering pays more for
-consistency than fusion gains.
+per-step policy beats each robot's own unfused filter: per-step conservative filtering
+pays more for consistency than fusion gains. The window does, on anchor and 2T_2A (on
+5T_3A it only matches it), by paying in bandwidth instead.
 """
 
 from __future__ import annotations
