@@ -2,12 +2,12 @@
 
 Runs the anchor, 2T_2A and 5T_3A scenarios (M = 50, N = 100, seed 1) for
 ``hs_cf_conservative`` (the authors' one λ, ddf-math §6), ``hs_cf_split`` with
-``common_weight`` 1, 3 and 10, ``hs_cf_window`` (W = 5, split, weight 1; all in
-:mod:`estimation.fusion.conservative`), and ``ci_full``,
+``common_weight`` 1, 3 and 10, ``hs_cf_window`` with windows W = 2, 5 and 10 (split,
+weight 1; all in :mod:`estimation.fusion.conservative`), and ``ci_full``,
 which on these scenarios fuses nothing (ω* = 1 at every exchange,
 tests/estimation/test_fusion_ci.py) and so is each robot's own filter: the no-fusion
 baseline that a conservative rule has to beat. Writes JSON rows (the keys of
-benchmarks/fusion_accuracy.py plus ``common_weight``) and a markdown summary.
+benchmarks/fusion_accuracy.py plus ``common_weight`` and ``window``) and a markdown summary.
 
     .venv/bin/python benchmarks/conservative_policies.py [--runs 50] [--steps 100]
 """
@@ -29,14 +29,23 @@ from estimation.scenarios.montecarlo import run_monte_carlo
 from field.machine import machine
 
 RESULTS = Path(__file__).resolve().parent / "results"
-VARIANTS: tuple[tuple[str, float], ...] = (
-    ("hs_cf_conservative", 1.0),
-    ("hs_cf_split", 1.0),
-    ("hs_cf_split", 3.0),
-    ("hs_cf_split", 10.0),
-    ("hs_cf_window", 1.0),
-    ("ci_full", 1.0),
+#: (mode, common_weight, window)
+VARIANTS: tuple[tuple[str, float, int], ...] = (
+    ("hs_cf_conservative", 1.0, 1),
+    ("hs_cf_split", 1.0, 1),
+    ("hs_cf_split", 3.0, 1),
+    ("hs_cf_split", 10.0, 1),
+    ("hs_cf_window", 1.0, 2),
+    ("hs_cf_window", 1.0, 5),
+    ("hs_cf_window", 1.0, 10),
+    ("ci_full", 1.0, 1),
 )
+
+
+def _label(mode: str, weight: float, window: int) -> str:
+    if mode == "hs_cf_split":
+        return f"{mode} w={weight:g}"
+    return f"{mode} W={window}" if mode == "hs_cf_window" else mode
 
 
 def run(runs: int, steps: int, seed: int) -> list[dict[str, object]]:
@@ -44,13 +53,13 @@ def run(runs: int, steps: int, seed: int) -> list[dict[str, object]]:
     with threadpool_limits(1):
         for make in (anchor, two_targets_two_robots, five_targets_chain):
             sc = make()
-            for mode, weight in VARIANTS:
+            for mode, weight, window in VARIANTS:
                 t0 = time.perf_counter()
                 res = run_monte_carlo(sc, mode, runs=runs, steps=steps, seed=seed,  # type: ignore[arg-type]
-                                      common_weight=weight)
-                label = f"{mode} w={weight:g}" if mode == "hs_cf_split" else mode
+                                      common_weight=weight, window=window)
+                label = _label(mode, weight, window)
                 for row in rows_for(sc, res):
-                    rows.append({**row, "mode": label, "common_weight": weight})
+                    rows.append({**row, "mode": label, "common_weight": weight, "window": window})
                 print(f"{sc.name:8s} {label:20s} {time.perf_counter() - t0:6.1f} s",
                       file=sys.stderr)
     return rows

@@ -46,6 +46,7 @@ def rows_for(sc: Scenario, res: McResult) -> list[dict[str, object]]:
         for var, _ in spec.blocks:
             key = (spec.name, var)
             nv = res.nees_var[key].mean(axis=0)
+            last10 = [res.trace_ratio(*key, step=k) for k in range(-min(10, res.steps), 0)]
             rows.append(
                 {
                     "scenario": sc.name,
@@ -60,9 +61,8 @@ def rows_for(sc: Scenario, res: McResult) -> list[dict[str, object]]:
                         np.sqrt(np.mean(np.sum(res.err_central_truth[key] ** 2, axis=-1)))
                     ),
                     "trace_ratio": res.trace_ratio(*key),
-                    "trace_ratio_last10_max": max(
-                        res.trace_ratio(*key, step=k) for k in range(-min(10, res.steps), 0)
-                    ),
+                    "trace_ratio_last10_max": max(last10),
+                    "trace_ratio_last10_mean": float(np.mean(last10)),
                     "nees_mean": float(nv.mean()),
                     "robot_nees_mean": mean,
                     "nees_above_pct": 100.0 * above,
@@ -125,7 +125,7 @@ def summary(rows: list[dict[str, object]]) -> list[str]:
     """One line per (scenario, mode): target trace ratios, worst NEES exceedance, bytes."""
     out = [
         "| scenario | mode | M | N | tr ratio targets (mean / max) "
-        "| targets: worst of the last 10 steps | tr ratio biases (mean) "
+        "| targets: last 10 steps, mean / worst | tr ratio biases (mean) "
         "| robot NEES mean (min-max) | max >UB % | max <LB % | centralized: max >UB % "
         "| bytes/msg | saved % bytes | saved % payload | max info err |",
         "|" + "---|" * 15,
@@ -135,6 +135,8 @@ def summary(rows: list[dict[str, object]]) -> list[str]:
         group = [r for r in rows if (r["scenario"], r["mode"]) == (sc, mode)]
         tt = [float(r["trace_ratio"]) for r in group if str(r["variable"]).startswith("T")]
         tt10 = [float(r["trace_ratio_last10_max"]) for r in group
+                if str(r["variable"]).startswith("T")]
+        tm10 = [float(r["trace_ratio_last10_mean"]) for r in group
                 if str(r["variable"]).startswith("T")]
         tb = [float(r["trace_ratio"]) for r in group if str(r["variable"]).startswith("S")]
         nees_r = [float(r["robot_nees_mean"]) for r in group]
@@ -146,7 +148,7 @@ def summary(rows: list[dict[str, object]]) -> list[str]:
         g = group[0]
         out.append(
             f"| {sc} | {mode} | {g['runs']} | {g['steps']} | {np.mean(tt):.3f} / {max(tt):.3f} "
-            f"| {max(tt10):.3f} "
+            f"| {np.mean(tm10):.3f} / {max(tt10):.3f} "
             f"| {np.mean(tb):.2f} | {np.mean(nees_r):.2f} ({min(nees_r):.2f}-{max(nees_r):.2f}) "
             f"| {max(float(r['nees_above_pct']) for r in group):.0f} "
             f"| {max(float(r['nees_below_pct']) for r in group):.0f} "
@@ -169,8 +171,9 @@ def markdown(rows: list[dict[str, object]], hazards: list[str], info: dict[str, 
         f"Machine: {info['cpu']}, {info['cores']} cores, Python {info['python']}, "
         f"numpy {info['numpy']} ({info['platform']}); one BLAS thread.\n",
         "M = Monte Carlo runs, N = steps per run (per row). `tr ratio` = tr P_ddf / tr P_cent "
-        "of the variable at the last step (`worst of the last 10 steps`: its maximum over "
-        "them, which for `hs_cf_window` includes the step right after a window's "
+        "of the variable at the last step (`last 10 steps`: its mean over them, averaged over "
+        "the targets, and its maximum over them and the targets; for `hs_cf_window` the "
+        "ratio depends on the phase in the window, worst right after its "
         "marginalization); `NEES (var)` the run- and step-averaged NEES of "
         "the variable's marginal; `robot NEES`, `>UB %`, `<LB %` are for the robot's whole "
         "state against the two-sided 95 % χ² bounds for M runs (ddf-math §11); "

@@ -72,6 +72,6 @@ def payload_saved(hs_dim: int, homogeneous_dim: int) -> float:
     return 1.0 - upper_triangle_floats(hs_dim) / upper_triangle_floats(homogeneous_dim)
 
 
-def reduction(hs_floats: int, homogeneous_floats: int) -> float:
+def reduction(hs_floats: float, homogeneous_floats: float) -> float:
     """Fraction of the homogeneous payload saved (0.963 for 14 vs 377)."""
     return 1.0 - hs_floats / homogeneous_floats

@@ -116,7 +116,11 @@ def _decoupled(
     """Λ_s = blkdiag(Λ̄_L, Λ̃_C) in ``true_state``'s variable order.
 
     ``adjacent[a, b]`` tells whether the past states of commons a and b shared
-    information; cross blocks of non-adjacent commons are deleted (§6 step 3).
+    information; cross blocks of non-adjacent commons are deleted (§6 step 3). With
+    three or more commons and an adjacency that is not transitive (a-b and b-c, not
+    a-c) the deletion can leave Λ̃_C indefinite; then the cross blocks are kept within
+    each connected component of the adjacency graph instead (a block diagonal of
+    principal blocks of the positive definite Λ̄_C is positive definite).
     """
     lam = np.zeros_like(true_state.information)
     eta = np.zeros(true_state.dim)
@@ -127,12 +131,31 @@ def _decoupled(
         idx = true_state.indices(group)
         block = m.information.copy()
         if group is common:
-            dims = [true_state.dim_of(n) for n in common]
-            keep = np.repeat(np.repeat(adjacent, dims, axis=0), dims, axis=1)
-            block[~keep] = 0.0
+            block = _sparsified(block, [true_state.dim_of(n) for n in common], adjacent)
         lam[np.ix_(idx, idx)] = block
         eta[idx] = m.information_vector
     return InfoGaussian(true_state.blocks, lam, eta)
+
+
+def _sparsified(block: FloatArray, dims: list[int], adjacent: np.ndarray) -> FloatArray:
+    """Λ̄_C with the cross blocks of non-adjacent commons deleted (see :func:`_decoupled`)."""
+    for pattern in (adjacent, _components(adjacent)):
+        keep = np.repeat(np.repeat(pattern, dims, axis=0), dims, axis=1)
+        out = np.where(keep, block, 0.0)
+        try:
+            np.linalg.cholesky(out)
+        except np.linalg.LinAlgError:
+            continue
+        return out
+    raise np.linalg.LinAlgError("the common marginal is not positive definite")
+
+
+def _components(adjacent: np.ndarray) -> np.ndarray:
+    """``adjacent``'s transitive closure: same connected component of the graph."""
+    reach = adjacent | np.eye(len(adjacent), dtype=bool)
+    for _ in range(len(adjacent)):
+        reach = (reach.astype(int) @ reach.astype(int)) > 0
+    return reach
 
 
 def min_generalized_eigenvalue(lam_t: FloatArray, lam_s: FloatArray) -> float:

@@ -45,7 +45,6 @@ from estimation.fusion import (
     conservative_predict,
     fuse_cf_message,
     fuse_ci_message,
-    message_bytes,
     predict_targets,
     prepare_cf_message,
     prepare_ci_message,
@@ -204,7 +203,6 @@ class Fleet:
         self.delivery = delivery
         self.common_weight = common_weight
         self.k = 0
-        self.bytes_sent: list[int] = []
         self.messages: list[FusionMessage] = []
         self.central = CentralizedEstimator()
         self.central.add_factor(prior(scenario.team_blocks))
@@ -310,7 +308,6 @@ class Fleet:
         """Fuse delivered messages in the given order; CF bookkeeping on receipt / ack."""
         for msg in messages:
             receiver = self.nodes[msg.recipient]
-            self.bytes_sent.append(message_bytes(msg))
             if self.mode in CI_MODES:
                 common = self.scenario.common(msg.recipient, msg.sender)
                 fuse = fuse_ci_message if self.mode == "hs_ci" else fuse_ci_full_message

@@ -128,7 +128,6 @@ def run_monte_carlo(
             for spec, base in zip(batch.robots, scenario.robots, strict=True):
                 _record(res, fleet, spec, base, truth, k, first, copies, c_mean, c_cov, where)
             sizes.extend(_one_copy_size(m) for m in fleet.messages)
-            fleet.bytes_sent.clear()
         if first == 0:
             res.lambdas = {r: np.asarray(n.lambdas) for r, n in fleet.nodes.items()}
         first += copies

@@ -147,9 +147,19 @@ def test_split_local_block_is_the_largest_the_common_factor_allows() -> None:
     marginal_l = lam_s[np.ix_(li, li)]
     loss = np.linalg.eigvalsh(marginal_l - lam_new[np.ix_(li, li)])
     assert loss.min() >= -1e-9 * scale and np.sum(loss > 1e-9 * scale) <= 4
-    a = scipy.linalg.eigh(lam_new[np.ix_(li, li)], marginal_l, eigvals_only=True).min()
-    assert np.linalg.eigvalsh(lam_new[np.ix_(li, li)] - a * marginal_l).min() >= -1e-9 * scale
-    assert np.linalg.eigvalsh(lam_new[np.ix_(li, li)] - a * marginal_l).max() > 1e-3 * scale
+    # the largest scalar local factor feasible at the same b, found independently by
+    # bisection on Λ_t − blkdiag(aΛ̄_L, bΛ̃_C) ⪰ 0: the matrix block holds at least that
+    def feasible(a: float) -> bool:
+        trial = lam_new.copy()
+        trial[np.ix_(li, li)] = a * marginal_l
+        return np.linalg.eigvalsh(lam_t - trial).min() >= -1e-12 * scale
+
+    lo, hi = 0.0, 1.0
+    for _ in range(60):
+        lo, hi = ((lo + hi) / 2, hi) if feasible((lo + hi) / 2) else (lo, (lo + hi) / 2)
+    gain = np.linalg.eigvalsh(lam_new[np.ix_(li, li)] - lo * marginal_l)
+    assert gain.min() >= -1e-9 * scale
+    assert gain.max() > 1e-3 * scale
 
 
 def test_check9_anchor_lambdas_and_every_cf_deflated() -> None:

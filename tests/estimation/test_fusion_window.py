@@ -4,7 +4,12 @@ import numpy as np
 import pytest
 from threadpoolctl import threadpool_limits
 
-from estimation.fusion import conservative_marginalize, conservative_predict, predict_targets
+from estimation.fusion import (
+    conservative_marginalize,
+    conservative_predict,
+    message_bytes,
+    predict_targets,
+)
 from estimation.gaussian import InfoGaussian
 from estimation.models import ConstantVelocityModel, target_position_factor
 from estimation.scenarios.definitions import anchor, five_targets_chain
@@ -45,6 +50,53 @@ def test_marginalizing_the_newest_past_is_the_conservative_prediction() -> None:
         assert window.cf_scale == pytest.approx(direct.cf_scale, abs=1e-9)
         names = list(direct.state.names)
         assert window.state.reorder(names).max_abs_difference(direct.state) <= 1e-9
+
+
+def test_marginalizing_several_past_states_of_several_commons() -> None:
+    """Three steps kept of T1 (local), T2 and T3 (common, never coupled to each other):
+    Λ_new ⪯ Λ_t, the mean kept, local and common decoupled, T2-T3 stays zero although
+    the bias S1, coupled to both, makes their marginal dense, and every kept past state
+    is gone."""
+    model = ConstantVelocityModel()
+    rng = np.random.default_rng(11)
+    names = [("T1", 4), ("S1", 2), ("T2", 4), ("T3", 4)]
+    g = InfoGaussian.from_moments(names, rng.normal(size=14), np.diag([50.0] * 14))
+    history: dict[str, str] = {}
+    for k in range(3):
+        for target in ("T1", "T2", "T3"):
+            g = g.add(target_position_factor(target, "S1", rng.normal(size=2),
+                                             np.diag([1.0, 5.0])))
+        g = predict_targets(g, ["T2", "T3"], model,
+                            keep_past_as={"T2": f"T2@{k}", "T3": f"T3@{k}"})
+        g = predict_targets(g, ["T1"], model)
+        history.update({f"T2@{k}": "T2", f"T3@{k}": "T3"})
+    for policy in ("uniform", "split"):
+        step = conservative_marginalize(g, history, {"T2", "T3"}, policy=policy)
+        t, new = step.true_state, step.state
+        assert set(new.names) == {"T1", "S1", "T2", "T3"}
+        scale = np.abs(t.information).max()
+        assert np.linalg.eigvalsh(t.information - new.reorder(list(t.names)).information
+                                  ).min() >= -1e-9 * scale
+        assert np.max(np.abs(new.reorder(list(t.names)).mean() - t.mean())) <= 1e-9
+        assert np.max(np.abs(new.information_block(["T1", "S1"], ["T2", "T3"]))) == 0.0
+        assert np.max(np.abs(new.information_block(["T2"], ["T3"]))) == 0.0
+        assert np.max(np.abs(t.marginal(["T2", "T3"]).information_block(["T2"], ["T3"]))) > 0
+        assert 0.0 < step.cf_scale < 1.0
+
+
+def test_an_indefinite_sparsified_common_block_keeps_its_component() -> None:
+    """Commons A-B and B-C adjacent, A-C not, and a local variable that makes the A-C
+    marginal 0.75: deleting it would leave [[1, .75, 0], [.75, 1, .75], [0, .75, 1]],
+    indefinite; the connected component A-B-C keeps its cross blocks instead."""
+    marginal = np.full((3, 3), 0.75) + 0.25 * np.eye(3)
+    v = np.array([1.0, 0.0, -0.75])  # Λ_LC with Λ_LL = 1: the joint's A-C entry is 0
+    lam = np.block([[np.ones((1, 1)), v[None, :]], [v[:, None], marginal + np.outer(v, v)]])
+    joint = InfoGaussian([("L", 1), ("A", 1), ("B", 1), ("C", 1)], lam, np.zeros(4))
+    assert joint.information_block(["A"], ["C"])[0, 0] == 0.0
+    step = conservative_marginalize(joint, {}, {"A", "B", "C"})
+    block = step.approximation.information_block(["A", "B", "C"])
+    assert np.allclose(block, marginal)
+    assert np.linalg.eigvalsh(lam - step.state.information).min() >= -1e-12
 
 
 def test_a_one_step_window_is_per_step_split_filtering() -> None:
@@ -110,12 +162,15 @@ def test_messages_hold_at_most_a_window_of_past_states() -> None:
 
 def test_bytes_per_message_are_one_runs_whatever_the_replicas() -> None:
     """A replicated message is over every replica's commons (its upper triangle grows with
-    their square): the reported bytes are one run's, the same with 1 or 10 replicas."""
+    their square): the reported bytes are one run's, the wire size of the messages an
+    unreplicated fleet sends, with 1 or 10 replicas."""
+    sent: list[int] = []
+    fleet_run(anchor(), "hs_cf_window", 8,
+              each=lambda f: sent.extend(message_bytes(m) for m in f.messages))
     one = run_monte_carlo(anchor(), "hs_cf_window", runs=2, steps=8, replicas=1)
     ten = run_monte_carlo(anchor(), "hs_cf_window", runs=10, steps=8, replicas=10)
-    assert one.bytes_per_message == pytest.approx(ten.bytes_per_message)
-    assert one.bytes_per_message > run_monte_carlo(anchor(), "hs_cf_split", runs=2, steps=8,
-                                                   replicas=1).bytes_per_message
+    assert one.bytes_per_message == pytest.approx(np.mean(sent))
+    assert ten.bytes_per_message == pytest.approx(np.mean(sent))
 
 
 def test_a_window_shorter_than_one_step_is_refused() -> None:
