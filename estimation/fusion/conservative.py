@@ -24,52 +24,61 @@ Two policies for the deflation:
   matrix b allows, S(b) = Λ_LL − Λ_LC (Λ_CC − bΛ̃_C)⁻¹ Λ_CL (the Schur complement
   condition for Λ_t − blkdiag(D_L, bΛ̃_C) ⪰ 0), instead of a second scalar a on Λ̄_L:
   S(b) ⪰ aΛ̄_L for every feasible a, and S(b) differs from Λ̄_L only in the at most n_C
-  local directions coupled to the commons, so local targets that no common is coupled
-  to keep their information. b maximises ``common_weight``·n_C log b + log det S(b),
+  local directions coupled to the commons (range of Λ_LC): the other directions keep
+  their information. A local target still loses some through a bias it shares with
+  the commons. b maximises ``common_weight``·n_C log b + log det S(b),
   searched only where S(b) ≻ 0 (its end found by ``brentq``), so every cost it
   evaluates is finite. The local block is then not a scaled copy of Λ̄_L: a channel
   filter over local variables (the tracking module's SLAM-tracking CF) cannot follow
   it, so the robot node uses ``"uniform"``.
 
 **Windowed (ours, ``hs_cf_window`` in estimation/scenarios/fleet.py).** Keep the past
-states of the common targets for up to W steps (the augmented state of HS-CF, exact
-within the window: no fill-in between local and common variables arises while the
-past is kept) and every W steps marginalize them all at once with
-:func:`conservative_marginalize` (steps 1 and 2 on the joint with the whole window's
-past removed). The deflation then happens once per W steps instead of every step, so
-the fading memory's loss per step shrinks, at the price of messages over up to W + 1
-states of each common target (anchor, W = 5: 895 bytes per message on average instead
-of 144). W = 1 is per-step conservative filtering (equal to 1e-9,
-tests/estimation/test_fusion_window.py). Conservative for the same reason: every
-window starts from a decoupled Λ_new ⪯ Λ_t, and the augmented rule inside it is exact.
+states of the common targets for up to W − 1 steps (the augmented state of HS-CF: while
+the past is kept, prediction creates no fill-in between local and common variables)
+and every W steps marginalize them all at once with :func:`conservative_marginalize`
+(steps 1 and 2 on the joint with the whole window's past removed). The deflation then
+happens once per W steps instead of every step, so the fading memory loses less per
+step, at the price of messages over up to W states of each common target. W = 1 is
+per-step conservative filtering (equal to 1e-9, tests/estimation/test_fusion_window.py).
+Like the authors' method (§6) it is not conservative at every step: Λ_new ⪯ Λ_t holds
+against the robot's own joint, which after fusion is itself an approximation. The
+deterministic covariances of one run (N = 60, /tmp script, ad hoc) give min eig(P_ddf −
+P_cent) over the robots' states of −0.06 to −0.08 at k = 5 on anchor, 2T_2A and 5T_3A,
+positive from k = 20-25 on; per-step uniform −0.15 to −0.28 (k = 1-2), positive from
+k = 10-21. The NEES stays under its bound (0 % of steps above, table below).
 
 Measured (benchmarks/conservative_policies.py → benchmarks/results/conservative_policies.md,
-M = 50, N = 100, seed 1; tr P_ddf / tr P_cent at the last step, targets T mean / max and
-biases S mean; 0 % of steps above the NEES bound in every conservative row):
+M = 50, N = 100, seed 1): tr P_ddf / tr P_cent of the targets, mean over the last 10
+steps and the targets / the worst of those steps and targets (the window's ratio
+depends on its phase, worst right after a marginalization), and of the biases S at the
+last step; 0 % of steps above the NEES bound in every row but ``no fusion``:
 
-==================  ============  ============  ============
-policy              anchor T / S  2T_2A T / S   5T_3A T / S
-==================  ============  ============  ============
-uniform             2.89 / 10.5   4.89 / 12.7   3.30 / 10.7
-split, weight 1     2.21 / 9.8    1.81 / 12.2   2.03 / 11.3
-split, weight 3     1.60 / 16.6   1.47 / 20.7   2.06 / 17.8
-split, weight 10    1.29 / 23.3   1.33 / 33.8   2.33 / 30.9
-window, W = 5       1.17 / 3.56   1.16 / 4.50   1.14 / 4.18
-no fusion           1.27 / 1.32   1.23 / 1.30   1.14 / 1.56
-==================  ============  ============  ============
+===================  ==================  ==================  ==================  =====
+policy               anchor T / worst S  2T_2A T / worst S   5T_3A T / worst S   bytes
+===================  ==================  ==================  ==================  =====
+uniform (authors')   2.89 / 2.89  10.5   4.89 / 7.34  12.7   3.30 / 4.37  10.7    144
+split, weight 1      2.21 / 2.21   9.8   1.81 / 2.50  12.2   2.03 / 3.35  11.3    144
+split, weight 3      1.60 / 1.60  16.6   1.47 / 1.65  20.7   2.06 / 3.90  17.8    144
+split, weight 10     1.29 / 1.29  23.3   1.33 / 1.42  33.8   2.33 / 4.87  30.9    144
+window, W = 2        1.61 / 1.66   6.8   1.44 / 1.77   8.4   1.55 / 2.33   7.7    267
+window, W = 5        1.22 / 1.29   3.6   1.19 / 1.35   4.5   1.19 / 1.48   4.2    894
+window, W = 10       1.09 / 1.15   2.0   1.09 / 1.19   2.5   1.07 / 1.20   2.4   2791
+no fusion            1.27 / 1.27   1.3   1.23 / 1.45   1.3   1.14 / 1.23   1.6    144
+===================  ==================  ==================  ==================  =====
 
-(``window`` is ``hs_cf_window`` with the split policy, weight 1; its worst target over
-the last 10 steps, right after a window's marginalization, is 1.29 / 1.35 / 1.48, and
-its messages average 894 bytes instead of 144. ``no fusion`` is ``ci_full``, which
-fuses nothing on these scenarios.) The weight only
-moves the deflation between commons and biases: with static biases the deflation makes
-their information a fading memory (I = a(I + r) has the fixed point ar/(1 − a)). The
-target maximum on 5T_3A (weight 1: 3.35) is the middle robot's two commons, whose cross
-block the decoupling deletes (step 1), which bounds b whatever the local block does.
-On these scenarios, where every robot measures each of its targets at every step, no
-per-step policy beats each robot's own unfused filter: per-step conservative filtering
-pays more for consistency than fusion gains. The window does, on anchor and 2T_2A (on
-5T_3A it only matches it), by paying in bandwidth instead.
+(``window`` uses the split policy, weight 1; ``bytes`` per message on average, one run;
+``no fusion`` is ``ci_full``, which fuses nothing on these scenarios and is above the
+bound at up to 11 % of steps, as an exact filter can be.) The weight only moves the
+deflation between commons and biases: with static biases the deflation makes their
+information a fading memory (I = a(I + r) has the fixed point ar/(1 − a)), so their
+ratio to the centralized estimator, which keeps accumulating, grows with N in every
+conservative row. The target maximum of split on 5T_3A (weight 1: 3.35) is the middle
+robot's two commons, whose cross block the decoupling deletes (step 1), which bounds b
+whatever the local block does. On these scenarios, where every robot measures each of
+its targets at every step, no per-step policy beats each robot's own unfused filter:
+per-step conservative filtering pays more for consistency than fusion gains. The window
+beats it at W = 10 on all three, in the mean and at the worst step, and at W = 5 in the
+mean on anchor and 2T_2A only (5T_3A: 1.19 vs 1.14), paying in bandwidth instead.
 """
 
 from __future__ import annotations

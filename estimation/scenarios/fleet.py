@@ -8,7 +8,8 @@ Per 0-based step k (k = 0 starts from the priors and has no prediction):
    the same model and u = 0; ``hs_cf_window`` keeps the augmented state and, at every
    ``window``-th step, marginalizes the kept past conservatively
    (:func:`~estimation.fusion.conservative_marginalize`, split policy; CFs marginalized
-   and deflated by the common factor), so it holds at most ``window`` past states;
+   and deflated by the common factor), so its measurements and messages see at most
+   ``window`` − 1 past states of each common target;
 2. every robot adds its local measurements (the same factors also go to the
    centralized estimator, the yardstick);
 3. every robot prepares one message per neighbour from its pre-fusion state; each is
