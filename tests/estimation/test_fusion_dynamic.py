@@ -5,6 +5,7 @@ import warnings
 import numpy as np
 import pytest
 import scipy.linalg
+from biased_joints import biased_joint
 from threadpoolctl import threadpool_limits
 
 from estimation.channel import ChannelFilter
@@ -124,11 +125,7 @@ def test_split_local_block_is_the_largest_the_common_factor_allows() -> None:
     only in the local directions coupled to the commons (rank ≤ n_C = 4 of n_L = 6) and
     holds at least what one scalar a on Λ̄_L would at the same b."""
     model = ConstantVelocityModel()
-    rng = np.random.default_rng(7)
-    g = InfoGaussian.from_moments([("T1", 4), ("S1", 2), ("T2", 4)], rng.normal(size=10),
-                                  np.diag([50.0] * 4 + [10.0, 10.0] + [50.0] * 4))
-    for target in ("T1", "T2"):
-        g = g.add(target_position_factor(target, "S1", rng.normal(size=2), np.diag([1.0, 5.0])))
+    g = biased_joint(7)
     step = conservative_predict(g, ["T1", "T2"], model, {"T2"}, policy="split")
     t, new = step.true_state, step.state
     li, ci = t.indices(["T1", "S1"]), t.indices(["T2"])

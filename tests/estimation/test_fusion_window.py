@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from biased_joints import biased_joint
 from threadpoolctl import threadpool_limits
 
 from estimation.fusion import (
@@ -37,11 +38,7 @@ def fleet_run(scenario, mode, steps, *, window=5, each=None):
 
 def test_marginalizing_the_newest_past_is_the_conservative_prediction() -> None:
     model = ConstantVelocityModel()
-    rng = np.random.default_rng(5)
-    g = InfoGaussian.from_moments([("T1", 4), ("S1", 2), ("T2", 4)], rng.normal(size=10),
-                                  np.diag([50.0] * 4 + [10.0, 10.0] + [50.0] * 4))
-    for target in ("T1", "T2"):
-        g = g.add(target_position_factor(target, "S1", rng.normal(size=2), np.diag([1.0, 5.0])))
+    g = biased_joint(5)
     for policy in ("uniform", "split"):
         direct = conservative_predict(g, ["T1", "T2"], model, {"T2"}, policy=policy)
         kept = predict_targets(g, ["T1", "T2"], model, keep_past_as={"T1": "T1@0", "T2": "T2@0"})
