@@ -67,11 +67,6 @@ def homogeneous_bytes(
     return floats * DOUBLE_BYTES + header_bytes(blocks, sender=sender, recipient=recipient)
 
 
-def payload_saved(hs_dim: int, homogeneous_dim: int) -> float:
-    """Fraction of payload doubles saved (upper-triangle form): 0.9629 for n = 4 vs N = 26."""
-    return 1.0 - upper_triangle_floats(hs_dim) / upper_triangle_floats(homogeneous_dim)
-
-
 def reduction(hs_floats: float, homogeneous_floats: float) -> float:
     """Fraction of the homogeneous payload saved (0.963 for 14 vs 377)."""
     return 1.0 - hs_floats / homogeneous_floats
