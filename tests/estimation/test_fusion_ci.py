@@ -2,7 +2,6 @@
 
 import numpy as np
 import pytest
-from threadpoolctl import threadpool_limits
 
 from estimation.fusion import ci_weight, fuse_ci_message, prepare_ci_message
 from estimation.gaussian import InfoGaussian
@@ -15,12 +14,6 @@ from estimation.scenarios.definitions import (
 from estimation.scenarios.fleet import Fleet
 from estimation.scenarios.montecarlo import run_monte_carlo
 from estimation.scenarios.truth import generate_truth
-
-
-@pytest.fixture(autouse=True)
-def _one_blas_thread():
-    with threadpool_limits(1):
-        yield
 
 
 def random_joint(seed: int) -> InfoGaussian:

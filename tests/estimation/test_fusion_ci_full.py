@@ -3,7 +3,6 @@
 import numpy as np
 import pytest
 import scipy.linalg
-from threadpoolctl import threadpool_limits
 
 from estimation.fusion import fuse_ci_message, prepare_ci_message
 from estimation.fusion.ci_full import ci_full_weight, fuse_ci_full_message
@@ -14,12 +13,6 @@ from estimation.scenarios.fleet import Fleet
 from estimation.scenarios.truth import generate_truth
 
 BLOCKS = [("S1", 2), ("T1", 4), ("X", 2)]
-
-
-@pytest.fixture(autouse=True)
-def _one_blas_thread():
-    with threadpool_limits(1):
-        yield
 
 
 def random_joint(seed: int, scale: float = 1.0) -> InfoGaussian:

@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 import scipy.linalg
 from biased_joints import biased_joint
-from threadpoolctl import threadpool_limits
 
 from estimation.channel import ChannelFilter
 from estimation.fusion import conservative_predict, fuse_cf_message, prepare_cf_message
@@ -20,12 +19,6 @@ from estimation.scenarios.definitions import (
 from estimation.scenarios.fleet import Fleet
 from estimation.scenarios.montecarlo import run_monte_carlo
 from estimation.scenarios.truth import generate_truth
-
-
-@pytest.fixture(autouse=True)
-def _one_blas_thread():
-    with threadpool_limits(1):
-        yield
 
 
 def run_fleet(scenario, mode, steps, seed=0, each=None):

@@ -2,7 +2,6 @@
 
 import numpy as np
 import pytest
-from threadpoolctl import threadpool_limits
 
 from estimation.channel import ChannelFilter
 from estimation.fusion import (
@@ -20,12 +19,6 @@ from estimation.scenarios.definitions import (
 )
 from estimation.scenarios.fleet import Fleet
 from estimation.scenarios.truth import generate_truth
-
-
-@pytest.fixture(autouse=True)
-def _one_blas_thread():
-    with threadpool_limits(1):
-        yield
 
 
 def measured_fleet(scenario: Scenario, seed: int = 0, **kw) -> Fleet:

@@ -3,7 +3,6 @@
 import numpy as np
 import pytest
 from biased_joints import biased_joint
-from threadpoolctl import threadpool_limits
 
 from estimation.fusion import (
     conservative_marginalize,
@@ -17,12 +16,6 @@ from estimation.scenarios.definitions import anchor, five_targets_chain
 from estimation.scenarios.fleet import Fleet
 from estimation.scenarios.montecarlo import run_monte_carlo
 from estimation.scenarios.truth import generate_truth
-
-
-@pytest.fixture(autouse=True)
-def _one_blas_thread():
-    with threadpool_limits(1):
-        yield
 
 
 def fleet_run(scenario, mode, steps, *, window=5, each=None):
