@@ -5,7 +5,7 @@ import warnings
 import numpy as np
 import pytest
 import scipy.linalg
-from biased_joints import biased_joint
+from fusion_helpers import biased_joint, run_fleet
 
 from estimation.channel import ChannelFilter
 from estimation.fusion import conservative_predict, fuse_cf_message, prepare_cf_message
@@ -19,17 +19,6 @@ from estimation.scenarios.definitions import (
 from estimation.scenarios.fleet import Fleet
 from estimation.scenarios.montecarlo import run_monte_carlo
 from estimation.scenarios.truth import generate_truth
-
-
-def run_fleet(scenario, mode, steps, seed=0, each=None):
-    rng = np.random.default_rng(seed)
-    truth = generate_truth(scenario, steps, rng)
-    fleet = Fleet(scenario, mode)
-    for _ in range(steps):
-        fleet.step(truth, rng)
-        if each:
-            each(fleet)
-    return fleet
 
 
 def test_check6_homogeneous_full_rate_equals_centralized_every_step() -> None:

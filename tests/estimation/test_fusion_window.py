@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from biased_joints import biased_joint
+from fusion_helpers import biased_joint, run_fleet
 
 from estimation.fusion import (
     conservative_marginalize,
@@ -15,18 +15,6 @@ from estimation.models import ConstantVelocityModel, target_position_factor
 from estimation.scenarios.definitions import anchor, five_targets_chain
 from estimation.scenarios.fleet import Fleet
 from estimation.scenarios.montecarlo import run_monte_carlo
-from estimation.scenarios.truth import generate_truth
-
-
-def fleet_run(scenario, mode, steps, *, window=5, each=None):
-    rng = np.random.default_rng(0)
-    truth = generate_truth(scenario, steps, rng)
-    fleet = Fleet(scenario, mode, window=window)
-    for _ in range(steps):
-        fleet.step(truth, rng)
-        if each:
-            each(fleet)
-    return fleet
 
 
 def test_marginalizing_the_newest_past_is_the_conservative_prediction() -> None:
@@ -92,8 +80,8 @@ def test_an_indefinite_sparsified_common_block_keeps_its_component() -> None:
 def test_a_one_step_window_is_per_step_split_filtering() -> None:
     """window = 1 marginalizes the past every step: the same joints and CFs as
     ``hs_cf_split`` on the 5T_3A chain (the middle robot has two CFs)."""
-    split = fleet_run(five_targets_chain(), "hs_cf_split", 12)
-    window = fleet_run(five_targets_chain(), "hs_cf_window", 12, window=1)
+    split = run_fleet(five_targets_chain(), "hs_cf_split", 12)
+    window = run_fleet(five_targets_chain(), "hs_cf_window", 12, window=1)
     for name, node in split.nodes.items():
         other = window.nodes[name]
         assert other.joint.reorder(list(node.joint.names)).max_abs_difference(node.joint) <= 1e-9
@@ -116,7 +104,7 @@ def target_trace_ratios(scenario, mode, steps):
                 ratios.append(mine / central)
         worst.append(max(ratios))
 
-    fleet_run(scenario, mode, steps, each=record)
+    run_fleet(scenario, mode, steps, each=record)
     return np.asarray(worst)
 
 
@@ -144,7 +132,7 @@ def test_the_window_monte_carlo_never_above_the_bound() -> None:
 
 def test_messages_hold_at_most_a_window_of_past_states() -> None:
     sizes: list[int] = []
-    fleet_run(anchor(), "hs_cf_window", 12, window=3,
+    run_fleet(anchor(), "hs_cf_window", 12, window=3,
               each=lambda f: sizes.extend(m.dim for m in f.messages))
     assert max(sizes) == 4 * (1 + 2)  # T1 now and its two newest past states
     assert min(sizes) == 4
@@ -155,7 +143,7 @@ def test_bytes_per_message_are_one_runs_whatever_the_replicas() -> None:
     their square): the reported bytes are one run's, the wire size of the messages an
     unreplicated fleet sends, with 1 or 10 replicas."""
     sent: list[int] = []
-    fleet_run(anchor(), "hs_cf_window", 8,
+    run_fleet(anchor(), "hs_cf_window", 8,
               each=lambda f: sent.extend(message_bytes(m) for m in f.messages))
     one = run_monte_carlo(anchor(), "hs_cf_window", runs=2, steps=8, replicas=1)
     ten = run_monte_carlo(anchor(), "hs_cf_window", runs=10, steps=8, replicas=10)

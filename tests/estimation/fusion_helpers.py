@@ -1,9 +1,28 @@
-"""A robot joint whose targets are measured relative to one bias S1 (test helper)."""
+"""Test helpers: a fleet run on a scenario, and a joint whose targets share one bias."""
+
+from collections.abc import Callable
 
 import numpy as np
 
 from estimation.gaussian import InfoGaussian
 from estimation.models import target_position_factor
+from estimation.scenarios.definitions import Scenario
+from estimation.scenarios.fleet import Fleet
+from estimation.scenarios.truth import generate_truth
+
+
+def run_fleet(scenario: Scenario, mode, steps: int, seed: int = 0,
+              each: Callable[[Fleet], None] | None = None, **options) -> Fleet:
+    """``steps`` fleet steps on one truth drawn from ``seed``; ``each(fleet)`` after each;
+    ``options`` go to :class:`Fleet` (e.g. ``window``)."""
+    rng = np.random.default_rng(seed)
+    truth = generate_truth(scenario, steps, rng)
+    fleet = Fleet(scenario, mode, **options)
+    for _ in range(steps):
+        fleet.step(truth, rng)
+        if each:
+            each(fleet)
+    return fleet
 
 
 def biased_joint(seed: int, targets: tuple[str, ...] = ("T1", "T2")) -> InfoGaussian:
