@@ -39,21 +39,29 @@ SCENARIOS = (anchor, cycle3, five_targets_chain, two_targets_two_robots)
 MODES = ("hs_ci", "ci_full")
 
 
-def min_eig_gap(scenario, mode: str, steps: int) -> dict[str, tuple[float, int]]:
-    """Per robot: (min over steps of λ_min(P_ddf − P_cent), the step where it occurs)."""
+#: a gap below this (relative to the largest covariance entry) counts as negative
+GAP_RTOL = 1e-9
+
+
+def min_eig_gap(scenario, mode: str, steps: int, **options) -> dict[str, tuple[float, int, int]]:
+    """Per robot: (min over steps of λ_min(P_ddf − P_cent) over its current variables, the
+    step where it occurs, the last step where it is negative or −1). ``options`` go to
+    :class:`Fleet` (e.g. ``window``); the covariances do not depend on the data."""
     rng = np.random.default_rng(0)
     truth = generate_truth(scenario, steps, rng)
-    fleet = Fleet(scenario, mode)
-    worst: dict[str, tuple[float, int]] = {}
+    fleet = Fleet(scenario, mode, **options)
+    worst: dict[str, tuple[float, int, int]] = {}
     for k in range(steps):
         fleet.step(truth, rng)
         for name, node in fleet.nodes.items():
-            names = list(node.joint.names)
-            gap = float(
-                np.linalg.eigvalsh(node.joint.covariance() - fleet.central.moments(names)[1]).min()
-            )
-            if gap < worst.get(name, (np.inf, 0))[0]:
-                worst[name] = (gap, k)
+            names = [n for n, _ in node.spec.blocks]
+            cov = node.joint.marginal(names).covariance()
+            diff = cov - fleet.central.moments(names)[1]
+            gap = float(np.linalg.eigvalsh(diff).min())
+            low, at, last = worst.get(name, (np.inf, 0, -1))
+            if gap < -GAP_RTOL * float(np.abs(cov).max()):
+                last = k
+            worst[name] = (gap, k, last) if gap < low else (low, at, last)
     return worst
 
 
@@ -88,6 +96,7 @@ def study(runs: int, steps: int, seeds: list[int]) -> list[dict[str, object]]:
                             "central_above_pct": 100 * float(np.mean(cavg > hi)),
                             "min_eig_P_minus_Pcent": gaps[spec.name][0],
                             "min_eig_step": gaps[spec.name][1],
+                            "last_negative_step": gaps[spec.name][2],
                             "trace_ratio_final": float(
                                 np.mean([res.trace_ratio(spec.name, t) for t in spec.targets])
                             ),

@@ -7,7 +7,8 @@ weight 1; all in :mod:`estimation.fusion.conservative`), and ``ci_full``,
 which on these scenarios fuses nothing (ω* = 1 at every exchange,
 tests/estimation/test_fusion_ci.py) and so is each robot's own filter: the no-fusion
 baseline that a conservative rule has to beat. Writes JSON rows (the keys of
-benchmarks/fusion_accuracy.py plus ``common_weight`` and ``window``) and a markdown summary.
+benchmarks/fusion_accuracy.py plus ``common_weight``, ``window`` and the worst
+λ_min(P_ddf − P_cent) of ``ci_consistency.min_eig_gap``) and a markdown summary.
 
     .venv/bin/python benchmarks/conservative_policies.py [--runs 50] [--steps 100]
 """
@@ -21,6 +22,7 @@ import time
 from pathlib import Path
 
 import _paths  # noqa: F401  (before any project import: see _paths.py)
+from ci_consistency import min_eig_gap
 from fusion_accuracy import rows_for, summary
 from threadpoolctl import threadpool_limits
 
@@ -58,8 +60,12 @@ def run(runs: int, steps: int, seed: int) -> list[dict[str, object]]:
                 res = run_monte_carlo(sc, mode, runs=runs, steps=steps, seed=seed,  # type: ignore[arg-type]
                                       common_weight=weight, window=window)
                 label = _label(mode, weight, window)
+                gaps = min_eig_gap(sc, mode, steps, common_weight=weight, window=window)
                 for row in rows_for(sc, res):
-                    rows.append({**row, "mode": label, "common_weight": weight, "window": window})
+                    gap, at, last = gaps[str(row["robot"])]
+                    rows.append({**row, "mode": label, "common_weight": weight, "window": window,
+                                 "min_eig_P_minus_Pcent": gap, "min_eig_step": at,
+                                 "last_negative_step": last})
                 print(f"{sc.name:8s} {label:20s} {time.perf_counter() - t0:6.1f} s",
                       file=sys.stderr)
     return rows
@@ -75,7 +81,20 @@ def markdown(rows: list[dict[str, object]], info: dict[str, object], seed: int) 
         "(as in fusion_accuracy.md). `ci_full` fuses nothing here (ω* = 1): each robot's "
         "own filter, the no-fusion baseline.\n",
         *summary(rows),
+        "\nConservative at every step? The worst λ_min(P_ddf − P_cent) over the robots' "
+        "current variables and the steps of one run (the covariances do not depend on the "
+        "data), the step where it occurs, and the last step where it is negative (−1: "
+        "never): a negative value proves overconfidence at that step.\n",
+        "| scenario | mode | min eig (P_ddf − P_cent) | at step | last negative step |",
+        "|---|---|---|---|---|",
     ]
+    keys = dict.fromkeys((r["scenario"], r["mode"]) for r in rows)
+    for sc, mode in keys:
+        group = [r for r in rows if (r["scenario"], r["mode"]) == (sc, mode)]
+        low = min(group, key=lambda r: float(r["min_eig_P_minus_Pcent"]))
+        last = max(int(r["last_negative_step"]) for r in group)
+        lines.append(f"| {sc} | {mode} | {float(low['min_eig_P_minus_Pcent']):+.3f} "
+                     f"| {low['min_eig_step']} | {last} |")
     return "\n".join(lines) + "\n"
 
 

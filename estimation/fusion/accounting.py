@@ -46,12 +46,23 @@ def header_bytes(
     return HEADER_FIXED_BYTES + names + STAMP_BYTES + 2 + per_block
 
 
-def message_bytes(message: FusionMessage, *, full_matrix: bool = False) -> int:
-    """Bytes of one message: header + payload doubles × 8 (= ``len(wire.encode(m))``)."""
-    n = message.dim
+def blocks_bytes(
+    blocks: Sequence[tuple[str, int]],
+    *,
+    full_matrix: bool = False,
+    sender: str = "r0",
+    recipient: str = "r1",
+) -> int:
+    """Bytes of a message over ``blocks``: header + payload doubles × 8."""
+    n = sum(d for _, d in blocks)
     floats = full_matrix_floats(n) if full_matrix else upper_triangle_floats(n)
-    head = header_bytes(message.blocks, sender=message.sender, recipient=message.recipient)
-    return floats * DOUBLE_BYTES + head
+    return floats * DOUBLE_BYTES + header_bytes(blocks, sender=sender, recipient=recipient)
+
+
+def message_bytes(message: FusionMessage, *, full_matrix: bool = False) -> int:
+    """Bytes of one message (= ``len(wire.encode(m))``)."""
+    return blocks_bytes(message.blocks, full_matrix=full_matrix, sender=message.sender,
+                        recipient=message.recipient)
 
 
 def homogeneous_bytes(
@@ -62,9 +73,7 @@ def homogeneous_bytes(
     recipient: str = "r1",
 ) -> int:
     """Bytes of one homogeneous message over the whole team state ``blocks``."""
-    n = sum(d for _, d in blocks)
-    floats = full_matrix_floats(n) if full_matrix else upper_triangle_floats(n)
-    return floats * DOUBLE_BYTES + header_bytes(blocks, sender=sender, recipient=recipient)
+    return blocks_bytes(blocks, full_matrix=full_matrix, sender=sender, recipient=recipient)
 
 
 def reduction(hs_floats: float, homogeneous_floats: float) -> float:

@@ -41,11 +41,12 @@ happens once per W steps instead of every step, so the fading memory loses less 
 step, at the price of messages over up to W states of each common target. W = 1 is
 per-step conservative filtering (equal to 1e-9, tests/estimation/test_fusion_window.py).
 Like the authors' method (§6) it is not conservative at every step: Λ_new ⪯ Λ_t holds
-against the robot's own joint, which after fusion is itself an approximation. The
-deterministic covariances of one run (N = 60, /tmp script, ad hoc) give min eig(P_ddf −
-P_cent) over the robots' states of −0.06 to −0.08 at k = 5 on anchor, 2T_2A and 5T_3A,
-positive from k = 20-25 on; per-step uniform −0.15 to −0.28 (k = 1-2), positive from
-k = 10-21. The NEES stays under its bound (0 % of steps above, table below).
+against the robot's own joint, which after fusion is itself an approximation. In
+conservative_policies.md the worst min eig(P_ddf − P_cent) over the robots' states is
+−0.06 to −0.08 at k = 5 for W = 5, last negative at k = 19-24, and −0.04 to −0.05 at
+k = 10 for W = 10, last negative at k = 39-53; per-step uniform −0.15 to −0.28 at
+k = 1-2, last negative at k = 9-20. The NEES stays under its bound (0 % of steps above,
+table below).
 
 Measured (benchmarks/conservative_policies.py → benchmarks/results/conservative_policies.md,
 M = 50, N = 100, seed 1): tr P_ddf / tr P_cent of the targets, mean over the last 10
@@ -90,6 +91,7 @@ from typing import Literal
 import numpy as np
 import scipy.linalg
 from scipy.optimize import brentq, minimize_scalar
+from scipy.sparse.csgraph import connected_components
 
 from estimation.fusion.prediction import add_prediction_factors
 from estimation.gaussian import FloatArray, InfoGaussian
@@ -114,9 +116,13 @@ class ConservativeStep:
 
 def _block_support(g: InfoGaussian, groups: Sequence[Sequence[str]]) -> np.ndarray:
     """Boolean matrix: does any information entry between groups a and b differ from 0?"""
-    idx = [g.indices(list(group)) for group in groups]
-    lam = g.information
-    return np.array([[bool(np.any(lam[np.ix_(a, b)] != 0.0)) for b in idx] for a in idx])
+    members = [list(group) for group in groups]
+    idx = g.indices([n for group in members for n in group])
+    nz = (g.information[np.ix_(idx, idx)] != 0.0).astype(np.int64)
+    sizes = [sum(g.dim_of(n) for n in group) for group in members]
+    starts = np.cumsum([0, *sizes])[:-1]
+    rows = np.add.reduceat(nz, starts, axis=0)
+    return np.add.reduceat(rows, starts, axis=1) > 0
 
 
 def _decoupled(
@@ -160,11 +166,9 @@ def _sparsified(block: FloatArray, dims: list[int], adjacent: np.ndarray) -> Flo
 
 
 def _components(adjacent: np.ndarray) -> np.ndarray:
-    """``adjacent``'s transitive closure: same connected component of the graph."""
-    reach = adjacent | np.eye(len(adjacent), dtype=bool)
-    for _ in range(len(adjacent)):
-        reach = (reach.astype(int) @ reach.astype(int)) > 0
-    return reach
+    """Whether two commons are in the same connected component of the adjacency graph."""
+    _, labels = connected_components(adjacent, directed=False)
+    return labels[:, None] == labels[None, :]
 
 
 def min_generalized_eigenvalue(lam_t: FloatArray, lam_s: FloatArray) -> float:

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from estimation.fusion import FusionMessage
-from estimation.fusion.accounting import DOUBLE_BYTES, header_bytes, upper_triangle_floats
+from estimation.fusion.accounting import blocks_bytes, upper_triangle_floats
 from estimation.gaussian import FloatArray
 from estimation.metrics import chi2_bounds, fraction_outside, nees, rmse
 from estimation.scenarios.definitions import RobotSpec, Scenario
@@ -151,8 +151,7 @@ def _one_copy_size(message: FusionMessage) -> tuple[int, int]:
         if tag == "0":
             blocks.append((base + at + past, dim))
     floats = upper_triangle_floats(sum(d for _, d in blocks))
-    head = header_bytes(blocks, sender=message.sender, recipient=message.recipient)
-    return floats, floats * DOUBLE_BYTES + head
+    return floats, blocks_bytes(blocks, sender=message.sender, recipient=message.recipient)
 
 
 def _replica(name: str) -> str:
