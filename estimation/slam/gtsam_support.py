@@ -80,17 +80,33 @@ class IsamGraph:
         self.factors_added = 0
         self.factors_removed = 0
         self.updates = 0
+        self.reeliminated = 0  # variables the last update re-eliminated
 
-    def commit(self, batch: UpdateBatch, root_keys: Sequence[int] = ()) -> None:
+    def commit(
+        self,
+        batch: UpdateBatch,
+        root_keys: Sequence[int] = (),
+        recent_keys: Sequence[int] = (),
+    ) -> None:
         """Run one ``ISAM2.update`` with the batch's content, then clear the batch.
 
-        ``root_keys`` are re-eliminated into the root clique by this update (iSAM2's
-        constrained ordering: the batch's new keys in group 1, as iSAM2 does by default,
-        ``root_keys`` after them in group 2, plus extra re-elimination), so a joint
+        ``root_keys`` are re-eliminated into the root clique by this update, so a joint
         marginal over them right after is read from the root instead of walking the
-        tree once per key. The model is unchanged; iSAM2's partial relinearization makes
-        its estimate depend on the order at the level of its own approximation. An
-        empty batch commits nothing (``root_keys`` then stay where they are)."""
+        tree once per key. iSAM2's constrained ordering of the variables this update
+        re-eliminates: any not listed first (group 0), then ``recent_keys`` (1), the
+        batch's new keys (2), ``root_keys`` last (3), plus extra re-elimination of
+        ``root_keys``. ``recent_keys`` are the states from the oldest root key on, so
+        older states are eliminated before them. Without that group, COLAMD's
+        minimum-degree order within the re-eliminated top of the tree eliminated the
+        chain of states below an old, densely filled group first, which lifted that
+        group into the root; from there every later update re-eliminated the whole
+        chain from it to the newest state. On a 60 s lidar-inertial run that grew from
+        10 to 194 re-eliminated variables per detection, and the pose marginal from 1 to
+        60 ms (benchmarks/field_compute.py measures it).
+
+        The model is unchanged; iSAM2's partial relinearization makes its estimate
+        depend on the order at the level of its own approximation. An empty batch
+        commits nothing (``root_keys`` then stay where they are)."""
         if batch.empty:
             return
         graph = gtsam.NonlinearFactorGraph()
@@ -101,12 +117,15 @@ class IsamGraph:
             groups, extra = gtsam.KeyGroupMap(), gtsam.KeyList()
             root = {int(k) for k in root_keys}
             stored = batch.values.keys()  # a gtsam KeyVector
-            for key in stored:
-                if int(key) not in root:
-                    groups.insert2(int(key), 1)
+            new = {int(k) for k in stored} - root
+            for key in dict.fromkeys(int(k) for k in recent_keys):
+                if key not in root and key not in new and self.isam.valueExists(key):
+                    groups.insert2(key, 1)  # iSAM2 refuses an ordering with unknown keys
+            for key in new:
+                groups.insert2(key, 2)
             for key in root:
-                groups.insert2(int(key), 2)
-                extra.push_back(int(key))
+                groups.insert2(key, 3)
+                extra.push_back(key)
             result = self.isam.update(graph, batch.values, remove, groups, None, extra)
         else:
             result = self.isam.update(graph, batch.values, remove)
@@ -120,6 +139,7 @@ class IsamGraph:
         self.factors_added += len(batch.factors)
         self.factors_removed += len(remove)
         self.updates += 1
+        self.reeliminated = int(result.getVariablesReeliminated())
         batch.factors.clear()
         batch.tags.clear()
         batch.remove_tags.clear()

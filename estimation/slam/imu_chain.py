@@ -253,6 +253,10 @@ class NodeChain:
             return self.nodes[i]
         return None
 
+    def since(self, stamp: float, tol: float = 1e-9) -> list[Node]:
+        """The nodes at or after ``stamp``, oldest first."""
+        return self.nodes[bisect.bisect_left(self._stamps, stamp - tol) :]
+
     def bracket(self, stamp: float) -> tuple[Node | None, Node | None]:
         """The nodes just before and just after ``stamp`` (either may be ``None``)."""
         i = bisect.bisect_left(self._stamps, stamp)

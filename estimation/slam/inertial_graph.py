@@ -64,8 +64,20 @@ class InertialGraph:
     def imu_config(self) -> ImuConfig:
         return self.imu.config
 
-    def commit(self, root_keys: Sequence[int] = ()) -> None:
-        self.graph.commit(self.batch, root_keys)
+    def commit(self, root_nodes: Sequence[Node] = ()) -> None:
+        """One iSAM2 update; the poses of ``root_nodes`` end up in the root clique and
+        the states from the oldest of them on are ordered after all older ones
+        (``IsamGraph.commit``, ``recent_keys``)."""
+        if not root_nodes:
+            self.graph.commit(self.batch)
+            return
+        oldest = min(node.stamp for node in root_nodes)
+        recent = [
+            int(key)
+            for node in self.chain.since(oldest)
+            for key in (X(node.index), V(node.index), B(node.bias_index))
+        ]
+        self.graph.commit(self.batch, [X(node.index) for node in root_nodes], recent)
 
     # ------------------------------------------------------------------ values
     def value(self, kind: str, index: int) -> Any:

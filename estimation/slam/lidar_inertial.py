@@ -321,9 +321,9 @@ class LidarInertialEngine(SlamEngine):
         if not stamps or len({round(float(s) * 1e9) for s in stamps}) != len(stamps):
             raise SlamError("pose_marginal needs distinct stamps")
         self._check_stamps(stamps)
-        keys = [X(self._node_at(s).index) for s in stamps]
-        self.states.commit(root_keys=keys if len(keys) > 1 else ())
-        mean, cov = pf.joint_position_marginal(self.graph, keys, "pose3")
+        nodes = [self._node_at(s) for s in stamps]
+        self.states.commit(root_nodes=nodes if len(nodes) > 1 else ())
+        mean, cov = pf.joint_position_marginal(self.graph, [X(n.index) for n in nodes], "pose3")
         meta = pf.marginal_metadata(self.name, self.config.noise_inflation)
         return pf.pose_factor_from_moments(stamps, mean, cov, meta)
 

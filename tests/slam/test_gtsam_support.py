@@ -273,16 +273,18 @@ def test_position_measurement_is_native_exact_and_carries_no_height(kind: str) -
 
 
 def test_root_keys_change_the_elimination_order_not_the_marginal() -> None:
-    """``commit(batch, root_keys)`` re-eliminates the keys into the root clique; the
-    estimate and their joint marginal are those of a plain commit. (With the engines'
-    relinearization threshold the two differ by iSAM2's own approximation, which
-    depends on the elimination order: relinearizing everything here takes it out.)"""
+    """``commit(batch, root_keys, recent_keys)`` re-eliminates the keys into the root
+    clique, the recent states after all older ones; the estimate and their joint
+    marginal are those of a plain commit. (With the engines' relinearization threshold
+    they differ by iSAM2's own approximation, which depends on the elimination order:
+    relinearizing everything here takes it out.) Recent keys the graph does not hold
+    yet are left out of the ordering instead of making iSAM2 refuse the update."""
     params = gtsam.ISAM2Params()
     params.setRelinearizeThreshold(0.0)
-    graphs = [IsamGraph(params), IsamGraph(params)]
+    graphs = [IsamGraph(params) for _ in range(3)]
     odo = gtsam.noiseModel.Diagonal.Sigmas([0.05, 0.02, 0.01])
-    for root in (False, True):
-        graph = graphs[int(root)]
+    keys = [3, 12, 21]
+    for variant, graph in enumerate(graphs):
         batch = UpdateBatch()
         prior = gtsam.noiseModel.Isotropic.Sigma(3, 0.1)
         batch.add(gtsam.PriorFactorPose2(0, gtsam.Pose2(), prior))
@@ -292,9 +294,13 @@ def test_root_keys_change_the_elimination_order_not_the_marginal() -> None:
             batch.values.insert(k, gtsam.Pose2(float(k), 0.1 * k, 0.05 * k))
             if k % 5 == 0:
                 batch.add(position_measurement_factor(k, "pose2", [float(k), 0.0], np.eye(2)))
-            graph.commit(batch, [3, 12, 21] if root and k == 29 else ())
-    keys = [3, 12, 21]
+            last = k == 29
+            root = keys if variant and last else ()
+            recent = [*range(3, 30), 999] if variant == 2 and last else ()  # 999: unknown
+            graph.commit(batch, root, recent)
+        assert graph.reeliminated > (5 if variant else 0)  # the root commit moved them
     mean_a, cov_a = joint_position_marginal(graphs[0], keys, "pose2")
-    mean_b, cov_b = joint_position_marginal(graphs[1], keys, "pose2")
-    np.testing.assert_allclose(mean_b, mean_a, atol=1e-9)
-    np.testing.assert_allclose(cov_b, cov_a, atol=1e-9)
+    for graph in graphs[1:]:
+        mean_b, cov_b = joint_position_marginal(graph, keys, "pose2")
+        np.testing.assert_allclose(mean_b, mean_a, atol=1e-9)
+        np.testing.assert_allclose(cov_b, cov_a, atol=1e-9)
