@@ -6,19 +6,26 @@ Each run is ``field sim`` of the default fleet at the given speed; from each rob
 last ``latency`` health record (field/latency.py) it takes the detection total, wait
 and process percentiles, and the lidar scans the node skipped (``backlog`` record).
 
-Variants: ``sim_nice`` — sim_hw at niceness 5 (the default) vs 0 (``--sim-nice``).
+Variants: ``sim_nice`` — sim_hw at niceness 5 (the default) vs 0 (``--sim-nice``);
+``husky1 own core`` — the default run with husky1's node and its SLAM worker on CPU 1
+and everything else (sim_hw, husky2, ``field sim``) on CPU 0, as on the fleet, where
+every robot has its own computer (Linux CPU affinity; needs 2 cores).
 
-``.venv/bin/python benchmarks/field_variants.py [--repeats N] [--duration S] [--speed X]``
+``.venv/bin/python benchmarks/field_variants.py [--repeats N] [--duration S] [--speed X]
+[--variants NAME ...]``
 writes benchmarks/results/field_variants.{json,md}.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import os
 import shutil
 import subprocess
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -35,7 +42,37 @@ ROBOTS = ("husky1", "husky2")
 VARIANTS: dict[str, list[str]] = {
     "sim_nice 5": ["--sim-nice", "5"],
     "sim_nice 0": ["--sim-nice", "0"],
+    "husky1 own core": [],
 }
+#: variant -> the robot given CPU 1 to itself (with its child processes)
+OWN_CORE = {"husky1 own core": "husky1"}
+
+
+def _robot_pids(parent: int, robot: str) -> list[int]:
+    """The robot's node process under ``field sim`` (pid ``parent``) and its children."""
+
+    def children(pid: int) -> list[int]:
+        try:
+            return [int(p) for p in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+        except OSError:
+            return []
+
+    for pid in children(parent):
+        try:
+            argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        if f"{robot}/launch.yaml".encode() in b" ".join(argv):
+            return [pid, *children(pid)]
+    return []
+
+
+def _pin(pids: list[int], cpu: int) -> None:
+    """Every thread of ``pids`` onto ``cpu`` (threads made later inherit it)."""
+    for pid in pids:
+        for task in Path(f"/proc/{pid}/task").glob("*"):
+            with contextlib.suppress(ProcessLookupError):  # the thread ended meanwhile
+                os.sched_setaffinity(int(task.name), {cpu})
 
 
 def node_record(log: Path, robot: str) -> dict[str, float]:
@@ -61,9 +98,19 @@ def run(variant: str, speed: float, duration: float, run_dir: Path) -> dict[str,
     cmd = [sys.executable, "-m", "field.cli", "sim", "--speed", str(speed),
            "--duration", str(duration), "--run-dir", str(run_dir), "--no-reference",
            *VARIANTS[variant]]  # fmt: skip
-    done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
-    if done.returncode != 0:
-        raise RuntimeError(f"field sim failed ({done.returncode}):\n{done.stdout[-3000:]}")
+    robot = OWN_CORE.get(variant)
+    if robot is not None and len(os.sched_getaffinity(0)) < 2:
+        raise RuntimeError(f"variant {variant!r} needs 2 CPUs, this process has 1")
+    proc = subprocess.Popen(
+        cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        preexec_fn=(lambda: os.sched_setaffinity(0, {0})) if robot else None,
+    )  # fmt: skip
+    while robot is not None and proc.poll() is None:  # pin as its processes appear
+        _pin(_robot_pids(proc.pid, robot), 1)
+        time.sleep(0.5)
+    out, _ = proc.communicate(timeout=600)
+    if proc.returncode != 0:
+        raise RuntimeError(f"field sim failed ({proc.returncode}):\n{out[-3000:]}")
     return {robot: node_record(run_dir / robot / "run.mcap", robot) for robot in ROBOTS}
 
 
@@ -110,6 +157,10 @@ def main() -> int:
     parser.add_argument("--duration", type=float, default=40.0)
     parser.add_argument("--speed", type=float, default=1.0)
     parser.add_argument("--work", default="/tmp/field-variants")
+    parser.add_argument(
+        "--variants", nargs="+", choices=list(VARIANTS), default=list(VARIANTS),
+        help="which variants to alternate (default: all)",
+    )  # fmt: skip
     args = parser.parse_args()
     work = Path(args.work)
     work.mkdir(parents=True, exist_ok=True)
@@ -118,10 +169,10 @@ def main() -> int:
         "speed": args.speed,
         "duration": args.duration,
         "repeats": args.repeats,
-        "runs": {v: [] for v in VARIANTS},
+        "runs": {v: [] for v in args.variants},
     }
     for k in range(args.repeats):
-        for variant in VARIANTS:
+        for variant in args.variants:
             run_dir = work / f"{variant.replace(' ', '')}-{k}"
             report["runs"][variant].append(run(variant, args.speed, args.duration, run_dir))
             print(f"{variant} run {k}: done", flush=True)
