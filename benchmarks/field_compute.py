@@ -96,9 +96,12 @@ def replay_timed(robot_dir: Path) -> dict[str, dict[str, float]]:
     for label, values in samples.items():
         if values:
             ms = 1000.0 * np.asarray(values)
+            half = ms.size // 2
             out[label] = {
                 "n": float(ms.size),
                 "mean_ms": float(ms.mean()),
+                "mean_first_half_ms": float(ms[:half].mean()) if half else float("nan"),
+                "mean_second_half_ms": float(ms[half:].mean()),
                 "p50_ms": float(np.percentile(ms, 50)),
                 "p99_ms": float(np.percentile(ms, 99)),
                 "max_ms": float(ms.max()),
@@ -125,8 +128,9 @@ def markdown(report: dict[str, Any]) -> str:
         f"1x, {report['duration']:g} s of sim time; each robot replayed alone, "
         "single-threaded (`field replay`, which checks the estimates against the log).",
         "",
-        "| robot | engine | stage | calls | mean (ms) | p50 (ms) | p99 (ms) | max (ms) |",
-        "|---|---|---|---|---|---|---|---|",
+        "| robot | engine | stage | calls | mean (ms) | mean, 1st / 2nd half of the run (ms) "
+        "| p50 (ms) | p99 (ms) | max (ms) |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for robot, row in report["robots"].items():
         for label in dict.fromkeys(label for _, _, label in STAGES):
@@ -135,9 +139,15 @@ def markdown(report: dict[str, Any]) -> str:
                 continue
             lines.append(
                 f"| {robot} | {row['engine']} | {label} | {s['n']:.0f} | {s['mean_ms']:.2f} "
+                f"| {s['mean_first_half_ms']:.2f} / {s['mean_second_half_ms']:.2f} "
                 f"| {s['p50_ms']:.2f} | {s['p99_ms']:.2f} | {s['max_ms']:.2f} |"
             )
-    lines += ["", "Stages: see the docstring of benchmarks/field_compute.py.", ""]
+    lines += [
+        "",
+        "Stages: see the docstring of benchmarks/field_compute.py. The two halves show "
+        "whether a stage's cost grows with the run (the SLAM graph is never trimmed).",
+        "",
+    ]
     return "\n".join(lines)
 
 

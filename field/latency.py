@@ -40,13 +40,9 @@ def wall() -> float:
 def _summary(samples: deque[float]) -> dict[str, float]:
     if not samples:
         return {"n": 0}
-    ms = 1000.0 * np.asarray(samples)
-    return {
-        "n": int(ms.size),
-        "p50_ms": float(np.percentile(ms, 50)),
-        "p99_ms": float(np.percentile(ms, 99)),
-        "max_ms": float(ms.max()),
-    }
+    ms = 1000.0 * np.fromiter(samples, dtype=float, count=len(samples))
+    p50, p99, top = np.percentile(ms, (50.0, 99.0, 100.0))  # one sort (the estimator's time)
+    return {"n": int(ms.size), "p50_ms": float(p50), "p99_ms": float(p99), "max_ms": float(top)}
 
 
 class LatencyProbe:

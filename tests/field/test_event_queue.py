@@ -66,3 +66,16 @@ def test_latency_probe_splits_queue_and_hold() -> None:
     assert abs(snap["wait"]["p50_ms"] - 3.0) < 1e-6
     assert abs(snap["process"]["p50_ms"] - 3.0) < 1e-6
     assert probe.flat()["total/max_ms"] == snap["total"]["max_ms"]
+
+
+def test_latency_summary_percentiles_and_max() -> None:
+    from field.latency import LatencyProbe
+
+    probe = LatencyProbe(dt=0.5)
+    for ms in range(100, 0, -1):  # 100 .. 1 ms, unsorted on purpose
+        probe.served("round", ms / 1000.0)
+    s = probe.snapshot()["service/round"]
+    assert s["n"] == 100
+    assert abs(s["p50_ms"] - 50.5) < 1e-9
+    assert abs(s["p99_ms"] - 99.01) < 1e-9
+    assert abs(s["max_ms"] - 100.0) < 1e-9
