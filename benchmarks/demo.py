@@ -24,11 +24,11 @@ from pathlib import Path
 from typing import Any
 
 import _paths  # noqa: F401  (before any project import: see _paths.py)
+from _results import publish
 
 from field.machine import machine
 
 ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "benchmarks" / "results"
 LIMIT_S = 120.0
 
 
@@ -113,10 +113,7 @@ def main() -> int:
         work = Path(tempfile.mkdtemp(prefix=f"demo-bench-{i + 1}-"))
         report["runs"].append(run_demo(work))
         report["runs"][-1]["run_dir"] = str(work / "run")  # kept for `field review`
-    RESULTS.mkdir(exist_ok=True)
-    (RESULTS / "demo.json").write_text(json.dumps(report, indent=2))
-    (RESULTS / "demo.md").write_text(markdown(report))
-    print(markdown(report))
+    publish("demo", report, markdown(report))
     return 0
 
 

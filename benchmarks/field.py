@@ -30,6 +30,7 @@ from typing import Any
 import _paths  # noqa: F401  (before any project import: see _paths.py)
 import numpy as np
 import yaml
+from _results import RESULTS, publish
 
 from estimation.fusion.messages import FusionMessage
 from estimation.fusion.wire import decode
@@ -43,7 +44,6 @@ from field.recorder import from_ros_time, read_log, read_metadata
 ROOT = Path(__file__).resolve().parents[1]
 FLEET = ROOT / "launch_configs" / "sim_default.yaml"
 SCENARIO = ROOT / "sim_hw" / "scenarios" / "default.yaml"
-RESULTS = ROOT / "benchmarks" / "results"
 ROBOTS = ("husky1", "husky2")
 TICK = os.sysconf("SC_CLK_TCK")
 EPS = 1e-9
@@ -583,10 +583,7 @@ def main() -> int:
         print(f"field sim at speed {speed:g} for {duration:g} s, detector latency "
               f"{latency_s:g} s ...", flush=True)  # fmt: skip
         report["runs"].append(run_once(speed, duration, work, latency_s))
-    RESULTS.mkdir(exist_ok=True)
-    (RESULTS / "field.json").write_text(json.dumps(report, indent=2))
-    (RESULTS / "field.md").write_text(markdown(report))
-    print(markdown(report))
+    publish("field", report, markdown(report))
     return 0
 
 

@@ -44,6 +44,7 @@ from typing import Any
 
 import _paths  # noqa: F401  (before any project import: see _paths.py)
 import numpy as np
+from _results import publish
 
 from estimation.slam import gtsam_support, lidar_inertial, wheel_gps
 from estimation.tracking import TrackingModule
@@ -53,7 +54,6 @@ from field.machine import machine
 from field.replay import replay
 
 ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "benchmarks" / "results"
 ROBOTS = ("husky1", "husky2")
 STAGES: tuple[tuple[type, str, str], ...] = (
     (TrackingModule, "on_detections", "on_detections"),
@@ -167,11 +167,7 @@ def main() -> int:
         stages = replay_timed(run_dir / robot)
         report["robots"][robot] = {"engine": engine.value, "stages": stages}
         print(f"{robot}: replayed", flush=True)
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / "field_compute.json").write_text(json.dumps(report, indent=2))
-    text = markdown(report)
-    (RESULTS / "field_compute.md").write_text(text)
-    print(text)
+    publish("field_compute", report, markdown(report))
     return 0
 
 

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import json
 import os
 import shutil
 import subprocess
@@ -31,13 +30,13 @@ from typing import Any
 
 import _paths  # noqa: F401  (before any project import: see _paths.py)
 import numpy as np
+from _results import publish
 
 from field.latency import read_latency
 from field.machine import machine
 from field.recorder import read_log
 
 ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "benchmarks" / "results"
 ROBOTS = ("husky1", "husky2")
 VARIANTS: dict[str, list[str]] = {
     "sim_nice 5": ["--sim-nice", "5"],
@@ -176,11 +175,7 @@ def main() -> int:
             run_dir = work / f"{variant.replace(' ', '')}-{k}"
             report["runs"][variant].append(run(variant, args.speed, args.duration, run_dir))
             print(f"{variant} run {k}: done", flush=True)
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / "field_variants.json").write_text(json.dumps(report, indent=2))
-    text = markdown(report)
-    (RESULTS / "field_variants.md").write_text(text)
-    print(text)
+    publish("field_variants", report, markdown(report))
     return 0
 
 
