@@ -90,19 +90,24 @@ class IsamGraph:
     ) -> None:
         """Run one ``ISAM2.update`` with the batch's content, then clear the batch.
 
-        ``root_keys`` are re-eliminated into the root clique by this update, so a joint
-        marginal over them right after is read from the root instead of walking the
-        tree once per key. iSAM2's constrained ordering of the variables this update
-        re-eliminates: any not listed first (group 0), then ``recent_keys`` (1), the
-        batch's new keys (2), ``root_keys`` last (3), plus extra re-elimination of
-        ``root_keys``. ``recent_keys`` are the states from the oldest root key on, so
-        older states are eliminated before them. Without that group, COLAMD's
-        minimum-degree order within the re-eliminated top of the tree eliminated the
-        chain of states below an old, densely filled group first, which lifted that
-        group into the root; from there every later update re-eliminated the whole
-        chain from it to the newest state. On a 60 s lidar-inertial run that grew from
-        10 to 194 re-eliminated variables per detection, and the pose marginal from 1 to
-        60 ms (benchmarks/field_compute.py measures it).
+        ``root_keys`` are re-eliminated last by this update, so they sit at the top of
+        the Bayes tree and a joint marginal over them right after is read there instead
+        of walking the tree once per key. iSAM2's constrained ordering, in groups that
+        are eliminated one after the other: any variable not listed first, then
+        ``recent_keys``, the batch's new keys, and ``root_keys`` last (empty groups
+        skipped: iSAM2 wants consecutive group numbers); ``root_keys`` also get extra
+        re-elimination. In an incremental update the groups order only the variables it
+        re-eliminates (GTSAM drops the rest); when iSAM2 reorders the whole graph they
+        order all of it, which is why keys it does not hold are left out.
+
+        ``recent_keys`` are the states from the oldest root key on, so older states are
+        eliminated before them. Without that group, COLAMD's minimum-degree order of the
+        re-eliminated top eliminated the chain of states below an old, densely filled
+        group first, which lifted that group into the root; from there every later
+        update re-eliminated the whole chain from it to the newest state. On a 60 s
+        lidar-inertial run of the default fleet that grew from 10 to 194 re-eliminated
+        variables per detection (``reeliminated``), and the pose marginal from 1 to
+        60 ms (benchmarks/field_compute.py measures the pose marginal's cost).
 
         The model is unchanged; iSAM2's partial relinearization makes its estimate
         depend on the order at the level of its own approximation. An empty batch
@@ -118,13 +123,16 @@ class IsamGraph:
             root = {int(k) for k in root_keys}
             stored = batch.values.keys()  # a gtsam KeyVector
             new = {int(k) for k in stored} - root
-            for key in dict.fromkeys(int(k) for k in recent_keys):
-                if key not in root and key not in new and self.isam.valueExists(key):
-                    groups.insert2(key, 1)  # iSAM2 refuses an ordering with unknown keys
-            for key in new:
-                groups.insert2(key, 2)
-            for key in root:
-                groups.insert2(key, 3)
+            recent = [
+                key
+                for key in dict.fromkeys(int(k) for k in recent_keys)
+                if key not in root and key not in new and self.isam.valueExists(key)
+            ]
+            ordered = [group for group in (recent, sorted(new), sorted(root)) if group]
+            for number, group in enumerate(ordered, start=1):
+                for key in group:
+                    groups.insert2(key, number)
+            for key in sorted(root):
                 extra.push_back(key)
             result = self.isam.update(graph, batch.values, remove, groups, None, extra)
         else:

@@ -304,3 +304,66 @@ def test_root_keys_change_the_elimination_order_not_the_marginal() -> None:
         mean_b, cov_b = joint_position_marginal(graph, keys, "pose2")
         np.testing.assert_allclose(mean_b, mean_a, atol=1e-9)
         np.testing.assert_allclose(cov_b, cov_a, atol=1e-9)
+
+
+def _keys_above(dot: str) -> dict[int, set[int]]:
+    """For each key, the keys of the cliques above its own in iSAM2's Bayes tree (up to
+    the root), from ``ISAM2.dot()`` (``id[label="frontals : separator"];`` and
+    ``parent->child`` lines)."""
+    frontals: dict[str, list[int]] = {}
+    parent: dict[str, str] = {}
+    for line in dot.splitlines():
+        if "[label=" in line:
+            node, label = line.split("[label=", 1)
+            keys = label.strip('"];').split(":")[0]
+            frontals[node.strip()] = [int(k) for k in keys.split(",")]
+        elif "->" in line:
+            a, b = line.strip().rstrip(";").split("->")
+            parent[b.strip()] = a.strip()
+
+    def above(node: str) -> set[int]:
+        return set() if node not in parent else set(frontals[parent[node]]) | above(parent[node])
+
+    return {key: above(node) for node, keys in frontals.items() for key in keys}
+
+
+def test_a_root_commit_puts_the_root_keys_above_every_older_state() -> None:
+    """An incremental root commit (a 200-pose chain: iSAM2 re-eliminates only the top)
+    eliminates the root keys last and the states before the recent window first: no
+    recent state (root keys included) has an older state above it. (iSAM2 merges
+    cliques, so other recent states may share the root with the root keys.) Group
+    numbers stay consecutive when a group is empty (here: no new key in the batch)."""
+    graph = IsamGraph(gtsam.ISAM2Params())
+    odo = gtsam.noiseModel.Diagonal.Sigmas([0.05, 0.02, 0.01])
+    batch = UpdateBatch()
+    batch.add(gtsam.PriorFactorPose2(0, gtsam.Pose2(), gtsam.noiseModel.Isotropic.Sigma(3, 0.1)))
+    batch.values.insert(0, gtsam.Pose2())
+    for k in range(1, 200):
+        batch.add(gtsam.BetweenFactorPose2(k - 1, k, gtsam.Pose2(1.0, 0.0, 0.01), odo))
+        batch.values.insert(k, gtsam.Pose2(float(k), 0.0, 0.01 * k))
+        if k % 10 == 0:
+            batch.add(position_measurement_factor(k, "pose2", [float(k), 0.0], np.eye(2)))
+        graph.commit(batch)
+    root, recent = [150, 170, 190], range(150, 200)
+    batch.add(position_measurement_factor(195, "pose2", [195.0, 0.0], np.eye(2)))
+    graph.commit(batch, root, recent)
+    assert 0 < graph.reeliminated < 200  # incremental, not a full reorder
+    above = _keys_above(graph.isam.dot())
+    assert not above[190]  # the newest root key is in the root clique
+    assert all(min(above[k], default=150) >= 150 for k in recent)  # no older state above
+
+
+def test_a_root_commit_with_empty_groups_on_a_small_graph() -> None:
+    """Three poses, a root commit of the first and last with no new key and no recent
+    keys: iSAM2 reorders the whole graph and refuses non-consecutive group numbers."""
+    graph, batch = IsamGraph(), UpdateBatch()
+    noise = gtsam.noiseModel.Isotropic.Sigma(3, 0.1)
+    batch.add(gtsam.PriorFactorPose2(0, gtsam.Pose2(), noise))
+    batch.values.insert(0, gtsam.Pose2())
+    for k in (1, 2):
+        batch.add(gtsam.BetweenFactorPose2(k - 1, k, gtsam.Pose2(1.0, 0.0, 0.0), noise))
+        batch.values.insert(k, gtsam.Pose2(float(k), 0.0, 0.0))
+    graph.commit(batch)
+    batch.add(gtsam.PriorFactorPose2(1, gtsam.Pose2(1.0, 0.0, 0.0), noise))
+    graph.commit(batch, [0, 2])
+    assert graph.reeliminated == 3
