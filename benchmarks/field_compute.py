@@ -20,8 +20,7 @@ checks them against the recorded ones):
 - ``advance_to``: the target (and link CF) prediction to the stamp (live, the idle
   node usually has it precomputed: ``RobotEstimator.prepare``; replay never does);
 - ``send_pose_information``: steps 7-8 (the next SLAM event pays it, not the detection);
-- ``open_round``: a fusion round's prediction and messages;
-- ``target_estimates``: the estimates the node publishes after a batch.
+- ``open_round``: a fusion round's prediction and messages.
 
 ``.venv/bin/python benchmarks/field_compute.py [--run-dir DIR]`` writes
 benchmarks/results/field_compute.{json,md}; with ``--run-dir`` it replays an existing
@@ -63,7 +62,6 @@ STAGES: tuple[tuple[type, str, str], ...] = (
     (TrackingModule, "advance_to", "advance_to"),
     (TrackingModule, "send_pose_information", "send_pose_information"),
     (RobotEstimator, "open_round", "open_round"),
-    (RobotEstimator, "target_estimates", "target_estimates"),
 )
 
 
@@ -90,6 +88,11 @@ def replay_timed(robot_dir: Path) -> dict[str, dict[str, float]]:
     finally:
         for cls, name, method in originals:
             setattr(cls, name, method)
+    if result.max_difference() != 0.0 or result.diverged:
+        raise RuntimeError(
+            f"{robot_dir}: replay did not reproduce the live estimates (max difference "
+            f"{result.max_difference():.3g}, diverged at events {result.diverged[:5]})"
+        )
     out: dict[str, dict[str, float]] = {
         "replay": {"events": float(result.events), "max_difference": result.max_difference()}
     }
@@ -113,7 +116,9 @@ def fresh_run(run_dir: Path, duration: float) -> None:
     shutil.rmtree(run_dir, ignore_errors=True)
     cmd = [sys.executable, "-m", "field.cli", "sim", "--speed", "1", "--duration",
            str(duration), "--run-dir", str(run_dir), "--no-reference"]  # fmt: skip
-    done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=900)
+    done = subprocess.run(
+        cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, timeout=900
+    )
     if done.returncode != 0:
         raise RuntimeError(f"field sim failed ({done.returncode}):\n{done.stdout[-3000:]}")
 
@@ -124,9 +129,10 @@ def markdown(report: dict[str, Any]) -> str:
         "# Estimator compute per detection, replayed without contention",
         "",
         f"Machine: {m['cpu']}, {m['cores']} cores (shared), Python {m['python']}; 1-min "
-        f"load at start {m['load_avg_1m']:.2f}. Log: `field sim` of the default fleet at "
-        f"1x, {report['duration']:g} s of sim time; each robot replayed alone, "
-        "single-threaded (`field replay`, which checks the estimates against the log).",
+        f"load at start {m['load_avg_1m']:.2f} (the replays run alone only if nothing else "
+        f"does). Log: {report['source']}, {report['duration']:g} s of sim time; each robot "
+        "replayed alone, single-threaded (`field replay`; the script stops unless the "
+        "replayed estimates equal the logged ones exactly).",
         "",
         "| robot | engine | stage | calls | mean (ms) | mean, 1st / 2nd half of the run (ms) "
         "| p50 (ms) | p99 (ms) | max (ms) |",
@@ -158,10 +164,12 @@ def main() -> int:
     args = parser.parse_args()
     report: dict[str, Any] = {"machine": machine(), "duration": args.duration, "robots": {}}
     run_dir = Path(args.run_dir) if args.run_dir else Path("/tmp/field-compute")
+    report["source"] = "`field sim` of the default fleet at 1x"
     if not args.run_dir:
         fresh_run(run_dir, args.duration)
     else:
         report["duration"] = float(json.loads((run_dir / "summary.json").read_text())["sim_s"])
+        report["source"] = f"the run directory {run_dir}"
     for robot in ROBOTS:
         engine = load_robot_config(run_dir / robot / "config.yaml").slam.engine
         stages = replay_timed(run_dir / robot)

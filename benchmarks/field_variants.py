@@ -7,9 +7,10 @@ last ``latency`` health record (field/latency.py) it takes the detection total, 
 and process percentiles, and the lidar scans the node skipped (``backlog`` record).
 
 Variants: ``sim_nice`` — sim_hw at niceness 5 (the default) vs 0 (``--sim-nice``);
-``husky1 own core`` — the default run with husky1's node and its SLAM worker on CPU 1
-and everything else (sim_hw, husky2, ``field sim``) on CPU 0, as on the fleet, where
-every robot has its own computer (Linux CPU affinity; needs 2 cores).
+``husky1 own core`` — the default run with husky1's node and its SLAM worker on one CPU
+and everything else (sim_hw, husky2, ``field sim``) on another, as on the fleet, where
+every robot has its own computer (Linux CPU affinity; needs 2 CPUs). Each run's output
+is in ``<run dir>/field-sim.out``.
 
 ``.venv/bin/python benchmarks/field_variants.py [--repeats N] [--duration S] [--speed X]
 [--variants NAME ...]``
@@ -92,24 +93,47 @@ def node_record(log: Path, robot: str) -> dict[str, float]:
     return out
 
 
+def _cpus() -> tuple[int, int]:
+    """Two CPUs this process may use: the rest of the fleet's and the pinned robot's."""
+    cpus = sorted(os.sched_getaffinity(0))
+    if len(cpus) < 2:
+        raise SystemExit("the 'own core' variants need 2 CPUs; this process may use 1")
+    return cpus[0], cpus[1]
+
+
 def run(variant: str, speed: float, duration: float, run_dir: Path) -> dict[str, Any]:
     shutil.rmtree(run_dir, ignore_errors=True)
+    run_dir.mkdir(parents=True)
     cmd = [sys.executable, "-m", "field.cli", "sim", "--speed", str(speed),
            "--duration", str(duration), "--run-dir", str(run_dir), "--no-reference",
            *VARIANTS[variant]]  # fmt: skip
     robot = OWN_CORE.get(variant)
-    if robot is not None and len(os.sched_getaffinity(0)) < 2:
-        raise RuntimeError(f"variant {variant!r} needs 2 CPUs, this process has 1")
-    proc = subprocess.Popen(
-        cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-        preexec_fn=(lambda: os.sched_setaffinity(0, {0})) if robot else None,
-    )  # fmt: skip
-    while robot is not None and proc.poll() is None:  # pin as its processes appear
-        _pin(_robot_pids(proc.pid, robot), 1)
-        time.sleep(0.5)
-    out, _ = proc.communicate(timeout=600)
+    rest, own = _cpus() if robot else (0, 0)
+    deadline = time.monotonic() + duration / speed + 600
+    pinned: set[int] = set()
+    with (run_dir / "field-sim.out").open("w") as out:  # a file: a pipe nobody reads fills
+        proc = subprocess.Popen(
+            cmd, cwd=ROOT, stdout=out, stderr=subprocess.STDOUT,
+            preexec_fn=(lambda: os.sched_setaffinity(0, {rest})) if robot else None,
+        )  # fmt: skip
+        try:
+            while proc.poll() is None:
+                if time.monotonic() > deadline:
+                    raise RuntimeError(f"field sim still running after {deadline:.0f} s")
+                if robot is not None:  # pin its processes as they appear
+                    pids = _robot_pids(proc.pid, robot)
+                    _pin(pids, own)
+                    pinned.update(pids)
+                time.sleep(0.5)
+        finally:
+            if proc.poll() is None:  # an error here: stop field sim (it stops its children)
+                proc.terminate()
+                proc.wait(30)
     if proc.returncode != 0:
-        raise RuntimeError(f"field sim failed ({proc.returncode}):\n{out[-3000:]}")
+        tail = (run_dir / "field-sim.out").read_text()[-3000:]
+        raise RuntimeError(f"field sim failed ({proc.returncode}):\n{tail}")
+    if robot is not None and not pinned:
+        raise RuntimeError(f"variant {variant!r}: {robot}'s node process was never found")
     return {robot: node_record(run_dir / robot / "run.mcap", robot) for robot in ROBOTS}
 
 
@@ -163,6 +187,8 @@ def main() -> int:
     args = parser.parse_args()
     work = Path(args.work)
     work.mkdir(parents=True, exist_ok=True)
+    if any(v in OWN_CORE for v in args.variants):
+        _cpus()  # refuse before any run, not half-way
     report: dict[str, Any] = {
         "machine": machine(),
         "speed": args.speed,
