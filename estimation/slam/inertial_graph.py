@@ -65,8 +65,8 @@ class InertialGraph:
         return self.imu.config
 
     def commit(self, root_nodes: Sequence[Node] = ()) -> None:
-        """One iSAM2 update; the poses of ``root_nodes`` end up in the root clique and
-        the states from the oldest of them on are ordered after all older ones
+        """One iSAM2 update; the poses of ``root_nodes`` are eliminated last (the top of
+        the Bayes tree) and the states from the oldest of them on after all older ones
         (``IsamGraph.commit``, ``recent_keys``)."""
         if not root_nodes:
             self.graph.commit(self.batch)

@@ -316,8 +316,8 @@ class LidarInertialEngine(SlamEngine):
 
     def pose_marginal(self, stamps: Sequence[float]) -> PoseFactor:
         """Joint marginal over world XY positions at ``stamps`` (nodes created if needed).
-        A commit of new nodes moves these poses into iSAM2's root clique, so the marginal
-        and the pose factor over them that follows touch only the root (IsamGraph.commit)."""
+        A commit of new nodes moves these poses to the top of iSAM2's Bayes tree, so the
+        marginal and the pose factor over them that follows touch only its top cliques."""
         if not stamps or len({round(float(s) * 1e9) for s in stamps}) != len(stamps):
             raise SlamError("pose_marginal needs distinct stamps")
         self._check_stamps(stamps)
