@@ -30,6 +30,7 @@ from typing import Any
 import _paths  # noqa: F401  (before any project import: see _paths.py)
 import numpy as np
 import yaml
+from _procs import children, role
 from _results import RESULTS, publish
 
 from estimation.fusion.messages import FusionMessage
@@ -50,33 +51,12 @@ EPS = 1e-9
 
 
 # ---------------------------------------------------------------------- live sampling
-def _children(pid: int) -> list[int]:
-    try:
-        text = Path(f"/proc/{pid}/task/{pid}/children").read_text()
-    except OSError:
-        return []
-    return [int(p) for p in text.split()]
-
-
 def _cpu_s(pid: int) -> float | None:
     try:
         fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
     except OSError:
         return None
     return (int(fields[11]) + int(fields[12])) / TICK  # utime, stime
-
-
-def _name(pid: int) -> str | None:
-    try:
-        argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
-    except OSError:
-        return None
-    args = [a.decode() for a in argv if a]
-    if "sim_hw" in args:
-        return "sim_hw"
-    if "run" in args and any(a.endswith("launch.yaml") for a in args):
-        return Path(next(a for a in args if a.endswith("launch.yaml"))).parent.name
-    return None
 
 
 class Sampler:
@@ -120,10 +100,10 @@ class Sampler:
             while not self._stop.wait(0.25):
                 now = time.monotonic()
                 self.clock_samples.append((now, clock.now()))
-                for pid in _children(self.sim_pid):
-                    name, cpu = _name(pid), _cpu_s(pid)
+                for pid in children(self.sim_pid):
+                    name, cpu = role(pid), _cpu_s(pid)
                     if name in ROBOTS and cpu is not None:  # + its SLAM worker process
-                        cpu += sum(_cpu_s(c) or 0.0 for c in _children(pid))
+                        cpu += sum(_cpu_s(c) or 0.0 for c in children(pid))
                     if name is not None and cpu is not None:
                         self.cpu.setdefault(name, []).append((now, cpu))
         finally:

@@ -31,6 +31,7 @@ from typing import Any
 
 import _paths  # noqa: F401  (before any project import: see _paths.py)
 import numpy as np
+from _procs import children, role
 from _results import publish
 
 from field.latency import read_latency
@@ -50,19 +51,8 @@ OWN_CORE = {"husky1 own core": "husky1"}
 
 def _robot_pids(parent: int, robot: str) -> list[int]:
     """The robot's node process under ``field sim`` (pid ``parent``) and its children."""
-
-    def children(pid: int) -> list[int]:
-        try:
-            return [int(p) for p in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
-        except OSError:
-            return []
-
     for pid in children(parent):
-        try:
-            argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
-        except OSError:
-            continue
-        if f"{robot}/launch.yaml".encode() in b" ".join(argv):
+        if role(pid) == robot:
             return [pid, *children(pid)]
     return []
 

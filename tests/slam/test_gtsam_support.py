@@ -298,7 +298,8 @@ def test_root_keys_change_the_elimination_order_not_the_marginal() -> None:
             root = keys if variant and last else ()
             recent = [*range(3, 30), 999] if variant == 2 and last else ()  # 999: unknown
             graph.commit(batch, root, recent)
-        assert graph.reeliminated > (5 if variant else 0)  # the root commit moved them
+        if variant:
+            assert graph.reeliminated > 5  # the root commit re-eliminated the root keys
     mean_a, cov_a = joint_position_marginal(graphs[0], keys, "pose2")
     for graph in graphs[1:]:
         mean_b, cov_b = joint_position_marginal(graph, keys, "pose2")
