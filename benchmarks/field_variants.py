@@ -7,6 +7,11 @@ last ``latency`` health record (field/latency.py) it takes the detection total, 
 and process percentiles, and the lidar scans the node skipped (``backlog`` record).
 
 Variants: ``sim_nice`` — sim_hw at niceness 5 (the default) vs 0 (``--sim-nice``);
+``switch 5 ms`` — every robot process with Python's 5 ms GIL switch interval instead
+of the config's default 20 ms (``runtime.gil_switch_interval_s``); ``no raw
+recording`` — the robots do not log raw device bytes (``logging.record_raw: false``;
+such a log cannot be replayed): what the recorder's writes from the reader threads
+cost (both through a copy of the default fleet config with those sections set);
 ``husky1 own core`` — the default run with husky1's node and its SLAM worker on one CPU
 and everything else (sim_hw, husky2, ``field sim``) on another, as on the fleet, where
 every robot has its own computer (Linux CPU affinity; needs 2 CPUs). Each run's output
@@ -31,6 +36,7 @@ from typing import Any
 
 import _paths  # noqa: F401  (before any project import: see _paths.py)
 import numpy as np
+import yaml
 from _procs import children, role
 from _results import publish
 
@@ -44,7 +50,15 @@ VARIANTS: dict[str, list[str]] = {
     "sim_nice 5": ["--sim-nice", "5"],
     "sim_nice 0": ["--sim-nice", "0"],
     "husky1 own core": [],
+    "switch 5 ms": [],
+    "no raw recording": [],
 }
+#: variant -> config sections every robot of the default fleet gets
+SECTIONS: dict[str, dict[str, dict[str, Any]]] = {
+    "switch 5 ms": {"runtime": {"gil_switch_interval_s": 0.005}},
+    "no raw recording": {"logging": {"record_raw": False}},
+}
+DEFAULT_FLEET = ROOT / "launch_configs" / "sim_default.yaml"
 #: variant -> the robot given CPU 1 to itself (with its child processes)
 OWN_CORE = {"husky1 own core": "husky1"}
 
@@ -91,10 +105,25 @@ def _cpus() -> tuple[int, int]:
     return cpus[0], cpus[1]
 
 
+def _fleet(variant: str, run_dir: Path) -> list[str]:
+    """The fleet config argument of ``field sim`` for ``variant`` (none: the default)."""
+    sections = SECTIONS.get(variant)
+    if sections is None:
+        return []
+    fleet = yaml.safe_load(DEFAULT_FLEET.read_text())
+    for robot in fleet["robots"]:
+        for name, values in sections.items():
+            robot[name] = {**robot.get(name, {}), **values}
+    path = run_dir / "fleet.yaml"
+    path.write_text(yaml.safe_dump(fleet, sort_keys=False))
+    return [str(path)]
+
+
 def run(variant: str, speed: float, duration: float, run_dir: Path) -> dict[str, Any]:
     shutil.rmtree(run_dir, ignore_errors=True)
     run_dir.mkdir(parents=True)
-    cmd = [sys.executable, "-m", "field.cli", "sim", "--speed", str(speed),
+    cmd = [sys.executable, "-m", "field.cli", "sim", *_fleet(variant, run_dir),
+           "--speed", str(speed),
            "--duration", str(duration), "--run-dir", str(run_dir), "--no-reference",
            *VARIANTS[variant]]  # fmt: skip
     robot = OWN_CORE.get(variant)

@@ -147,6 +147,23 @@ class LoggingConfig(_Section):
     record_raw: bool = True
 
 
+class RuntimeConfig(_Section):
+    """The robot process's interpreter settings.
+
+    ``gil_switch_interval_s`` is ``sys.setswitchinterval``: how long a thread may hold
+    the GIL while another waits (Python's default is 5 ms). The estimator thread
+    shares the GIL with the device readers and Zenoh's callbacks; a longer interval
+    lets a detection's processing run with fewer forced hand-overs. In alternating
+    1x runs of the default fleet on 2 cores, 20 ms instead of 5 ms lowered the median
+    detection latency p99 from 66 to 54 ms (husky1) and 55 to 51 ms (husky2)
+    (benchmarks/field_variants.py). Readers then wait up to that long for the GIL:
+    their frames keep their interface or device stamps (drivers/receive_stamps.py),
+    and a VLP-16 sends about 15 packets in 20 ms, well within a socket buffer.
+    """
+
+    gil_switch_interval_s: Annotated[float, Field(gt=0.0, le=0.1)] = 0.02
+
+
 class BridgeConfig(_Section):
     ros2: bool = False
     ros2_namespace: str | None = None
@@ -175,6 +192,7 @@ class RobotConfig(_Section):
     fusion: FusionSchedule = FusionSchedule()
     logging: LoggingConfig = LoggingConfig()
     bridge: BridgeConfig = BridgeConfig()
+    runtime: RuntimeConfig = RuntimeConfig()
     #: a scripted drive (piecewise-constant cmd_vel), e.g. for emulated soak runs; on a
     #: robot, cmd_vel usually comes from the ROS bridge instead
     drive: list[DriveSegment] = []
@@ -275,6 +293,8 @@ _FIXES = {
     "model_type": "write a mapping of keys",
     "greater_than": "use a larger value",
     "greater_than_equal": "use a larger value",
+    "less_than": "use a smaller value",
+    "less_than_equal": "use a smaller value",
 }
 
 M = TypeVar("M", bound=BaseModel)

@@ -11,6 +11,7 @@ from __future__ import annotations
 import faulthandler
 import gc
 import signal
+import sys
 import threading
 import time
 from dataclasses import dataclass
@@ -92,6 +93,7 @@ def start_robot(config: RobotConfig, run_dir: Path, *, clock_timeout: float = 10
     """Open everything and start the node; the caller stops it with ``RobotRun.close``."""
     run_dir.mkdir(parents=True, exist_ok=True)
     dump(config, run_dir / "config.yaml")
+    sys.setswitchinterval(config.runtime.gil_switch_interval_s)
     z = config.zenoh
     session = zenoh.open(zenoh_config(z.listen, z.connect, mode=z.mode, lease_ms=z.lease_ms))
     recorder = RunRecorder(run_dir / "run.mcap")

@@ -69,6 +69,11 @@ def _good() -> dict:
         (lambda d: d["tracking"].pop("targets"), "tracking.targets", "add this key"),
         (lambda d: d["tracking"].update(dt_s=-1), "tracking.dt_s", "larger value"),
         (lambda d: d.update(id="1husky"), "id", "starting with a letter"),
+        (
+            lambda d: d.update(runtime={"gil_switch_interval_s": 0.5}),
+            "runtime.gil_switch_interval_s",
+            "smaller value",
+        ),
         (lambda d: d["neighbours"].append({"id": "husky1"}), "<top level>", "remove it"),
         (
             lambda d: d["neighbours"][0].update(common_targets=["t9"]),
