@@ -11,7 +11,10 @@ Variants: ``sim_nice`` — sim_hw at niceness 5 (the default) vs 0 (``--sim-nice
 of the config's default 20 ms (``runtime.gil_switch_interval_s``); ``no raw
 recording`` — the robots do not log raw device bytes (``logging.record_raw: false``;
 such a log cannot be replayed): what the recorder's writes from the reader threads
-cost (both through a copy of the default fleet config with those sections set);
+cost; ``estimator nice -10`` / ``estimator realtime`` — every node's estimator thread
+at niceness −10 / ``SCHED_FIFO`` priority 10 (``runtime.estimator_nice`` /
+``estimator_realtime``, field/priority.py; need CAP_SYS_NICE) (all four through a
+copy of the default fleet config with those sections set);
 ``husky1 own core`` — the default run with husky1's node and its SLAM worker on one CPU
 and everything else (sim_hw, husky2, ``field sim``) on another, as on the fleet, where
 every robot has its own computer (Linux CPU affinity; needs 2 CPUs). Each run's output
@@ -52,11 +55,15 @@ VARIANTS: dict[str, list[str]] = {
     "husky1 own core": [],
     "switch 5 ms": [],
     "no raw recording": [],
+    "estimator nice -10": [],
+    "estimator realtime": [],
 }
 #: variant -> config sections every robot of the default fleet gets
 SECTIONS: dict[str, dict[str, dict[str, Any]]] = {
     "switch 5 ms": {"runtime": {"gil_switch_interval_s": 0.005}},
     "no raw recording": {"logging": {"record_raw": False}},
+    "estimator nice -10": {"runtime": {"estimator_nice": -10}},
+    "estimator realtime": {"runtime": {"estimator_realtime": 10}},
 }
 DEFAULT_FLEET = ROOT / "launch_configs" / "sim_default.yaml"
 #: variant -> the robot given CPU 1 to itself (with its child processes)

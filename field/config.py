@@ -162,6 +162,10 @@ class RuntimeConfig(_Section):
     """
 
     gil_switch_interval_s: Annotated[float, Field(gt=0.0, le=0.1)] = 0.02
+    #: niceness of the estimator thread (field/priority.py; negative needs CAP_SYS_NICE)
+    estimator_nice: Annotated[int, Field(ge=-20, le=19)] | None = None
+    #: SCHED_FIFO priority of the estimator thread (field/priority.py; CAP_SYS_NICE)
+    estimator_realtime: Annotated[int, Field(ge=1, le=99)] | None = None
 
 
 class BridgeConfig(_Section):

@@ -50,6 +50,7 @@ from field.journal import Journal, belief_digest, digest
 from field.latency import LatencyProbe, wall
 from field.links import LinkEvent, LinkEventKind, ZenohLink, alive_key
 from field.outputs import Outputs, link_components
+from field.priority import favour_this_thread
 from field.slam_worker import SlamJobWorker
 
 MEASUREMENTS = (WheelOdometry, ImuSample, GpsFix, LidarScan, TargetDetection)
@@ -218,6 +219,7 @@ class RobotNode:
 
     # ------------------------------------------------------------------ estimator
     def _estimate(self) -> None:
+        favour_this_thread(self.config.runtime)  # a PriorityError stops the node (_guard)
         while not self._stop.is_set():
             event = self.events.get(timeout=0.05)
             start = self._event_start = wall()
