@@ -29,7 +29,7 @@ from typing import Any
 
 import _paths  # noqa: F401  (before any project import: see _paths.py)
 import numpy as np
-import yaml
+from _fleet import fleet_copy
 from _procs import children, role
 from _results import RESULTS, publish
 
@@ -43,10 +43,10 @@ from field.machine import machine
 from field.recorder import from_ros_time, read_log, read_metadata
 
 ROOT = Path(__file__).resolve().parents[1]
-FLEET = ROOT / "launch_configs" / "sim_default.yaml"
-SCENARIO = ROOT / "sim_hw" / "scenarios" / "default.yaml"
 ROBOTS = ("husky1", "husky2")
 TICK = os.sysconf("SC_CLK_TCK")
+#: SCHED_FIFO priority of the estimator threads in the real-time rows (field/priority.py)
+REALTIME = 10
 EPS = 1e-9
 
 
@@ -318,28 +318,19 @@ def _percentiles(values: list[float]) -> dict[str, float]:
 
 
 # ---------------------------------------------------------------------- one run
-def fleet_with_detector_latency(work: Path, latency_s: float) -> Path:
-    """The default fleet on a copy of its scenario whose detectors take ``latency_s``."""
-    scenario = yaml.safe_load(SCENARIO.read_text())
-    for robot in scenario["robots"]:
-        detector = robot.get("devices", {}).get("detector")
-        if detector is not None:
-            detector["latency_s"] = latency_s
-    scenario_file = work / f"scenario-latency{latency_s:g}.yaml"
-    scenario_file.write_text(yaml.safe_dump(scenario))
-    fleet = yaml.safe_load(FLEET.read_text())
-    fleet["scenario"] = str(scenario_file.resolve())
-    fleet_file = work / f"fleet-latency{latency_s:g}.yaml"
-    fleet_file.write_text(yaml.safe_dump(fleet))
-    return fleet_file
-
-
-def run_once(speed: float, duration: float, work: Path, latency_s: float = 0.0) -> dict[str, Any]:
-    run_dir = work / (f"speed{speed:g}" + (f"-lat{latency_s:g}" if latency_s else ""))
+def run_once(
+    speed: float, duration: float, work: Path, latency_s: float = 0.0, realtime: int | None = None
+) -> dict[str, Any]:
+    name = f"speed{speed:g}" + (f"-lat{latency_s:g}" if latency_s else "")
+    name += f"-rt{realtime}" if realtime else ""
+    run_dir = work / name
     shutil.rmtree(run_dir, ignore_errors=True)  # the sampler waits for a fresh launch.yaml
     cmd = [sys.executable, "-m", "field.cli", "sim", "--speed", str(speed)]
-    if latency_s:
-        cmd.append(str(fleet_with_detector_latency(work, latency_s)))
+    if latency_s or realtime:
+        sections = {"runtime": {"estimator_realtime": realtime}} if realtime else None
+        fleet = fleet_copy(work / f"fleet-{name}.yaml", robot_sections=sections,
+                           detector_latency_s=latency_s)  # fmt: skip
+        cmd.append(str(fleet))
     cmd += ["--duration", str(duration), "--run-dir", str(run_dir), "--no-reference"]
     t0 = time.monotonic()
     proc = subprocess.Popen(
@@ -356,6 +347,7 @@ def run_once(speed: float, duration: float, work: Path, latency_s: float = 0.0) 
     result: dict[str, Any] = {
         "speed": speed,
         "detector_latency_s": latency_s,
+        "estimator_realtime": realtime,
         "sim_s": sim_s,
         "wall_total_s": time.monotonic() - t0,
         "wall_run_phase_s": w1 - w0,
@@ -398,10 +390,30 @@ def run_once(speed: float, duration: float, work: Path, latency_s: float = 0.0) 
     return result
 
 
+def realtime_permitted() -> bool:
+    """Whether this process may give a thread SCHED_FIFO (what the real-time rows need)."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+    except PermissionError:
+        return False
+    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    return True
+
+
 # ---------------------------------------------------------------------- report
 def keeps_up(b: dict[str, Any]) -> bool:
     """No lidar scan skipped, lag below one fusion period (0.5 s), queue not growing."""
     return b["scans_skipped"] == 0 and b["lag_s_max"] < 0.5 and not b["growing"]
+
+
+def _sched(run: dict[str, Any]) -> str:
+    realtime = run.get("estimator_realtime")
+    return f"SCHED_FIFO {realtime}" if realtime else "normal"
+
+
+def _p99(node_latency: dict[str, Any], series: str) -> str:
+    value = node_latency.get(series, {}).get("p99_ms")
+    return "-" if value is None else f"{value:.1f}"
 
 
 def markdown(report: dict[str, Any]) -> str:
@@ -412,13 +424,14 @@ def markdown(report: dict[str, Any]) -> str:
         f"Machine: {m['cpu']}, {m['cores']} cores (shared), Python {m['python']}, "
         f"{m['platform']}; 1-min load at start {m['load_avg_1m']:.2f}.",
         "",
-        "| speed | detector latency (ms) | sim s | RTF | robot | CPU (cores) | queue max "
+        "| speed | detector latency (ms) | estimator | sim s | RTF | robot | CPU (cores) "
+        "| queue max "
         "| lag p50 / max (s) "
         "| keeps up | scans skipped | det→fused p50 / p99 / max (ms wall, Zenoh) "
         "| det→fused p50 / p99 (ms, log) | SLAM horizon wait p50 / p99 (ms) "
         "| det→round close p50 / p99 (ms) | round send / close p50, p99 (ms) "
         "| NEES common |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in report["runs"]:
         for robot, row in r["robots"].items():
@@ -428,7 +441,7 @@ def markdown(report: dict[str, Any]) -> str:
             f, w = lat["fast_wall_ms"], lat["watermark_wait_wall_ms"]
             lines.append(
                 f"| {r['speed']:g} | {1e3 * r.get('detector_latency_s', 0.0):.0f} "
-                f"| {r['sim_s']:.0f} | {r['real_time_factor']:.3f} | {robot} "
+                f"| {_sched(r)} | {r['sim_s']:.0f} | {r['real_time_factor']:.3f} | {robot} "
                 f"| {r['cpu_core_share'][robot]:.2f} | {b['queue_max']} "
                 f"| {b['lag_s_p50']:.3f} / {b['lag_s_max']:.3f} | {keeps_up(b)} "
                 f"| {b['scans_skipped']} | {z['p50']:.1f} / {z['p99']:.1f} / {z['max']:.1f} "
@@ -442,9 +455,10 @@ def markdown(report: dict[str, Any]) -> str:
         "Inside the node (wall time, `time.perf_counter`, last `latency` health record: the "
         "newest 2048 samples per series, field/latency.py):",
         "",
-        "| speed | detector latency (ms) | robot | queue p50 / p99 (ms) | hold p50 / p99 (ms) "
-        "| total p50 / p99 / max (ms) | longest events: kind p99 (ms) |",
-        "|---|---|---|---|---|---|---|",
+        "| speed | detector latency (ms) | estimator | robot | queue p50 / p99 (ms) "
+        "| hold p50 / p99 (ms) | total p50 / p99 / max (ms) "
+        "| releasing event wall / CPU p99 (ms) | longest events: kind p99 (ms) |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in report["runs"]:
         for robot, row in r["robots"].items():
@@ -461,17 +475,19 @@ def markdown(report: dict[str, Any]) -> str:
                 key=lambda kv: -kv[1],
             )[:4]
             lines.append(
-                f"| {r['speed']:g} | {1e3 * r.get('detector_latency_s', 0.0):.0f} | {robot} "
-                f"| {q['p50_ms']:.1f} / {q['p99_ms']:.1f} | {h['p50_ms']:.1f} / {h['p99_ms']:.1f} "
+                f"| {r['speed']:g} | {1e3 * r.get('detector_latency_s', 0.0):.0f} | {_sched(r)} "
+                f"| {robot} | {q['p50_ms']:.1f} / {q['p99_ms']:.1f} "
+                f"| {h['p50_ms']:.1f} / {h['p99_ms']:.1f} "
                 f"| {t['p50_ms']:.1f} / {t['p99_ms']:.1f} / {t['max_ms']:.1f} "
+                f"| {_p99(nl, 'event_wall')} / {_p99(nl, 'event_cpu')} "
                 f"| {', '.join(f'{k} {v:.1f}' for k, v in services)} |"
             )
     lines += [
         "",
-        "| speed | detector latency (ms) | link | bytes/s (sim) | bytes/s (wall) "
+        "| speed | detector latency (ms) | estimator | link | bytes/s (sim) | bytes/s (wall) "
         "| messages / acks | rule at end | degraded at (sim s): why "
         "| sim_hw CPU (cores) | load 1 min after |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in report["runs"]:
         for name, bps in r["links_bytes_per_sim_s"].items():
@@ -481,7 +497,8 @@ def markdown(report: dict[str, Any]) -> str:
             when = state.get("degraded_at")
             why = f"{when:.1f}: {state.get('reason', '')}" if when is not None else "-"
             lines.append(
-                f"| {r['speed']:g} | {1e3 * r.get('detector_latency_s', 0.0):.0f} | {name} "
+                f"| {r['speed']:g} | {1e3 * r.get('detector_latency_s', 0.0):.0f} | {_sched(r)} "
+                f"| {name} "
                 f"| {bps:.0f} | {r['links_bytes_per_wall_s'][name]:.0f} "
                 f"| {counts.get('messages', '?')} / {counts.get('acks', '?')} "
                 f"| {state.get('rule', '?')} | {why} "
@@ -496,6 +513,9 @@ DEFINITIONS = (
     "`latency_s`; 0 = published at its capture stamp, before the robot's own odometry/IMU "
     "for that instant exists, the worst case; a camera detector on a robot takes tens of "
     "ms, so 50 ms is the realistic case where SLAM has the data when a detection arrives). "
+    "estimator: the nodes' estimator threads at normal scheduling or at SCHED_FIFO "
+    "(`runtime.estimator_realtime`, field/priority.py: as a robot deployment with "
+    "CAP_SYS_NICE would run them; both robots' threads, on the same 2 cores). "
     "RTF: sim seconds / wall seconds while sim time moved (sampled on `sim/clock`). "
     "CPU: utime+stime of the process (a robot's: with its SLAM worker process) over the "
     "run phase, in cores (1.0 = one core). "
@@ -533,7 +553,10 @@ DEFINITIONS = (
     "Inside the node: queue = reader's put to the estimator thread taking the detection "
     "(waiting behind the event in progress and other urgent events), hold = taken to its "
     "fast estimate published (waiting for SLAM's horizon, SLAM marginal, update, "
-    "publication), total = their sum; events: time the estimator thread spent on one "
+    "publication), total = their sum; releasing event wall / CPU: the event that "
+    "published the detection's estimate, from its start to the publication, in wall "
+    "time and in the estimator thread's CPU time (the gap: it waited for the GIL or a "
+    "CPU); events: time the estimator thread spent on one "
     "event of that kind (a detection arriving meanwhile waits for it; `detections` is a "
     "burst processed as one batch, `slam_job` applying a keyframe registration from the "
     "worker process, `round` opening/closing a fusion round)."
@@ -550,19 +573,22 @@ def main() -> int:
         saved = json.loads((RESULTS / "field.json").read_text())
         (RESULTS / "field.md").write_text(markdown({**saved, "definitions": DEFINITIONS}))
         return 0
-    plan = (  # (speed, sim seconds, detector latency)
-        [(1.0, 15.0, 0.0), (1.0, 15.0, 0.05)]
+    plan = (  # (speed, sim seconds, detector latency, estimator SCHED_FIFO priority)
+        [(1.0, 15.0, 0.0, None), (1.0, 15.0, 0.05, None)]
         if args.quick
-        else [(1.0, 60.0, 0.0), (1.5, 40.0, 0.0), (2.0, 40.0, 0.0), (3.0, 40.0, 0.0),
-              (1.0, 60.0, 0.05)]
+        else [(1.0, 60.0, 0.0, None), (1.5, 40.0, 0.0, None), (2.0, 40.0, 0.0, None),
+              (3.0, 40.0, 0.0, None), (1.0, 60.0, 0.05, None), (1.0, 60.0, 0.0, REALTIME),
+              (1.0, 60.0, 0.05, REALTIME)]
     )  # fmt: skip
     work = Path(args.work)
     work.mkdir(parents=True, exist_ok=True)
     report: dict[str, Any] = {"machine": machine(), "definitions": DEFINITIONS, "runs": []}
-    for speed, duration, latency_s in plan:
+    if not args.quick and not realtime_permitted():
+        raise SystemExit("the SCHED_FIFO rows need CAP_SYS_NICE (run as root); or use --quick")
+    for speed, duration, latency_s, realtime in plan:
         print(f"field sim at speed {speed:g} for {duration:g} s, detector latency "
-              f"{latency_s:g} s ...", flush=True)  # fmt: skip
-        report["runs"].append(run_once(speed, duration, work, latency_s))
+              f"{latency_s:g} s, estimator SCHED_FIFO {realtime} ...", flush=True)  # fmt: skip
+        report["runs"].append(run_once(speed, duration, work, latency_s, realtime))
     publish("field", report, markdown(report))
     return 0
 

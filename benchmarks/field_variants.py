@@ -17,7 +17,8 @@ at niceness −10 / ``SCHED_FIFO`` priority 10 (``runtime.estimator_nice`` /
 copy of the default fleet config with those sections set);
 ``husky1 own core`` — the default run with husky1's node and its SLAM worker on one CPU
 and everything else (sim_hw, husky2, ``field sim``) on another, as on the fleet, where
-every robot has its own computer (Linux CPU affinity; needs 2 CPUs). Each run's output
+every robot has its own computer (Linux CPU affinity; needs 2 CPUs); ``husky1 own core,
+realtime`` — that, with every estimator thread at ``SCHED_FIFO`` 10. Each run's output
 is in ``<run dir>/field-sim.out``.
 
 ``.venv/bin/python benchmarks/field_variants.py [--repeats N] [--duration S] [--speed X]
@@ -39,7 +40,7 @@ from typing import Any
 
 import _paths  # noqa: F401  (before any project import: see _paths.py)
 import numpy as np
-import yaml
+from _fleet import fleet_copy
 from _procs import children, role
 from _results import publish
 
@@ -57,6 +58,7 @@ VARIANTS: dict[str, list[str]] = {
     "no raw recording": [],
     "estimator nice -10": [],
     "estimator realtime": [],
+    "husky1 own core, realtime": [],
 }
 #: variant -> config sections every robot of the default fleet gets
 SECTIONS: dict[str, dict[str, dict[str, Any]]] = {
@@ -64,10 +66,10 @@ SECTIONS: dict[str, dict[str, dict[str, Any]]] = {
     "no raw recording": {"logging": {"record_raw": False}},
     "estimator nice -10": {"runtime": {"estimator_nice": -10}},
     "estimator realtime": {"runtime": {"estimator_realtime": 10}},
+    "husky1 own core, realtime": {"runtime": {"estimator_realtime": 10}},
 }
-DEFAULT_FLEET = ROOT / "launch_configs" / "sim_default.yaml"
 #: variant -> the robot given CPU 1 to itself (with its child processes)
-OWN_CORE = {"husky1 own core": "husky1"}
+OWN_CORE = {"husky1 own core": "husky1", "husky1 own core, realtime": "husky1"}
 
 
 def _robot_pids(parent: int, robot: str) -> list[int]:
@@ -92,7 +94,7 @@ def node_record(log: Path, robot: str) -> dict[str, float]:
     out = {
         f"{series}/{stat}": value
         for series, stats in read_latency(log, robot).items()
-        if series in ("total", "wait", "process")
+        if series in ("total", "wait", "process", "event_wall", "event_cpu")
         for stat, value in stats.items()
     }
     out["scans_skipped"] = 0
@@ -117,13 +119,7 @@ def _fleet(variant: str, run_dir: Path) -> list[str]:
     sections = SECTIONS.get(variant)
     if sections is None:
         return []
-    fleet = yaml.safe_load(DEFAULT_FLEET.read_text())
-    for robot in fleet["robots"]:
-        for name, values in sections.items():
-            robot[name] = {**robot.get(name, {}), **values}
-    path = run_dir / "fleet.yaml"
-    path.write_text(yaml.safe_dump(fleet, sort_keys=False))
-    return [str(path)]
+    return [str(fleet_copy(run_dir / "fleet.yaml", robot_sections=sections))]
 
 
 def run(variant: str, speed: float, duration: float, run_dir: Path) -> dict[str, Any]:
@@ -173,8 +169,9 @@ def markdown(report: dict[str, Any]) -> str:
         f"{report['duration']:g} s of sim time per run, {report['repeats']} runs per variant.",
         "",
         "| variant | robot | total p50 (ms, per run) | total p99 (ms, per run) "
-        "| median of p99 (ms) | wait p50 / process p50 (ms, median) | scans skipped (per run) |",
-        "|---|---|---|---|---|---|---|",
+        "| median of p99 (ms) | wait p50 / process p50 (ms, median) "
+        "| releasing event wall / CPU p99 (ms, median) | scans skipped (per run) |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for variant, runs in report["runs"].items():
         for robot in ROBOTS:
@@ -189,12 +186,16 @@ def markdown(report: dict[str, Any]) -> str:
             lines.append(
                 f"| {variant} | {robot} | {col('total/p50_ms')} | {col('total/p99_ms')} "
                 f"| {med('total/p99_ms'):.0f} | {med('wait/p50_ms'):.1f} / "
-                f"{med('process/p50_ms'):.1f} | {col('scans_skipped')} |"
+                f"{med('process/p50_ms'):.1f} | {med('event_wall/p99_ms'):.1f} / "
+                f"{med('event_cpu/p99_ms'):.1f} | {col('scans_skipped')} |"
             )
     lines += [
         "",
         "total = a detection's reader put to its fast estimate published; wait = for "
-        "SLAM's horizon; process = the releasing event's work (field/latency.py).",
+        "SLAM's horizon; process = the releasing event's work; releasing event wall / CPU "
+        "= that event from its start to the publication, in wall time and in the "
+        "estimator thread's CPU time: the gap is time it waited for the GIL or a CPU "
+        "(field/latency.py).",
         "",
     ]
     return "\n".join(lines)

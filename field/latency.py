@@ -12,7 +12,11 @@ latency inside one process, independent of the sim clock's 5 ms ticks):
 other urgent events), ``hold`` = published - dequeued, split into ``wait`` (dequeued
 to the start of the event that released it: SLAM's horizon had not reached the
 stamp) and ``process`` (the rest: that event's SLAM work before the release, the
-SLAM marginal, the detection update and the publication). The node also times
+SLAM marginal, the detection update and the publication). ``event_wall`` and
+``event_cpu`` are the releasing event from its start to the publication, in wall
+time and in the estimator thread's CPU time (``time.thread_time``): their difference
+is time the thread was runnable but not running — waiting for the GIL (held by a
+reader thread or a Zenoh callback) or for a CPU. The node also times
 every event it processes, per kind (``service``): a long event is what a detection
 that arrives during it waits for, and the garbage collector's pauses (``gc/gen<k>``:
 they stop every thread of the process). Nothing here changes an estimate;
@@ -57,6 +61,9 @@ class LatencyProbe:
         self.total: deque[float] = deque(maxlen=WINDOW)
         self.wait: deque[float] = deque(maxlen=WINDOW)
         self.process: deque[float] = deque(maxlen=WINDOW)
+        self.event_wall: deque[float] = deque(maxlen=WINDOW)
+        self.event_cpu: deque[float] = deque(maxlen=WINDOW)
+        self._cpu_start = 0.0
         self.service: defaultdict[str, deque[float]] = defaultdict(lambda: deque(maxlen=WINDOW))
         self._gc_start = 0.0
 
@@ -78,6 +85,11 @@ class LatencyProbe:
     def _key(self, target_id: str, stamp: float) -> tuple[str, int]:
         return target_id, round(stamp / self._dt)
 
+    def event_started(self) -> float:
+        """The estimator thread starts an event: its wall time (and, kept, its CPU time)."""
+        self._cpu_start = time.thread_time()
+        return wall()
+
     def received(self, target_id: str, stamp: float, t: float) -> None:
         self._received.setdefault(self._key(target_id, stamp), t)
 
@@ -95,6 +107,8 @@ class LatencyProbe:
             self.hold.append(t - dequeued)
             self.wait.append(max(0.0, event_start - dequeued))
             self.process.append(t - max(event_start, dequeued))
+            self.event_wall.append(t - event_start)
+            self.event_cpu.append(time.thread_time() - self._cpu_start)
         if received is not None:
             self.total.append(t - received)
 
@@ -115,6 +129,8 @@ class LatencyProbe:
             "total": _summary(self.total),
             "wait": _summary(self.wait),
             "process": _summary(self.process),
+            "event_wall": _summary(self.event_wall),
+            "event_cpu": _summary(self.event_cpu),
         }
         for kind, samples in sorted(self.service.items()):
             out[f"service/{kind}"] = _summary(samples)

@@ -222,11 +222,11 @@ class RobotNode:
         favour_this_thread(self.config.runtime)  # a PriorityError stops the node (_guard)
         while not self._stop.is_set():
             event = self.events.get(timeout=0.05)
-            start = self._event_start = wall()
+            start = self._event_start = self.latency.event_started()
             if event is not None:
                 self.latency.served(self._dispatch(event), wall() - start)
             self._submit_jobs()
-            start = self._event_start = wall()
+            start = self._event_start = self.latency.event_started()
             if self._rounds():
                 self.latency.served("round", wall() - start)
             self._periodic_health()

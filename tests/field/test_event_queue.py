@@ -79,3 +79,27 @@ def test_latency_summary_percentiles_and_max() -> None:
     assert abs(s["p50_ms"] - 50.5) < 1e-9
     assert abs(s["p99_ms"] - 99.01) < 1e-9
     assert abs(s["max_ms"] - 100.0) < 1e-9
+
+
+def test_latency_probe_tells_computing_from_waiting() -> None:
+    """A releasing event that sleeps shows wall time without CPU; one that computes both."""
+    import time
+
+    from field.latency import LatencyProbe, wall
+
+    probe = LatencyProbe(dt=0.5)
+    for k, busy in enumerate((False, True)):
+        stamp = 1.0 + 0.5 * k
+        probe.received("t1", stamp, wall())
+        probe.dequeued("t1", stamp, wall())
+        start = probe.event_started()
+        if busy:
+            end = time.thread_time() + 0.03
+            while time.thread_time() < end:
+                pass
+        else:
+            time.sleep(0.03)  # the thread not running: as when it waits for the GIL
+        probe.published("t1", stamp, wall(), start)
+    walls, cpus = list(probe.event_wall), list(probe.event_cpu)
+    assert all(w >= 0.03 for w in walls)
+    assert cpus[0] < 0.01 and cpus[1] >= 0.03
