@@ -12,6 +12,8 @@ seen from above). Rings are angle-sorted laser indices: ring 0 is -15°.
 
 from __future__ import annotations
 
+import itertools
+import struct
 from dataclasses import dataclass
 from enum import IntEnum
 
@@ -73,6 +75,11 @@ PACKET_DTYPE = np.dtype(
     ]
 )
 assert PACKET_DTYPE.itemsize == PACKET_SIZE
+#: what ``parse_packet`` reads: each block's flag and azimuth, then the footer (one
+#: ``unpack`` per packet: a numpy view per packet costs about 20 µs of GIL time at
+#: 754 packets/s)
+_HEADERS = struct.Struct("<" + "HH96x" * BLOCKS_PER_PACKET + "IBB")
+assert _HEADERS.size == PACKET_SIZE
 
 # Per slot (b, k) constants, in firing order b*32 + k.
 _SLOT = np.arange(SLOTS_PER_BLOCK)
@@ -120,29 +127,26 @@ def parse_packet(data: bytes | bytearray | memoryview) -> PacketInfo:
         raise WrongSizeError(f"data packet of {n} bytes, expected {PACKET_SIZE}")
     if n > PACKET_SIZE:
         raise OversizeError(f"data packet of {n} bytes, expected {PACKET_SIZE}")
-    record = np.frombuffer(data, dtype=PACKET_DTYPE, count=1)[0]
-    blocks = record["blocks"]
-    flags = blocks["flag"]
-    if not np.all(flags == BLOCK_FLAG):
-        bad = int(np.flatnonzero(flags != BLOCK_FLAG)[0])
-        raise BadBlockFlagError(f"block {bad} flag 0x{int(flags[bad]):04X}, expected 0xEEFF")
-    azimuth = blocks["azimuth"].astype(np.int32)
-    if int(azimuth.max()) >= AZIMUTH_UNITS:
-        raise BadAzimuthError(f"block azimuth {int(azimuth.max())} outside 0..35999")
-    mode, product = int(record["return_mode"]), int(record["product_id"])
+    fields = _HEADERS.unpack(data)
+    flags, azimuth = fields[0:-3:2], fields[1:-3:2]
+    for block, flag in enumerate(flags):
+        if flag != BLOCK_FLAG:
+            raise BadBlockFlagError(f"block {block} flag 0x{flag:04X}, expected 0xEEFF")
+    if max(azimuth) >= AZIMUTH_UNITS:
+        raise BadAzimuthError(f"block azimuth {max(azimuth)} outside 0..35999")
+    timestamp_us, mode, product = fields[-3:]
     if mode not in _SUPPORTED_MODES or product != PRODUCT_VLP16:
         raise UnsupportedDeviceError(
             f"return mode 0x{mode:02X} / product 0x{product:02X} is not a VLP-16 packet"
         )
-    timestamp_us = int(record["timestamp"])
     if timestamp_us >= US_PER_HOUR:
         raise BadTimestampError(f"timestamp {timestamp_us} µs is past the hour")
     return PacketInfo(
         timestamp_us=timestamp_us,
         return_mode=ReturnMode(mode),
-        first_azimuth=int(azimuth[0]),
-        last_azimuth=int(azimuth[-1]),
-        wraps=bool(np.any(np.diff(azimuth) < -AZIMUTH_UNITS // 2)),
+        first_azimuth=azimuth[0],
+        last_azimuth=azimuth[-1],
+        wraps=any(b - a < -AZIMUTH_UNITS // 2 for a, b in itertools.pairwise(azimuth)),
     )
 
 

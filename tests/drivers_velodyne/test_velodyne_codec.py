@@ -9,7 +9,7 @@ import pytest
 from velodyne_golden import LASER_ELEVATION_DEG, golden_packet
 
 from drivers.velodyne.assembler import to_lidar_scan
-from drivers.velodyne.codec import decode_packets, parse_packet
+from drivers.velodyne.codec import PACKET_DTYPE, decode_packets, parse_packet
 from drivers.velodyne.errors import (
     BadAzimuthError,
     BadBlockFlagError,
@@ -133,3 +133,22 @@ def test_one_bad_block_flag_rejects_the_packet() -> None:
     packet[700:702] = b"\xff\xdd"  # block 7
     with pytest.raises(BadBlockFlagError, match="block 7"):
         parse_packet(bytes(packet))
+
+
+def test_packet_header_fields_equal_the_structured_dtype_reading() -> None:
+    """``parse_packet``'s one-``struct`` read gives what the packet layout (PACKET_DTYPE)
+    says, on packets with random azimuths, wraps included."""
+    rng = np.random.default_rng(7)
+    for _ in range(200):
+        start = int(rng.integers(0, 36000))
+        step = int(rng.integers(1, 400))
+        azimuths = [(start + step * b) % 36000 for b in range(12)]
+        stamp = int(rng.integers(0, 3_600_000_000))
+        packet = golden_packet(azimuths, DISTANCES, timestamp_us=stamp)
+        record = np.frombuffer(packet, dtype=PACKET_DTYPE, count=1)[0]
+        az = record["blocks"]["azimuth"].astype(int)
+        info = parse_packet(packet)
+        assert info.timestamp_us == int(record["timestamp"]) == stamp
+        assert (info.first_azimuth, info.last_azimuth) == (az[0], az[-1])
+        assert info.wraps == bool(np.any(np.diff(az) < -18000))
+        assert info.return_mode == int(record["return_mode"])
