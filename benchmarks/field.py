@@ -411,8 +411,9 @@ def _sched(run: dict[str, Any]) -> str:
     return f"SCHED_FIFO {realtime}" if realtime else "normal"
 
 
-def _p99(node_latency: dict[str, Any], series: str) -> str:
-    value = node_latency.get(series, {}).get("p99_ms")
+def _ms(node_latency: dict[str, Any], series: str, stat: str = "p99_ms") -> str:
+    """A node latency statistic in ms, or "-" when the series had no sample."""
+    value = node_latency.get(series, {}).get(stat)
     return "-" if value is None else f"{value:.1f}"
 
 
@@ -465,7 +466,6 @@ def markdown(report: dict[str, Any]) -> str:
             nl = row.get("node_latency", {})
             if not nl:
                 continue
-            q, h, t = nl["queue"], nl["hold"], nl["total"]
             services = sorted(
                 (
                     (k.split("/", 1)[1], v["p99_ms"])
@@ -476,10 +476,11 @@ def markdown(report: dict[str, Any]) -> str:
             )[:4]
             lines.append(
                 f"| {r['speed']:g} | {1e3 * r.get('detector_latency_s', 0.0):.0f} | {_sched(r)} "
-                f"| {robot} | {q['p50_ms']:.1f} / {q['p99_ms']:.1f} "
-                f"| {h['p50_ms']:.1f} / {h['p99_ms']:.1f} "
-                f"| {t['p50_ms']:.1f} / {t['p99_ms']:.1f} / {t['max_ms']:.1f} "
-                f"| {_p99(nl, 'event_wall')} / {_p99(nl, 'event_cpu')} "
+                f"| {robot} | {_ms(nl, 'queue', 'p50_ms')} / {_ms(nl, 'queue')} "
+                f"| {_ms(nl, 'hold', 'p50_ms')} / {_ms(nl, 'hold')} "
+                f"| {_ms(nl, 'total', 'p50_ms')} / {_ms(nl, 'total')} / "
+                f"{_ms(nl, 'total', 'max_ms')} "
+                f"| {_ms(nl, 'event_wall')} / {_ms(nl, 'event_cpu')} "
                 f"| {', '.join(f'{k} {v:.1f}' for k, v in services)} |"
             )
     lines += [
@@ -589,6 +590,7 @@ def main() -> int:
         print(f"field sim at speed {speed:g} for {duration:g} s, detector latency "
               f"{latency_s:g} s, estimator SCHED_FIFO {realtime} ...", flush=True)  # fmt: skip
         report["runs"].append(run_once(speed, duration, work, latency_s, realtime))
+        (work / "field.json").write_text(json.dumps(report, indent=2))  # kept if a later run fails
     publish("field", report, markdown(report))
     return 0
 
