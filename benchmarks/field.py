@@ -36,10 +36,11 @@ from _results import RESULTS, publish
 from estimation.fusion.messages import FusionMessage
 from estimation.fusion.wire import decode
 from field.clock import SimClockFollower
-from field.config import load_robot_config
+from field.config import RuntimeConfig, load_robot_config
 from field.journal import CLOSE_ROUND, MEASUREMENT
 from field.latency import read_latency
 from field.machine import machine
+from field.priority import PriorityError, check_priority
 from field.recorder import from_ros_time, read_log, read_metadata
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -391,12 +392,13 @@ def run_once(
 
 
 def realtime_permitted() -> bool:
-    """Whether this process may give a thread SCHED_FIFO (what the real-time rows need)."""
+    """Whether a thread of this process may take SCHED_FIFO ``REALTIME`` (the real-time
+    rows need it): tried in a throwaway thread (field/priority.py)."""
     try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
-    except PermissionError:
+        check_priority(RuntimeConfig(estimator_realtime=REALTIME))
+    except PriorityError as err:
+        print(f"skipping the SCHED_FIFO rows: {err}", file=sys.stderr)
         return False
-    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
     return True
 
 
@@ -458,7 +460,7 @@ def markdown(report: dict[str, Any]) -> str:
         "",
         "| speed | detector latency (ms) | estimator | robot | queue p50 / p99 (ms) "
         "| hold p50 / p99 (ms) | total p50 / p99 / max (ms) "
-        "| releasing event wall / CPU p99 (ms) | longest events: kind p99 (ms) |",
+        "| releasing event wall / CPU / off-CPU p99 (ms) | longest events: kind p99 (ms) |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in report["runs"]:
@@ -480,7 +482,7 @@ def markdown(report: dict[str, Any]) -> str:
                 f"| {_ms(nl, 'hold', 'p50_ms')} / {_ms(nl, 'hold')} "
                 f"| {_ms(nl, 'total', 'p50_ms')} / {_ms(nl, 'total')} / "
                 f"{_ms(nl, 'total', 'max_ms')} "
-                f"| {_ms(nl, 'event_wall')} / {_ms(nl, 'event_cpu')} "
+                f"| {_ms(nl, 'event_wall')} / {_ms(nl, 'event_cpu')} / {_ms(nl, 'event_offcpu')} "
                 f"| {', '.join(f'{k} {v:.1f}' for k, v in services)} |"
             )
     lines += [
@@ -554,10 +556,11 @@ DEFINITIONS = (
     "Inside the node: queue = reader's put to the estimator thread taking the detection "
     "(waiting behind the event in progress and other urgent events), hold = taken to its "
     "fast estimate published (waiting for SLAM's horizon, SLAM marginal, update, "
-    "publication), total = their sum; releasing event wall / CPU: the event that "
-    "published the detection's estimate, from its start to the publication, in wall "
-    "time and in the estimator thread's CPU time (the gap: it waited for the GIL or a "
-    "CPU); events: time the estimator thread spent on one "
+    "publication), total = their sum; releasing event wall / CPU / off-CPU: the event "
+    "that published the detection's estimate, from its start to the publication, in "
+    "wall time, in the estimator thread's CPU time, and their difference per detection "
+    "(time off a CPU: waiting for a CPU, the GIL, a lock or I/O; field/latency.py); "
+    "events: time the estimator thread spent on one "
     "event of that kind (a detection arriving meanwhile waits for it; `detections` is a "
     "burst processed as one batch, `slam_job` applying a keyframe registration from the "
     "worker process, `round` opening/closing a fusion round)."
@@ -584,8 +587,8 @@ def main() -> int:
     work = Path(args.work)
     work.mkdir(parents=True, exist_ok=True)
     report: dict[str, Any] = {"machine": machine(), "definitions": DEFINITIONS, "runs": []}
-    if not args.quick and not realtime_permitted():
-        raise SystemExit("the SCHED_FIFO rows need CAP_SYS_NICE (run as root); or use --quick")
+    if any(row[3] for row in plan) and not realtime_permitted():
+        plan = [row for row in plan if not row[3]]
     for speed, duration, latency_s, realtime in plan:
         print(f"field sim at speed {speed:g} for {duration:g} s, detector latency "
               f"{latency_s:g} s, estimator SCHED_FIFO {realtime} ...", flush=True)  # fmt: skip

@@ -44,8 +44,10 @@ from _fleet import fleet_copy
 from _procs import children, role
 from _results import publish
 
+from field.config import RuntimeConfig
 from field.latency import read_latency
 from field.machine import machine
+from field.priority import PriorityError, check_priority
 from field.recorder import read_log
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -94,7 +96,7 @@ def node_record(log: Path, robot: str) -> dict[str, float]:
     out = {
         f"{series}/{stat}": value
         for series, stats in read_latency(log, robot).items()
-        if series in ("total", "wait", "process", "event_wall", "event_cpu")
+        if series in ("total", "wait", "process", "event_wall", "event_cpu", "event_offcpu")
         for stat, value in stats.items()
     }
     out["scans_skipped"] = 0
@@ -170,7 +172,7 @@ def markdown(report: dict[str, Any]) -> str:
         "",
         "| variant | robot | total p50 (ms, per run) | total p99 (ms, per run) "
         "| median of p99 (ms) | wait p50 / process p50 (ms, median) "
-        "| releasing event wall / CPU p99 (ms, median) | scans skipped (per run) |",
+        "| releasing event wall / CPU / off-CPU p99 (ms, median) | scans skipped (per run) |",
         "|---|---|---|---|---|---|---|---|",
     ]
     for variant, runs in report["runs"].items():
@@ -187,15 +189,16 @@ def markdown(report: dict[str, Any]) -> str:
                 f"| {variant} | {robot} | {col('total/p50_ms')} | {col('total/p99_ms')} "
                 f"| {med('total/p99_ms'):.0f} | {med('wait/p50_ms'):.1f} / "
                 f"{med('process/p50_ms'):.1f} | {med('event_wall/p99_ms'):.1f} / "
-                f"{med('event_cpu/p99_ms'):.1f} | {col('scans_skipped')} |"
+                f"{med('event_cpu/p99_ms'):.1f} / {med('event_offcpu/p99_ms'):.1f} "
+                f"| {col('scans_skipped')} |"
             )
     lines += [
         "",
         "total = a detection's reader put to its fast estimate published; wait = for "
         "SLAM's horizon; process = the releasing event's work; releasing event wall / CPU "
-        "= that event from its start to the publication, in wall time and in the "
-        "estimator thread's CPU time: the gap is time it waited for the GIL or a CPU "
-        "(field/latency.py).",
+        "/ off-CPU = that event from its start to the publication, in wall time, in the "
+        "estimator thread's CPU time, and their difference per detection (off a CPU: "
+        "waiting for a CPU, the GIL, a lock or I/O; field/latency.py).",
         "",
     ]
     return "\n".join(lines)
@@ -216,6 +219,13 @@ def main() -> int:
     work.mkdir(parents=True, exist_ok=True)
     if any(v in OWN_CORE for v in args.variants):
         _cpus()  # refuse before any run, not half-way
+    for variant in args.variants:  # likewise a priority this process may not give
+        runtime = SECTIONS.get(variant, {}).get("runtime")
+        if runtime:
+            try:
+                check_priority(RuntimeConfig(**runtime))
+            except PriorityError as err:
+                raise SystemExit(f"variant {variant!r}: {err}") from err
     report: dict[str, Any] = {
         "machine": machine(),
         "speed": args.speed,

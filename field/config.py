@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Annotated, Any, TypeVar
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, StrictInt, ValidationError, model_validator
 
 from field.topology import edges_on_cycles
 
@@ -156,16 +156,29 @@ class RuntimeConfig(_Section):
     lets a detection's processing run with fewer forced hand-overs. In alternating
     1x runs of the default fleet on 2 cores, 20 ms instead of 5 ms lowered the median
     detection latency p99 from 66 to 54 ms (husky1) and 55 to 51 ms (husky2)
-    (benchmarks/field_variants.py). Readers then wait up to that long for the GIL:
-    their frames keep their interface or device stamps (drivers/receive_stamps.py),
-    and a VLP-16 sends about 15 packets in 20 ms, well within a socket buffer.
+    (benchmarks/field_variants.py). A thread that wants the GIL then waits up to that
+    long for a busy holder: the readers' frames keep their interface or device stamps
+    (drivers/receive_stamps.py), and a VLP-16 sends about 15 packets in 20 ms, well
+    within a socket buffer; the estimator itself may wait as long behind a reader or a
+    Zenoh callback (``event_offcpu`` in the node's latency record shows such waits).
+    ``estimator_nice`` / ``estimator_realtime`` favour the estimator thread with the
+    scheduler (field/priority.py; set at most one).
     """
 
     gil_switch_interval_s: Annotated[float, Field(gt=0.0, le=0.1)] = 0.02
     #: niceness of the estimator thread (field/priority.py; negative needs CAP_SYS_NICE)
-    estimator_nice: Annotated[int, Field(ge=-20, le=19)] | None = None
+    estimator_nice: Annotated[StrictInt, Field(ge=-20, le=19)] | None = None
     #: SCHED_FIFO priority of the estimator thread (field/priority.py; CAP_SYS_NICE)
-    estimator_realtime: Annotated[int, Field(ge=1, le=99)] | None = None
+    estimator_realtime: Annotated[StrictInt, Field(ge=1, le=99)] | None = None
+
+    @model_validator(mode="after")
+    def _one_priority(self) -> RuntimeConfig:
+        if self.estimator_nice is not None and self.estimator_realtime is not None:
+            raise ValueError(
+                "estimator_nice has no effect under estimator_realtime (SCHED_FIFO); "
+                "fix: set only one of them"
+            )
+        return self
 
 
 class BridgeConfig(_Section):

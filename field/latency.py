@@ -14,9 +14,11 @@ to the start of the event that released it: SLAM's horizon had not reached the
 stamp) and ``process`` (the rest: that event's SLAM work before the release, the
 SLAM marginal, the detection update and the publication). ``event_wall`` and
 ``event_cpu`` are the releasing event from its start to the publication, in wall
-time and in the estimator thread's CPU time (``time.thread_time``): their difference
-is time the thread was runnable but not running — waiting for the GIL (held by a
-reader thread or a Zenoh callback) or for a CPU. The node also times
+time and in the estimator thread's CPU time (``time.thread_time``), and
+``event_offcpu`` their difference per detection: time the thread spent off a CPU —
+waiting for a CPU, for the GIL (held by a reader thread or a Zenoh callback), for a
+lock (the recorder's, which reader threads take to log raw frames) or for I/O. The
+node also times
 every event it processes, per kind (``service``): a long event is what a detection
 that arrives during it waits for, and the garbage collector's pauses (``gc/gen<k>``:
 they stop every thread of the process). Nothing here changes an estimate;
@@ -63,6 +65,7 @@ class LatencyProbe:
         self.process: deque[float] = deque(maxlen=WINDOW)
         self.event_wall: deque[float] = deque(maxlen=WINDOW)
         self.event_cpu: deque[float] = deque(maxlen=WINDOW)
+        self.event_offcpu: deque[float] = deque(maxlen=WINDOW)
         self._cpu_start = 0.0
         self.service: defaultdict[str, deque[float]] = defaultdict(lambda: deque(maxlen=WINDOW))
         self._gc_start = 0.0
@@ -107,8 +110,10 @@ class LatencyProbe:
             self.hold.append(t - dequeued)
             self.wait.append(max(0.0, event_start - dequeued))
             self.process.append(t - max(event_start, dequeued))
+            cpu = time.thread_time() - self._cpu_start
             self.event_wall.append(t - event_start)
-            self.event_cpu.append(time.thread_time() - self._cpu_start)
+            self.event_cpu.append(cpu)
+            self.event_offcpu.append(max(0.0, t - event_start - cpu))
         if received is not None:
             self.total.append(t - received)
 
@@ -131,6 +136,7 @@ class LatencyProbe:
             "process": _summary(self.process),
             "event_wall": _summary(self.event_wall),
             "event_cpu": _summary(self.event_cpu),
+            "event_offcpu": _summary(self.event_offcpu),
         }
         for kind, samples in sorted(self.service.items()):
             out[f"service/{kind}"] = _summary(samples)
@@ -147,7 +153,8 @@ class LatencyProbe:
 
 def read_latency(log: str | Path, robot: str) -> dict[str, dict[str, float]]:
     """The last ``latency`` health record of ``robot`` in a run log, by series
-    (``queue``, ``hold``, ``total``, ``wait``, ``process``, ``service/<kind>``):
+    (``queue``, ``hold``, ``total``, ``wait``, ``process``, ``event_wall``, ``event_cpu``,
+    ``event_offcpu``, ``service/<kind>``):
     ``n`` and p50/p99/max in ms (the inverse of ``LatencyProbe.flat``)."""
     from field.recorder import read_log
 

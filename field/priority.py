@@ -5,17 +5,23 @@ A detection needs about 8 ms of CPU (benchmarks/field_compute.py) but, on a shar
 the emulated hardware, another robot) for several times that. Linux schedules
 threads, not processes, so the estimator thread alone can be favoured:
 
-- ``nice``: its niceness (−20 … 19, per thread on Linux: ``setpriority`` on its
-  thread id); a negative value weighs it above every niceness-0 thread;
-- ``realtime``: ``SCHED_FIFO`` at that priority (1 … 99): it runs as soon as it is
-  runnable and is never preempted by a normal thread. It sleeps on the event queue
-  and on the GIL, so it cannot spin; the kernel's real-time throttling
-  (``sched_rt_runtime_us``, 95 % by default) keeps a share for everything else.
+- ``estimator_nice``: its niceness (−20 … 19, per thread on Linux: ``setpriority`` on
+  its thread id); a negative value weighs it above every niceness-0 thread;
+- ``estimator_realtime``: ``SCHED_FIFO`` at that priority (1 … 99, with
+  ``SCHED_RESET_ON_FORK``: threads and processes it starts get normal scheduling). It
+  then runs whenever it is runnable, ahead of every normal thread on its CPU —
+  including the kernel's network softirq threads and the SLAM worker — until it
+  blocks (on the event queue, the GIL or a lock); a long event is bounded only by the
+  kernel's real-time throttling (``sched_rt_runtime_us``, 95 % of each second by
+  default). It does not shorten its waits for the GIL: a reader thread or Zenoh
+  callback holding it keeps it up to ``gil_switch_interval_s``.
 
-A negative niceness and any real-time priority need ``CAP_SYS_NICE`` (root, or e.g.
-``AmbientCapabilities=CAP_SYS_NICE`` in the robot's systemd unit, or an ``rtprio``
-limit in limits.conf); without it :func:`favour_this_thread` raises
-:class:`PriorityError` saying so, and the node does not start.
+A negative niceness needs ``CAP_SYS_NICE`` or a ``RLIMIT_NICE`` allowing it
+(``LimitNICE=`` in a systemd unit), a real-time priority ``CAP_SYS_NICE`` or
+``RLIMIT_RTPRIO`` (``LimitRTPRIO=``) and, where the kernel groups real-time time by
+cgroup, a real-time budget for the service's cgroup. :func:`check_priority` tries the
+settings in a throwaway thread, so ``field run`` refuses to start (before it opens
+anything) with a :class:`PriorityError` naming what failed and the fix.
 """
 
 from __future__ import annotations
@@ -25,25 +31,57 @@ import threading
 
 from field.config import RuntimeConfig
 
+_FIX = (
+    "fix: give the process CAP_SYS_NICE (run as root, or AmbientCapabilities=CAP_SYS_NICE "
+    "in its systemd unit) or a matching limit (LimitNICE= / LimitRTPRIO=; where real-time "
+    "time is grouped by cgroup, also a real-time budget for its cgroup), or remove "
+    "runtime.{key} from the config"
+)
+
 
 class PriorityError(RuntimeError):
-    """The thread's priority could not be set; the message says why and the fix."""
+    """The thread's priority could not be set; the message says which and the fix."""
 
 
 def favour_this_thread(runtime: RuntimeConfig) -> None:
     """Give the calling thread ``runtime.estimator_nice`` and ``estimator_realtime``
-    (each ``None``: left as it is)."""
-    nice, realtime = runtime.estimator_nice, runtime.estimator_realtime
+    (each ``None``: left as it is); :class:`PriorityError` if one is refused."""
     tid = threading.get_native_id()
-    try:
-        if nice is not None:
-            os.setpriority(os.PRIO_PROCESS, tid, nice)
-        if realtime is not None:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(realtime))
-    except PermissionError as exc:
-        raise PriorityError(
-            f"cannot set the estimator thread's priority (nice={nice}, realtime={realtime}): "
-            f"{exc.strerror}; fix: grant the process CAP_SYS_NICE (run as root, or "
-            "AmbientCapabilities=CAP_SYS_NICE in its systemd unit), or remove "
-            "runtime.estimator_nice / runtime.estimator_realtime from the config"
-        ) from exc
+    if runtime.estimator_nice is not None:
+        try:
+            os.setpriority(os.PRIO_PROCESS, tid, runtime.estimator_nice)
+        except PermissionError as exc:
+            raise PriorityError(
+                f"cannot set the estimator thread's niceness to {runtime.estimator_nice}: "
+                f"{exc.strerror}; " + _FIX.format(key="estimator_nice")
+            ) from exc
+    if runtime.estimator_realtime is not None:
+        policy = os.SCHED_FIFO | os.SCHED_RESET_ON_FORK
+        try:
+            os.sched_setscheduler(tid, policy, os.sched_param(runtime.estimator_realtime))
+        except PermissionError as exc:
+            raise PriorityError(
+                f"cannot give the estimator thread SCHED_FIFO priority "
+                f"{runtime.estimator_realtime}: {exc.strerror}; "
+                + _FIX.format(key="estimator_realtime")
+            ) from exc
+
+
+def check_priority(runtime: RuntimeConfig) -> None:
+    """Raise :class:`PriorityError` now if ``favour_this_thread(runtime)`` would: the
+    settings are tried in a throwaway thread (the caller's own thread is untouched)."""
+    if runtime.estimator_nice is None and runtime.estimator_realtime is None:
+        return
+    errors: list[PriorityError] = []
+
+    def attempt() -> None:
+        try:
+            favour_this_thread(runtime)
+        except PriorityError as exc:
+            errors.append(exc)
+
+    probe = threading.Thread(target=attempt, name="priority-check")
+    probe.start()
+    probe.join()
+    if errors:
+        raise errors[0]

@@ -30,6 +30,7 @@ from field.engines import make_slam_engine
 from field.estimator import EstimatorSpec, LinkSpec, RobotEstimator
 from field.node import RobotNode
 from field.outputs import Outputs
+from field.priority import check_priority
 from field.recorder import RunRecorder
 
 #: seconds after which a shutdown still in progress dumps all thread stacks
@@ -90,7 +91,11 @@ class RobotRun:
 
 
 def start_robot(config: RobotConfig, run_dir: Path, *, clock_timeout: float = 10.0) -> RobotRun:
-    """Open everything and start the node; the caller stops it with ``RobotRun.close``."""
+    """Open everything and start the node; the caller stops it with ``RobotRun.close``.
+
+    A ``runtime`` priority the process may not take raises ``PriorityError`` first,
+    before anything is opened (no liveliness token appears and vanishes)."""
+    check_priority(config.runtime)
     run_dir.mkdir(parents=True, exist_ok=True)
     dump(config, run_dir / "config.yaml")
     sys.setswitchinterval(config.runtime.gil_switch_interval_s)

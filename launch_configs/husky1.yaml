@@ -23,7 +23,8 @@ neighbours:
 fusion: {period_s: 0.5, ack_timeout_s: 0.5, cf_timeout_s: 2.0}
 logging: {run_dir: /var/log/fieldstack, record_raw: true}
 bridge: {ros2: true, ros2_namespace: /husky1}
-# the estimator thread at SCHED_FIFO 10 (field/priority.py): needs CAP_SYS_NICE, e.g.
-# AmbientCapabilities=CAP_SYS_NICE in the robot's systemd unit; field run refuses to
-# start without it (remove this line to run unprivileged)
-runtime: {estimator_realtime: 10}
+# opt-in: the estimator thread at SCHED_FIFO 10 (field/priority.py; in the emulated
+# fleet it cut the detection latency p99 severalfold, benchmarks/results/field.md). It
+# needs CAP_SYS_NICE, e.g. AmbientCapabilities=CAP_SYS_NICE in the robot's systemd
+# unit; without it field run refuses to start, saying so.
+# runtime: {estimator_realtime: 10}

@@ -122,12 +122,12 @@ class PacketInfo:
 
 def parse_packet(data: bytes | bytearray | memoryview) -> PacketInfo:
     """Validate one data datagram; raise a ``PacketError`` subclass if it is malformed."""
-    n = len(data)
+    n = memoryview(data).nbytes  # bytes, whatever the item size of a view
     if n < PACKET_SIZE:
         raise WrongSizeError(f"data packet of {n} bytes, expected {PACKET_SIZE}")
     if n > PACKET_SIZE:
         raise OversizeError(f"data packet of {n} bytes, expected {PACKET_SIZE}")
-    fields = _HEADERS.unpack(data)
+    fields = _HEADERS.unpack(memoryview(data).cast("B"))
     flags, azimuth = fields[0:-3:2], fields[1:-3:2]
     for block, flag in enumerate(flags):
         if flag != BLOCK_FLAG:

@@ -3,8 +3,9 @@
 On a robot this is the deployment entry point (system clock, real devices); in
 ``field sim`` each robot process is one of these (sim clock, emulated devices).
 Stops gracefully on SIGINT/SIGTERM: drivers and Zenoh closed, the run log finished.
-Exit status 0 on a clean stop, 1 if the node failed, 2 for a bad config or a device
-that cannot be opened (the message names the file/key or the device and URL).
+Exit status 0 on a clean stop, 1 if the node failed, 2 for a bad config, a device
+that cannot be opened or a ``runtime`` priority the process may not take (the message
+names the file/key, the device and URL, or the capability and the fix).
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from pathlib import Path
 
 from field.config import ConfigError, load_robot_config
 from field.devices import DeviceError
+from field.priority import PriorityError
 from field.run import RunError, run_until_signalled
 
 
@@ -33,7 +35,7 @@ def run(args: argparse.Namespace) -> int:
     print(f"field run: {config.id} -> {run_dir}", flush=True)
     try:
         return run_until_signalled(config, run_dir)
-    except (DeviceError, RunError, ConfigError) as err:
+    except (DeviceError, RunError, ConfigError, PriorityError) as err:
         print(f"field run: {err}", file=sys.stderr)
         return 2
 

@@ -100,6 +100,8 @@ def test_latency_probe_tells_computing_from_waiting() -> None:
         else:
             time.sleep(0.03)  # the thread not running: as when it waits for the GIL
         probe.published("t1", stamp, wall(), start)
-    walls, cpus = list(probe.event_wall), list(probe.event_cpu)
+    walls, cpus, off = list(probe.event_wall), list(probe.event_cpu), list(probe.event_offcpu)
     assert all(w >= 0.03 for w in walls)
     assert cpus[0] < 0.01 and cpus[1] >= 0.03
+    assert off[0] >= 0.02  # the sleep was off-CPU; the busy loop's share depends on load
+    assert off == [max(0.0, w - c) for w, c in zip(walls, cpus, strict=True)]

@@ -2,16 +2,29 @@
 
 from __future__ import annotations
 
+import argparse
 import os
 import subprocess
 import sys
 import threading
 from collections.abc import Callable
+from pathlib import Path
 
 import pytest
+import yaml
 
 from field.config import RuntimeConfig
-from field.priority import PriorityError, favour_this_thread
+from field.priority import PriorityError, check_priority, favour_this_thread
+
+ROOT = Path(__file__).resolve().parents[2]
+CAP_SYS_NICE = 23
+
+
+def _has_cap_sys_nice() -> bool:
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("CapEff:"):
+            return bool(int(line.split()[1], 16) >> CAP_SYS_NICE & 1)
+    return False
 
 
 def _in_thread(action: Callable[[], object]) -> object:
@@ -32,52 +45,97 @@ def _in_thread(action: Callable[[], object]) -> object:
 
 def test_niceness_applies_to_the_calling_thread_only() -> None:
     before = os.getpriority(os.PRIO_PROCESS, threading.get_native_id())
+    if before > 16:
+        pytest.skip(f"the test process already runs at niceness {before}")
 
     def favour() -> int:
-        favour_this_thread(RuntimeConfig(estimator_nice=min(before + 3, 19)))
+        favour_this_thread(RuntimeConfig(estimator_nice=before + 3))
         return os.getpriority(os.PRIO_PROCESS, threading.get_native_id())
 
-    assert _in_thread(favour) == min(before + 3, 19)
+    assert _in_thread(favour) == before + 3
     assert os.getpriority(os.PRIO_PROCESS, threading.get_native_id()) == before
 
 
-def test_realtime_priority_is_set_or_refused_with_the_fix() -> None:
+def test_realtime_priority_is_set_where_the_capability_allows_it() -> None:
+    before = os.sched_getscheduler(0)
+
     def favour() -> tuple[int, int]:
         favour_this_thread(RuntimeConfig(estimator_realtime=10))
-        return os.sched_getscheduler(0), os.sched_getparam(0).sched_priority
+        policy = os.sched_getscheduler(0) & ~os.SCHED_RESET_ON_FORK
+        return policy, os.sched_getparam(0).sched_priority
 
     result = _in_thread(favour)
-    if isinstance(result, PriorityError):  # no CAP_SYS_NICE here
-        assert "CAP_SYS_NICE" in str(result) and "runtime.estimator_realtime" in str(result)
-    else:
+    if _has_cap_sys_nice():
         assert result == (os.SCHED_FIFO, 10)
-    assert os.sched_getscheduler(0) == os.SCHED_OTHER  # the test's own thread unchanged
+    else:
+        assert isinstance(result, PriorityError)
+        assert "CAP_SYS_NICE" in str(result) and "runtime.estimator_realtime" in str(result)
+    assert os.sched_getscheduler(0) == before  # the test's own thread is unchanged
 
 
-def test_without_the_capability_a_negative_niceness_is_a_priority_error() -> None:
-    # an unprivileged child (root drops to 'nobody' first), so the refusal is certain
+def test_an_unprivileged_process_gets_a_priority_error_naming_the_fix() -> None:
+    # a child without the capability or a niceness limit (root drops to 'nobody')
     code = (
-        "import os, sys\n"
+        "import os, resource, sys\n"
         "from field.config import RuntimeConfig\n"
-        "from field.priority import PriorityError, favour_this_thread\n"
+        "from field.priority import PriorityError, check_priority\n"
+        "resource.setrlimit(resource.RLIMIT_NICE, (0, 0))\n"
         "if os.geteuid() == 0:\n"
-        "    os.setgid(65534); os.setuid(65534)\n"
+        "    try:\n"
+        "        os.setgid(65534); os.setuid(65534)\n"
+        "    except OSError:\n"
+        "        sys.exit(4)\n"
         "try:\n"
-        "    favour_this_thread(RuntimeConfig(estimator_nice=-5))\n"
+        "    check_priority(RuntimeConfig(estimator_nice=-5))\n"
         "except PriorityError as exc:\n"
         "    print(exc); sys.exit(3)\n"
     )
     done = subprocess.run(
-        [sys.executable, "-c", code], capture_output=True, text=True, timeout=60,
-        cwd=os.path.dirname(os.path.dirname(os.path.dirname(__file__))),
-    )  # fmt: skip
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=60, cwd=ROOT
+    )
+    if done.returncode == 4:
+        pytest.skip("cannot drop to an unprivileged user here")
     assert done.returncode == 3, done.stderr
-    assert "nice=-5" in done.stdout and "CAP_SYS_NICE" in done.stdout
+    assert "niceness to -5" in done.stdout and "CAP_SYS_NICE" in done.stdout
+    assert "runtime.estimator_nice" in done.stdout
+
+
+def test_field_run_refuses_before_opening_anything(monkeypatch, tmp_path, capsys) -> None:
+    import field.commands.run as command
+    import field.run
+
+    def refuse(runtime: RuntimeConfig) -> None:
+        raise PriorityError("cannot give the estimator thread SCHED_FIFO priority 10")
+
+    def no_session(*args: object, **kwargs: object) -> None:
+        raise AssertionError("a Zenoh session was opened before the priority check")
+
+    monkeypatch.setattr(field.run, "check_priority", refuse)
+    monkeypatch.setattr(field.run.zenoh, "open", no_session)
+    config = yaml.safe_load((ROOT / "launch_configs" / "husky1.yaml").read_text())
+    config["runtime"] = {"estimator_realtime": 10}
+    path = tmp_path / "robot.yaml"
+    path.write_text(yaml.safe_dump(config))
+    status = command.run(argparse.Namespace(config=str(path), run_dir=str(tmp_path / "run")))
+    assert status == 2
+    assert "SCHED_FIFO priority 10" in capsys.readouterr().err
+    assert not (tmp_path / "run").exists()
+
+
+def test_no_setting_checks_nothing() -> None:
+    check_priority(RuntimeConfig())  # would raise if it tried anything
 
 
 @pytest.mark.parametrize(
-    "values", [{"estimator_nice": -21}, {"estimator_realtime": 0}, {"gil_switch_interval_s": 0}]
+    "values",
+    [
+        {"estimator_nice": -21},
+        {"estimator_realtime": 0},
+        {"estimator_realtime": True},  # not a priority: StrictInt
+        {"estimator_nice": 5, "estimator_realtime": 10},  # nice means nothing under FIFO
+        {"gil_switch_interval_s": 0},
+    ],
 )
-def test_out_of_range_runtime_values_are_refused(values: dict[str, int]) -> None:
+def test_bad_runtime_values_are_refused(values: dict[str, object]) -> None:
     with pytest.raises(ValueError):
         RuntimeConfig(**values)
