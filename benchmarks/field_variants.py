@@ -7,8 +7,8 @@ last ``latency`` health record (field/latency.py) it takes the detection total, 
 and process percentiles, and the lidar scans the node skipped (``backlog`` record).
 
 Variants: ``sim_nice`` — sim_hw at niceness 5 (the default) vs 0 (``--sim-nice``);
-``switch 5 ms`` — every robot process with Python's 5 ms GIL switch interval instead
-of the config's default 20 ms (``runtime.gil_switch_interval_s``); ``no raw
+``switch 20 ms`` — every robot process with a 20 ms GIL switch interval instead of
+the default (Python's) 5 ms (``runtime.gil_switch_interval_s``); ``no raw
 recording`` — the robots do not log raw device bytes (``logging.record_raw: false``;
 such a log cannot be replayed): what the recorder's writes from the reader threads
 cost; ``estimator nice -10`` / ``estimator realtime`` — every node's estimator thread
@@ -18,7 +18,9 @@ copy of the default fleet config with those sections set);
 ``husky1 own core`` — the default run with husky1's node and its SLAM worker on one CPU
 and everything else (sim_hw, husky2, ``field sim``) on another, as on the fleet, where
 every robot has its own computer (Linux CPU affinity; needs 2 CPUs); ``husky1 own core,
-realtime`` — that, with every estimator thread at ``SCHED_FIFO`` 10. Each run's output
+realtime`` — that, with every estimator thread at ``SCHED_FIFO`` 10; ``…, camera`` — that,
+with the emulated detectors taking 50 ms (a camera detector's latency: SLAM has the
+robot's data for a detection's instant when it arrives). Each run's output
 is in ``<run dir>/field-sim.out``.
 
 ``.venv/bin/python benchmarks/field_variants.py [--repeats N] [--duration S] [--speed X]
@@ -56,22 +58,30 @@ VARIANTS: dict[str, list[str]] = {
     "sim_nice 5": ["--sim-nice", "5"],
     "sim_nice 0": ["--sim-nice", "0"],
     "husky1 own core": [],
-    "switch 5 ms": [],
+    "switch 20 ms": [],
     "no raw recording": [],
     "estimator nice -10": [],
     "estimator realtime": [],
     "husky1 own core, realtime": [],
+    "husky1 own core, realtime, camera": [],
 }
 #: variant -> config sections every robot of the default fleet gets
 SECTIONS: dict[str, dict[str, dict[str, Any]]] = {
-    "switch 5 ms": {"runtime": {"gil_switch_interval_s": 0.005}},
+    "switch 20 ms": {"runtime": {"gil_switch_interval_s": 0.02}},
     "no raw recording": {"logging": {"record_raw": False}},
     "estimator nice -10": {"runtime": {"estimator_nice": -10}},
     "estimator realtime": {"runtime": {"estimator_realtime": 10}},
     "husky1 own core, realtime": {"runtime": {"estimator_realtime": 10}},
+    "husky1 own core, realtime, camera": {"runtime": {"estimator_realtime": 10}},
 }
+#: variant -> the emulated detectors' latency (s; sim_hw/detector.py ``latency_s``)
+DETECTOR_LATENCY = {"husky1 own core, realtime, camera": 0.05}
 #: variant -> the robot given CPU 1 to itself (with its child processes)
-OWN_CORE = {"husky1 own core": "husky1", "husky1 own core, realtime": "husky1"}
+OWN_CORE = {
+    "husky1 own core": "husky1",
+    "husky1 own core, realtime": "husky1",
+    "husky1 own core, realtime, camera": "husky1",
+}
 
 
 def _robot_pids(parent: int, robot: str) -> list[int]:
@@ -118,10 +128,11 @@ def _cpus() -> tuple[int, int]:
 
 def _fleet(variant: str, run_dir: Path) -> list[str]:
     """The fleet config argument of ``field sim`` for ``variant`` (none: the default)."""
-    sections = SECTIONS.get(variant)
-    if sections is None:
+    sections, latency = SECTIONS.get(variant), DETECTOR_LATENCY.get(variant, 0.0)
+    if sections is None and not latency:
         return []
-    return [str(fleet_copy(run_dir / "fleet.yaml", robot_sections=sections))]
+    path = run_dir / "fleet.yaml"
+    return [str(fleet_copy(path, robot_sections=sections, detector_latency_s=latency))]
 
 
 def run(variant: str, speed: float, duration: float, run_dir: Path) -> dict[str, Any]:

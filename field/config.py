@@ -151,21 +151,21 @@ class RuntimeConfig(_Section):
     """The robot process's interpreter settings.
 
     ``gil_switch_interval_s`` is ``sys.setswitchinterval``: how long a thread may hold
-    the GIL while another waits (Python's default is 5 ms). The estimator thread
-    shares the GIL with the device readers and Zenoh's callbacks; a longer interval
-    lets a detection's processing run with fewer forced hand-overs. In alternating
-    1x runs of the default fleet on 2 cores, 20 ms instead of 5 ms lowered the median
-    detection latency p99 from 66 to 54 ms (husky1) and 55 to 51 ms (husky2)
-    (benchmarks/field_variants.py). A thread that wants the GIL then waits up to that
-    long for a busy holder: the readers' frames keep their interface or device stamps
-    (drivers/receive_stamps.py), and a VLP-16 sends about 15 packets in 20 ms, well
-    within a socket buffer; the estimator itself may wait as long behind a reader or a
-    Zenoh callback (``event_offcpu`` in the node's latency record shows such waits).
+    the GIL while another waits (Python's default, 5 ms, is kept). A longer interval
+    lets the estimator run a detection with fewer forced hand-overs to the reader
+    threads, but it also waits longer behind a busy reader or Zenoh callback. In four
+    alternating A/B runs of the default fleet on 2 shared cores, 20 ms lowered the
+    median detection-latency p99 by 10-20 % in three and raised it by 35 % in the
+    fourth, on a slower host (benchmarks/field_variants.py, variant ``switch 20 ms``):
+    within this machine's noise, so not the default. With a longer interval the
+    readers' frames keep their interface or device stamps (drivers/receive_stamps.py),
+    and a VLP-16 sends about 15 packets in 20 ms, well within a socket buffer.
     ``estimator_nice`` / ``estimator_realtime`` favour the estimator thread with the
-    scheduler (field/priority.py; set at most one).
+    scheduler (field/priority.py; set at most one): SCHED_FIFO is what measurably cut
+    the latency.
     """
 
-    gil_switch_interval_s: Annotated[float, Field(gt=0.0, le=0.1)] = 0.02
+    gil_switch_interval_s: Annotated[float, Field(gt=0.0, le=0.1)] = 0.005
     #: niceness of the estimator thread (field/priority.py; negative needs CAP_SYS_NICE)
     estimator_nice: Annotated[StrictInt, Field(ge=-20, le=19)] | None = None
     #: SCHED_FIFO priority of the estimator thread (field/priority.py; CAP_SYS_NICE)
