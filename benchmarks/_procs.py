@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
+import os
+import threading
 from pathlib import Path
 
 
@@ -26,3 +29,50 @@ def role(pid: int) -> str | None:
     if "run" in args and any(a.endswith("launch.yaml") for a in args):
         return Path(next(a for a in args if a.endswith("launch.yaml"))).parent.name
     return None
+
+
+def two_cpus() -> tuple[int, int]:
+    """Two CPUs this process may use: (the rest of the fleet's, the pinned robot's)."""
+    cpus = sorted(os.sched_getaffinity(0))
+    if len(cpus) < 2:
+        raise SystemExit("the 'own core' runs need 2 CPUs; this process may use 1")
+    return cpus[0], cpus[1]
+
+
+def robot_pids(parent: int, robot: str) -> list[int]:
+    """The robot's node process under ``field sim`` (pid ``parent``) and its children."""
+    for pid in children(parent):
+        if role(pid) == robot:
+            return [pid, *children(pid)]
+    return []
+
+
+def pin(pids: list[int], cpu: int) -> None:
+    """Every thread of ``pids`` onto ``cpu`` (threads made later inherit it)."""
+    for pid in pids:
+        for task in Path(f"/proc/{pid}/task").glob("*"):
+            with contextlib.suppress(ProcessLookupError):  # the thread ended meanwhile
+                os.sched_setaffinity(int(task.name), {cpu})
+
+
+class Pinner(threading.Thread):
+    """While ``field sim`` (pid ``parent``) runs, keeps ``robot``'s processes on ``cpu``
+    (they appear after the start, its SLAM worker later still): every 0.5 s."""
+
+    def __init__(self, parent: int, robot: str, cpu: int) -> None:
+        super().__init__(name=f"pin-{robot}", daemon=True)
+        self.parent, self.robot, self.cpu = parent, robot, cpu
+        self.pinned: set[int] = set()
+        self._stop = threading.Event()
+
+    def run(self) -> None:
+        while not self._stop.wait(0.5):
+            pids = robot_pids(self.parent, self.robot)
+            pin(pids, self.cpu)
+            self.pinned.update(pids)
+
+    def stop(self) -> set[int]:
+        """Stop pinning; the pids it pinned (empty: the robot was never found)."""
+        self._stop.set()
+        self.join(5)
+        return self.pinned

@@ -8,6 +8,9 @@ device at full rate) at several speeds and measures the real-time factor (on
 after-detection estimates seen on Zenoh by this process; raw-tap arrival stamps,
 ``/<robot>/targets_fast`` records and the journal's round closes in the run log).
 ``DEFINITIONS`` below says exactly what each number is; it is printed with the table.
+Rows: speeds 1-3x; at 1x also a 50 ms detector latency (a camera detector's), the
+estimator threads at SCHED_FIFO (``runtime.estimator_realtime``; skipped when this
+process may not give it), and that with husky1 on a CPU of its own (CPU affinity).
 
 ``.venv/bin/python benchmarks/field.py [--quick]`` writes benchmarks/results/field.{json,md}.
 """
@@ -30,7 +33,7 @@ from typing import Any
 import _paths  # noqa: F401  (before any project import: see _paths.py)
 import numpy as np
 from _fleet import fleet_copy
-from _procs import children, role
+from _procs import Pinner, children, role, two_cpus
 from _results import RESULTS, publish
 
 from estimation.fusion.messages import FusionMessage
@@ -320,10 +323,17 @@ def _percentiles(values: list[float]) -> dict[str, float]:
 
 # ---------------------------------------------------------------------- one run
 def run_once(
-    speed: float, duration: float, work: Path, latency_s: float = 0.0, realtime: int | None = None
+    speed: float,
+    duration: float,
+    work: Path,
+    latency_s: float = 0.0,
+    realtime: int | None = None,
+    own_core: bool = False,
 ) -> dict[str, Any]:
+    """One ``field sim`` run; ``own_core``: husky1 (with its SLAM worker) pinned to one
+    CPU and everything else to the other, as when each robot has its own computer."""
     name = f"speed{speed:g}" + (f"-lat{latency_s:g}" if latency_s else "")
-    name += f"-rt{realtime}" if realtime else ""
+    name += (f"-rt{realtime}" if realtime else "") + ("-owncore" if own_core else "")
     run_dir = work / name
     shutil.rmtree(run_dir, ignore_errors=True)  # the sampler waits for a fresh launch.yaml
     cmd = [sys.executable, "-m", "field.cli", "sim", "--speed", str(speed)]
@@ -333,15 +343,22 @@ def run_once(
                            detector_latency_s=latency_s)  # fmt: skip
         cmd.append(str(fleet))
     cmd += ["--duration", str(duration), "--run-dir", str(run_dir), "--no-reference"]
+    rest, own = two_cpus() if own_core else (0, 0)
     t0 = time.monotonic()
     proc = subprocess.Popen(
-        cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
-    )
+        cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        preexec_fn=(lambda: os.sched_setaffinity(0, {rest})) if own_core else None,
+    )  # fmt: skip
+    pinner = Pinner(proc.pid, ROBOTS[0], own) if own_core else None
+    if pinner is not None:
+        pinner.start()
     sampler = Sampler(proc.pid, run_dir)
     out, _ = proc.communicate(timeout=duration / max(speed, 0.1) * 4 + 240)
     sampler.stop()
     if proc.returncode != 0:
         raise RuntimeError(f"field sim failed ({proc.returncode}):\n{out[-3000:]}")
+    if pinner is not None and not pinner.stop():
+        raise RuntimeError(f"{ROBOTS[0]}'s node process was never found to pin")
     w0, w1, s0, s1 = sampler.run_phase()
     summary = json.loads((run_dir / "summary.json").read_text())
     sim_s = summary["sim_s"]
@@ -349,6 +366,7 @@ def run_once(
         "speed": speed,
         "detector_latency_s": latency_s,
         "estimator_realtime": realtime,
+        "own_core": own_core,
         "sim_s": sim_s,
         "wall_total_s": time.monotonic() - t0,
         "wall_run_phase_s": w1 - w0,
@@ -410,7 +428,8 @@ def keeps_up(b: dict[str, Any]) -> bool:
 
 def _sched(run: dict[str, Any]) -> str:
     realtime = run.get("estimator_realtime")
-    return f"SCHED_FIFO {realtime}" if realtime else "normal"
+    text = f"SCHED_FIFO {realtime}" if realtime else "normal"
+    return text + (f", {ROBOTS[0]} own core" if run.get("own_core") else "")
 
 
 def _ms(node_latency: dict[str, Any], series: str, stat: str = "p99_ms") -> str:
@@ -518,7 +537,10 @@ DEFINITIONS = (
     "ms, so 50 ms is the realistic case where SLAM has the data when a detection arrives). "
     "estimator: the nodes' estimator threads at normal scheduling or at SCHED_FIFO "
     "(`runtime.estimator_realtime`, field/priority.py: as a robot deployment with "
-    "CAP_SYS_NICE would run them; both robots' threads, on the same 2 cores). "
+    "CAP_SYS_NICE would run them; both robots' threads, on the same 2 cores); 'husky1 "
+    "own core': husky1's node and SLAM worker pinned to one CPU and everything else "
+    "(husky2, sim_hw, field sim) to the other, as when every robot has its own computer "
+    "(Linux CPU affinity). "
     "RTF: sim seconds / wall seconds while sim time moved (sampled on `sim/clock`). "
     "CPU: utime+stime of the process (a robot's: with its SLAM worker process) over the "
     "run phase, in cores (1.0 = one core). "
@@ -577,22 +599,26 @@ def main() -> int:
         saved = json.loads((RESULTS / "field.json").read_text())
         (RESULTS / "field.md").write_text(markdown({**saved, "definitions": DEFINITIONS}))
         return 0
-    plan = (  # (speed, sim seconds, detector latency, estimator SCHED_FIFO priority)
-        [(1.0, 15.0, 0.0, None), (1.0, 15.0, 0.05, None)]
+    plan = (  # (speed, sim s, detector latency, estimator SCHED_FIFO, husky1 own core)
+        [(1.0, 15.0, 0.0, None, False), (1.0, 15.0, 0.05, None, False)]
         if args.quick
-        else [(1.0, 60.0, 0.0, None), (1.5, 40.0, 0.0, None), (2.0, 40.0, 0.0, None),
-              (3.0, 40.0, 0.0, None), (1.0, 60.0, 0.05, None), (1.0, 60.0, 0.0, REALTIME),
-              (1.0, 60.0, 0.05, REALTIME)]
+        else [(1.0, 60.0, 0.0, None, False), (1.5, 40.0, 0.0, None, False),
+              (2.0, 40.0, 0.0, None, False), (3.0, 40.0, 0.0, None, False),
+              (1.0, 60.0, 0.05, None, False), (1.0, 60.0, 0.0, REALTIME, False),
+              (1.0, 60.0, 0.05, REALTIME, False), (1.0, 60.0, 0.05, REALTIME, True)]
     )  # fmt: skip
     work = Path(args.work)
     work.mkdir(parents=True, exist_ok=True)
     report: dict[str, Any] = {"machine": machine(), "definitions": DEFINITIONS, "runs": []}
     if any(row[3] for row in plan) and not realtime_permitted():
         plan = [row for row in plan if not row[3]]
-    for speed, duration, latency_s, realtime in plan:
+    if any(row[4] for row in plan):
+        two_cpus()  # refuse before any run, not half-way
+    for speed, duration, latency_s, realtime, own_core in plan:
         print(f"field sim at speed {speed:g} for {duration:g} s, detector latency "
-              f"{latency_s:g} s, estimator SCHED_FIFO {realtime} ...", flush=True)  # fmt: skip
-        report["runs"].append(run_once(speed, duration, work, latency_s, realtime))
+              f"{latency_s:g} s, estimator SCHED_FIFO {realtime}, own core {own_core} ...",
+              flush=True)  # fmt: skip
+        report["runs"].append(run_once(speed, duration, work, latency_s, realtime, own_core))
         (work / "field.json").write_text(json.dumps(report, indent=2))  # kept if a later run fails
     publish("field", report, markdown(report))
     return 0

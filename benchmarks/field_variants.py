@@ -31,7 +31,6 @@ writes benchmarks/results/field_variants.{json,md}.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import os
 import shutil
 import subprocess
@@ -43,7 +42,7 @@ from typing import Any
 import _paths  # noqa: F401  (before any project import: see _paths.py)
 import numpy as np
 from _fleet import fleet_copy
-from _procs import children, role
+from _procs import Pinner, two_cpus
 from _results import publish
 
 from field.config import RuntimeConfig
@@ -84,22 +83,6 @@ OWN_CORE = {
 }
 
 
-def _robot_pids(parent: int, robot: str) -> list[int]:
-    """The robot's node process under ``field sim`` (pid ``parent``) and its children."""
-    for pid in children(parent):
-        if role(pid) == robot:
-            return [pid, *children(pid)]
-    return []
-
-
-def _pin(pids: list[int], cpu: int) -> None:
-    """Every thread of ``pids`` onto ``cpu`` (threads made later inherit it)."""
-    for pid in pids:
-        for task in Path(f"/proc/{pid}/task").glob("*"):
-            with contextlib.suppress(ProcessLookupError):  # the thread ended meanwhile
-                os.sched_setaffinity(int(task.name), {cpu})
-
-
 def node_record(log: Path, robot: str) -> dict[str, float]:
     """Detection total / wait / process percentiles (the robot's last ``latency`` record)
     and the lidar scans it skipped (its last ``backlog`` record)."""
@@ -116,14 +99,6 @@ def node_record(log: Path, robot: str) -> dict[str, float]:
                 values = {kv.key: kv.value for kv in s.values}
                 out["scans_skipped"] = int(values.get("scans_skipped", 0))
     return out
-
-
-def _cpus() -> tuple[int, int]:
-    """Two CPUs this process may use: the rest of the fleet's and the pinned robot's."""
-    cpus = sorted(os.sched_getaffinity(0))
-    if len(cpus) < 2:
-        raise SystemExit("the 'own core' variants need 2 CPUs; this process may use 1")
-    return cpus[0], cpus[1]
 
 
 def _fleet(variant: str, run_dir: Path) -> list[str]:
@@ -143,24 +118,23 @@ def run(variant: str, speed: float, duration: float, run_dir: Path) -> dict[str,
            "--duration", str(duration), "--run-dir", str(run_dir), "--no-reference",
            *VARIANTS[variant]]  # fmt: skip
     robot = OWN_CORE.get(variant)
-    rest, own = _cpus() if robot else (0, 0)
+    rest, own = two_cpus() if robot else (0, 0)
     deadline = time.monotonic() + duration / speed + 600
-    pinned: set[int] = set()
     with (run_dir / "field-sim.out").open("w") as out:  # a file: a pipe nobody reads fills
         proc = subprocess.Popen(
             cmd, cwd=ROOT, stdout=out, stderr=subprocess.STDOUT,
             preexec_fn=(lambda: os.sched_setaffinity(0, {rest})) if robot else None,
         )  # fmt: skip
+        pinner = Pinner(proc.pid, robot, own) if robot is not None else None
+        if pinner is not None:
+            pinner.start()
         try:
             while proc.poll() is None:
                 if time.monotonic() > deadline:
                     raise RuntimeError(f"field sim still running after {deadline:.0f} s")
-                if robot is not None:  # pin its processes as they appear
-                    pids = _robot_pids(proc.pid, robot)
-                    _pin(pids, own)
-                    pinned.update(pids)
                 time.sleep(0.5)
         finally:
+            pinned = pinner.stop() if pinner is not None else set()
             if proc.poll() is None:  # an error here: stop field sim (it stops its children)
                 proc.terminate()
                 proc.wait(30)
@@ -229,7 +203,7 @@ def main() -> int:
     work = Path(args.work)
     work.mkdir(parents=True, exist_ok=True)
     if any(v in OWN_CORE for v in args.variants):
-        _cpus()  # refuse before any run, not half-way
+        two_cpus()  # refuse before any run, not half-way
     for variant in args.variants:  # likewise a priority this process may not give
         runtime = SECTIONS.get(variant, {}).get("runtime")
         if runtime:

@@ -154,12 +154,14 @@ class RuntimeConfig(_Section):
     the GIL while another waits (Python's default, 5 ms, is kept). A longer interval
     lets the estimator run a detection with fewer forced hand-overs to the reader
     threads, but it also waits longer behind a busy reader or Zenoh callback. In four
-    alternating A/B runs of the default fleet on 2 shared cores, 20 ms lowered the
-    median detection-latency p99 by 10-20 % in three and raised it by 35 % in the
-    fourth, on a slower host (benchmarks/field_variants.py, variant ``switch 20 ms``):
-    within this machine's noise, so not the default. With a longer interval the
-    readers' frames keep their interface or device stamps (drivers/receive_stamps.py),
-    and a VLP-16 sends about 15 packets in 20 ms, well within a socket buffer.
+    alternating A/B runs of the default fleet at 1x on 2 shared cores (3-4 runs per
+    variant each; benchmarks/field_variants.py, variant ``switch 20 ms``), 20 ms changed
+    the median detection-latency p99 by factors of 0.69-0.93 in six of the eight robot
+    comparisons and of 1.25 and 1.54 in the other two (one A/B, on a slower host): a
+    likely gain of about 15 %, not shown beyond this machine's noise, so not the
+    default. With a longer interval the readers' frames keep their interface or
+    device stamps (drivers/receive_stamps.py), and a VLP-16 sends about 15 packets
+    in 20 ms, well within a socket buffer.
     ``estimator_nice`` / ``estimator_realtime`` favour the estimator thread with the
     scheduler (field/priority.py; set at most one): SCHED_FIFO is what measurably cut
     the latency.
