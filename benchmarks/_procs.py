@@ -63,16 +63,16 @@ class Pinner(threading.Thread):
         super().__init__(name=f"pin-{robot}", daemon=True)
         self.parent, self.robot, self.cpu = parent, robot, cpu
         self.pinned: set[int] = set()
-        self._stop = threading.Event()
+        self._done = threading.Event()
 
     def run(self) -> None:
-        while not self._stop.wait(0.5):
+        while not self._done.wait(0.5):
             pids = robot_pids(self.parent, self.robot)
             pin(pids, self.cpu)
             self.pinned.update(pids)
 
     def stop(self) -> set[int]:
         """Stop pinning; the pids it pinned (empty: the robot was never found)."""
-        self._stop.set()
+        self._done.set()
         self.join(5)
         return self.pinned

@@ -18,6 +18,7 @@ process may not give it), and that with husky1 on a CPU of its own (CPU affinity
 from __future__ import annotations
 
 import argparse
+import contextlib
 import functools
 import json
 import math
@@ -51,6 +52,8 @@ ROBOTS = ("husky1", "husky2")
 TICK = os.sysconf("SC_CLK_TCK")
 #: SCHED_FIFO priority of the estimator threads in the real-time rows (field/priority.py)
 REALTIME = 10
+#: the benchmark's own threads in those rows: below the nodes, above everything else
+OBSERVER_REALTIME = 5
 EPS = 1e-9
 
 
@@ -63,11 +66,21 @@ def _cpu_s(pid: int) -> float | None:
     return (int(fields[11]) + int(fields[12])) / TICK  # utime, stime
 
 
+def _all_threads(policy: int, priority: int) -> None:
+    """Every thread of this process to ``policy`` at ``priority`` (Linux)."""
+    for task in Path("/proc/self/task").iterdir():
+        with contextlib.suppress(ProcessLookupError):  # the thread ended meanwhile
+            os.sched_setscheduler(int(task.name), policy, os.sched_param(priority))
+
+
 class Sampler:
     """Samples sim time and each child process's CPU time while ``field sim`` runs."""
 
-    def __init__(self, sim_pid: int, run_dir: Path) -> None:
-        self.sim_pid, self.run_dir = sim_pid, run_dir
+    def __init__(self, sim_pid: int, run_dir: Path, realtime: int | None = None) -> None:
+        """``realtime``: once subscribed, every thread of this process (Zenoh's callback
+        threads included) at that SCHED_FIFO priority, so that on a loaded machine the
+        observer's own scheduling does not add to the latencies it measures."""
+        self.sim_pid, self.run_dir, self.realtime = sim_pid, run_dir, realtime
         self.clock_samples: list[tuple[float, float]] = []  # (wall, sim)
         self.cpu: dict[str, list[tuple[float, float]]] = {}  # name -> (wall, cpu s)
         self.samples: list[tuple[float, str, str, Any]] = []  # (wall, robot, kind, payload)
@@ -100,6 +113,8 @@ class Sampler:
                 ("fast", f"fleet/{robot}/estimate/targets_fast"),
             )
         ]
+        if self.realtime:
+            _all_threads(os.SCHED_FIFO, self.realtime)
         try:
             while not self._stop.wait(0.25):
                 now = time.monotonic()
@@ -111,6 +126,8 @@ class Sampler:
                     if name is not None and cpu is not None:
                         self.cpu.setdefault(name, []).append((now, cpu))
         finally:
+            if self.realtime:
+                _all_threads(os.SCHED_OTHER, 0)
             for sub in subs:
                 sub.undeclare()
             clock.close()
@@ -352,7 +369,7 @@ def run_once(
     pinner = Pinner(proc.pid, ROBOTS[0], own) if own_core else None
     if pinner is not None:
         pinner.start()
-    sampler = Sampler(proc.pid, run_dir)
+    sampler = Sampler(proc.pid, run_dir, OBSERVER_REALTIME if realtime else None)
     out, _ = proc.communicate(timeout=duration / max(speed, 0.1) * 4 + 240)
     sampler.stop()
     if proc.returncode != 0:
@@ -367,6 +384,7 @@ def run_once(
         "detector_latency_s": latency_s,
         "estimator_realtime": realtime,
         "own_core": own_core,
+        "duration": duration,
         "sim_s": sim_s,
         "wall_total_s": time.monotonic() - t0,
         "wall_run_phase_s": w1 - w0,
@@ -407,6 +425,13 @@ def run_once(
             ),
         }
     return result
+
+
+def _row_key(run: dict[str, Any]) -> tuple[Any, ...]:
+    """A run's plan entry: (speed, sim s, detector latency, SCHED_FIFO, own core)."""
+    duration = run.get("duration", float(round(run["sim_s"])))  # files from before the key
+    return (run["speed"], duration, run["detector_latency_s"],
+            run.get("estimator_realtime"), run.get("own_core", False))  # fmt: skip
 
 
 def realtime_permitted() -> bool:
@@ -540,7 +565,9 @@ DEFINITIONS = (
     "CAP_SYS_NICE would run them; both robots' threads, on the same 2 cores); 'husky1 "
     "own core': husky1's node and SLAM worker pinned to one CPU and everything else "
     "(husky2, sim_hw, field sim) to the other, as when every robot has its own computer "
-    "(Linux CPU affinity). "
+    "(Linux CPU affinity); in the SCHED_FIFO rows this benchmark's own threads (its "
+    "Zenoh subscribers) run at SCHED_FIFO 5, so its scheduling does not add to what "
+    "it measures. "
     "RTF: sim seconds / wall seconds while sim time moved (sampled on `sim/clock`). "
     "CPU: utime+stime of the process (a robot's: with its SLAM worker process) over the "
     "run phase, in cores (1.0 = one core). "
@@ -594,6 +621,10 @@ def main() -> int:
     parser.add_argument("--quick", action="store_true", help="short runs (smoke test)")
     parser.add_argument("--work", default="/tmp/field-bench", help="run directories")
     parser.add_argument("--markdown-only", action="store_true", help="rewrite field.md from JSON")
+    parser.add_argument(
+        "--resume", action="store_true",
+        help="keep the runs of an interrupted benchmark (<work>/field.json) and do the rest",
+    )  # fmt: skip
     args = parser.parse_args()
     if args.markdown_only:
         saved = json.loads((RESULTS / "field.json").read_text())
@@ -610,11 +641,20 @@ def main() -> int:
     work = Path(args.work)
     work.mkdir(parents=True, exist_ok=True)
     report: dict[str, Any] = {"machine": machine(), "definitions": DEFINITIONS, "runs": []}
+    done: dict[tuple[Any, ...], dict[str, Any]] = {}
+    if args.resume and (work / "field.json").exists():
+        saved = json.loads((work / "field.json").read_text())
+        report["machine"] = saved["machine"]  # the machine as the first run found it
+        done = {_row_key(r): r for r in saved["runs"]}
     if any(row[3] for row in plan) and not realtime_permitted():
         plan = [row for row in plan if not row[3]]
     if any(row[4] for row in plan):
         two_cpus()  # refuse before any run, not half-way
     for speed, duration, latency_s, realtime, own_core in plan:
+        kept = done.get((speed, duration, latency_s, realtime, own_core))
+        if kept is not None:
+            report["runs"].append(kept)
+            continue
         print(f"field sim at speed {speed:g} for {duration:g} s, detector latency "
               f"{latency_s:g} s, estimator SCHED_FIFO {realtime}, own core {own_core} ...",
               flush=True)  # fmt: skip
