@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import os
 import threading
+from collections.abc import Callable
 from pathlib import Path
 
 
@@ -47,12 +48,18 @@ def robot_pids(parent: int, robot: str) -> list[int]:
     return []
 
 
+def each_thread(pid: int, action: Callable[[int], object]) -> None:
+    """``action(tid)`` for every thread of process ``pid`` now; a thread that ends
+    meanwhile is skipped."""
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        with contextlib.suppress(ProcessLookupError):
+            action(int(task.name))
+
+
 def pin(pids: list[int], cpu: int) -> None:
     """Every thread of ``pids`` onto ``cpu`` (threads made later inherit it)."""
     for pid in pids:
-        for task in Path(f"/proc/{pid}/task").glob("*"):
-            with contextlib.suppress(ProcessLookupError):  # the thread ended meanwhile
-                os.sched_setaffinity(int(task.name), {cpu})
+        each_thread(pid, lambda tid: os.sched_setaffinity(tid, {cpu}))
 
 
 class Pinner(threading.Thread):

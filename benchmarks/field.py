@@ -18,7 +18,6 @@ process may not give it), and that with husky1 on a CPU of its own (CPU affinity
 from __future__ import annotations
 
 import argparse
-import contextlib
 import functools
 import json
 import math
@@ -34,7 +33,7 @@ from typing import Any
 import _paths  # noqa: F401  (before any project import: see _paths.py)
 import numpy as np
 from _fleet import fleet_copy
-from _procs import Pinner, children, role, two_cpus
+from _procs import Pinner, children, each_thread, role, two_cpus
 from _results import RESULTS, publish
 
 from estimation.fusion.messages import FusionMessage
@@ -68,9 +67,8 @@ def _cpu_s(pid: int) -> float | None:
 
 def _all_threads(policy: int, priority: int) -> None:
     """Every thread of this process to ``policy`` at ``priority`` (Linux)."""
-    for task in Path("/proc/self/task").iterdir():
-        with contextlib.suppress(ProcessLookupError):  # the thread ended meanwhile
-            os.sched_setscheduler(int(task.name), policy, os.sched_param(priority))
+    param = os.sched_param(priority)
+    each_thread(os.getpid(), lambda tid: os.sched_setscheduler(tid, policy, param))
 
 
 class Sampler:
@@ -566,8 +564,8 @@ DEFINITIONS = (
     "own core': husky1's node and SLAM worker pinned to one CPU and everything else "
     "(husky2, sim_hw, field sim) to the other, as when every robot has its own computer "
     "(Linux CPU affinity); in the SCHED_FIFO rows this benchmark's own threads (its "
-    "Zenoh subscribers) run at SCHED_FIFO 5, so its scheduling does not add to what "
-    "it measures. "
+    "Zenoh subscribers) run at SCHED_FIFO 5, so that its own scheduling adds as little "
+    "as it can to what it measures. "
     "RTF: sim seconds / wall seconds while sim time moved (sampled on `sim/clock`). "
     "CPU: utime+stime of the process (a robot's: with its SLAM worker process) over the "
     "run phase, in cores (1.0 = one core). "

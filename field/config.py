@@ -155,7 +155,8 @@ class RuntimeConfig(_Section):
     lets the estimator run a detection with fewer forced hand-overs to the reader
     threads, but it also waits longer behind a busy reader or Zenoh callback. In four
     alternating A/B runs of the default fleet at 1x on 2 shared cores (3-4 runs per
-    variant each; benchmarks/field_variants.py, variant ``switch 20 ms``), 20 ms changed
+    variant each; benchmarks/field_variants.py, variant ``switch 20 ms``; the committed
+    results table holds the last of them), 20 ms changed
     the median detection-latency p99 by factors of 0.69-0.93 in six of the eight robot
     comparisons and of 1.25 and 1.54 in the other two (one A/B, on a slower host): a
     likely gain of about 15 %, not shown beyond this machine's noise, so not the

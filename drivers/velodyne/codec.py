@@ -122,12 +122,13 @@ class PacketInfo:
 
 def parse_packet(data: bytes | bytearray | memoryview) -> PacketInfo:
     """Validate one data datagram; raise a ``PacketError`` subclass if it is malformed."""
-    n = memoryview(data).nbytes  # bytes, whatever the item size of a view
+    view = memoryview(data).cast("B")  # bytes, whatever the item size of a view
+    n = view.nbytes
     if n < PACKET_SIZE:
         raise WrongSizeError(f"data packet of {n} bytes, expected {PACKET_SIZE}")
     if n > PACKET_SIZE:
         raise OversizeError(f"data packet of {n} bytes, expected {PACKET_SIZE}")
-    fields = _HEADERS.unpack(memoryview(data).cast("B"))
+    fields = _HEADERS.unpack(view)
     flags, azimuth = fields[0:-3:2], fields[1:-3:2]
     for block, flag in enumerate(flags):
         if flag != BLOCK_FLAG:

@@ -122,8 +122,16 @@ def test_field_run_refuses_before_opening_anything(monkeypatch, tmp_path, capsys
     assert not (tmp_path / "run").exists()
 
 
-def test_no_setting_checks_nothing() -> None:
-    check_priority(RuntimeConfig())  # would raise if it tried anything
+def test_no_setting_checks_nothing(monkeypatch) -> None:
+    import field.priority
+
+    def refuse(runtime: RuntimeConfig) -> None:
+        raise PriorityError("tried")
+
+    monkeypatch.setattr(field.priority, "favour_this_thread", refuse)
+    check_priority(RuntimeConfig())  # nothing to try: no thread, no error
+    with pytest.raises(PriorityError):  # and a setting is tried
+        check_priority(RuntimeConfig(estimator_nice=0))
 
 
 @pytest.mark.parametrize(
