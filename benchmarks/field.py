@@ -36,6 +36,7 @@ from _fleet import fleet_copy
 from _procs import Pinner, children, each_thread, role, two_cpus
 from _results import RESULTS, publish
 
+from drivers.zenoh_config import sample_age, zenoh_config
 from estimation.fusion.messages import FusionMessage
 from estimation.fusion.wire import decode
 from field.clock import SimClockFollower
@@ -90,8 +91,6 @@ class Sampler:
     def _run(self) -> None:
         import zenoh
 
-        from drivers.zenoh_config import zenoh_config
-
         launches = [self.run_dir / robot / "launch.yaml" for robot in ROBOTS]
         while not all(p.exists() for p in launches) and not self._stop.wait(0.1):
             pass
@@ -132,14 +131,17 @@ class Sampler:
             session.close()
 
     def _on_sample(self, robot: str, kind: str, sample: Any) -> None:
-        """Wall arrival (monotonic) of a detection or a fast estimate, on Zenoh's thread."""
-        now = time.monotonic()
+        """Arrival of a detection or a fast estimate, on Zenoh's thread: wall
+        (monotonic), and its publisher's ``put`` on the real-time clock (its Zenoh
+        timestamp: ``now - sample_age``; NaN without one)."""
+        now, real = time.monotonic(), time.time()
+        put = real - sample_age(sample, real)
         try:
             payload = json.loads(sample.payload.to_bytes())
         except ValueError:
             return
         with self._lock:
-            self.samples.append((now, robot, kind, payload))
+            self.samples.append((now, robot, kind, (payload, real, put)))
 
     def stop(self) -> None:
         self._stop.set()
@@ -165,22 +167,34 @@ class Sampler:
         return (rows[-1][1] - rows[0][1]) / (rows[-1][0] - rows[0][0])
 
     def fast_wall_latency(self, robot: str, dt: float) -> dict[str, Any]:
-        """Detection on Zenoh → first ``targets_fast`` listing it on Zenoh (wall s)."""
+        """Detection on Zenoh → first ``targets_fast`` listing it on Zenoh (wall s), as
+        seen here; and by Zenoh timestamps (real time): ``e2e`` from the detector's put
+        to the estimate's arrival here, ``out`` from the node's put of that estimate to
+        its arrival here."""
         with self._lock:
             samples = list(self.samples)
-        waiting: dict[tuple[str, int], float] = {}  # (target, grid index) -> wall arrival
-        delays: list[float] = []
-        for wall, r, kind, payload in samples:
+        waiting: dict[tuple[str, int], tuple[float, float]] = {}  # -> (wall, detector put)
+        delays, e2e, out = [], [], []
+        for wall, r, kind, (payload, real, put) in samples:
             if r != robot:
                 continue
             if kind == "det":
-                waiting.setdefault((payload["target_id"], round(payload["stamp"] / dt)), wall)
-            else:
-                for d in payload.get("detections", []):
-                    arrived = waiting.pop((d["id"], round(d["stamp"] / dt)), None)
-                    if arrived is not None:
-                        delays.append(wall - arrived)
-        return {"matched": len(delays), "unmatched": len(waiting), **_percentiles(delays)}
+                key = (payload["target_id"], round(payload["stamp"] / dt))
+                waiting.setdefault(key, (wall, put))
+                continue
+            for d in payload.get("detections", []):
+                arrived = waiting.pop((d["id"], round(d["stamp"] / dt)), None)
+                if arrived is not None:
+                    delays.append(wall - arrived[0])
+                    e2e.append(real - arrived[1])
+                    out.append(real - put)
+        return {
+            "matched": len(delays),
+            "unmatched": len(waiting),
+            **_percentiles(delays),
+            "e2e": _percentiles([x for x in e2e if x == x]),
+            "out": _percentiles([x for x in out if x == x]),
+        }
 
 
 # ---------------------------------------------------------------------- log analysis
@@ -412,8 +426,12 @@ def run_once(
         dt = load_robot_config(robot_dir / "config.yaml").tracking.dt_s
         wall = sampler.fast_wall_latency(robot, dt)
         lat["fast_zenoh_wall_ms"] = {
-            k: (1000 * v if k in ("p50", "p99", "max") else v) for k, v in wall.items()
+            k: (1000 * v if k in ("p50", "p99", "max") else v)
+            for k, v in wall.items()
+            if k not in ("e2e", "out")
         }
+        for key in ("e2e", "out"):
+            lat[f"zenoh_{key}_ms"] = {k: 1000 * v for k, v in wall[key].items()}
         result["robots"][robot] = {
             "backlog": backlog(robot_dir / "run.mcap", robot),
             "latency": lat,
@@ -526,6 +544,33 @@ def markdown(report: dict[str, Any]) -> str:
                 f"{_ms(nl, 'total', 'max_ms')} "
                 f"| {_ms(nl, 'event_wall')} / {_ms(nl, 'event_cpu')} / {_ms(nl, 'event_offcpu')} "
                 f"| {', '.join(f'{k} {v:.1f}' for k, v in services)} |"
+            )
+    lines += [
+        "",
+        "Detection to fused estimate, end to end (Zenoh timestamps, real time, one host): "
+        "the detector's put → the robot's Zenoh callback (transit in) → queued for the "
+        "estimator (handoff) → published (in-node total, from the queueing) → this "
+        "benchmark's callback (transit out); e2e: the detector's put to the estimate's "
+        "arrival here, the latency a consumer of the estimate sees.",
+        "",
+        "| speed | detector latency (ms) | estimator | robot | transit in p50 / p99 (ms) "
+        "| handoff p50 / p99 (ms) | in-node total p50 / p99 (ms) "
+        "| transit out p50 / p99 (ms) | e2e p50 / p99 / max (ms) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in report["runs"]:
+        for robot, row in r["robots"].items():
+            nl, lat = row.get("node_latency", {}), row["latency"]
+            if "zenoh_e2e_ms" not in lat:
+                continue
+            e2e, out = lat["zenoh_e2e_ms"], lat["zenoh_out_ms"]
+            lines.append(
+                f"| {r['speed']:g} | {1e3 * r.get('detector_latency_s', 0.0):.0f} | {_sched(r)} "
+                f"| {robot} | {_ms(nl, 'transit', 'p50_ms')} / {_ms(nl, 'transit')} "
+                f"| {_ms(nl, 'handoff', 'p50_ms')} / {_ms(nl, 'handoff')} "
+                f"| {_ms(nl, 'total', 'p50_ms')} / {_ms(nl, 'total')} "
+                f"| {out['p50']:.1f} / {out['p99']:.1f} "
+                f"| {e2e['p50']:.1f} / {e2e['p99']:.1f} / {e2e['max']:.1f} |"
             )
     lines += [
         "",

@@ -33,21 +33,30 @@ import json
 import math
 import queue
 import threading
+import time
 from collections import Counter
 from collections.abc import Callable, Iterable
 from types import TracebackType
-from typing import Any
+from typing import Any, NamedTuple
 from urllib.parse import parse_qs
 
 import numpy as np
 
 from drivers.raw import DETECTIONS_CHANNEL, RawSink, Recording
-from drivers.zenoh_config import zenoh_config
+from drivers.zenoh_config import sample_age, zenoh_config
 from estimation.types import TargetDetection
 
 WIRE_VERSION = 1
 MAX_MESSAGE_BYTES = 4096
 _KEYS = {"version", "robot", "target_id", "stamp", "relative_position", "covariance"}
+
+
+class Arrival(NamedTuple):
+    """When a message reached the Zenoh callback: ``wall`` (``time.perf_counter``) and
+    ``transit`` (s from its publisher's timestamp, ``sample_age``; NaN without one)."""
+
+    wall: float
+    transit: float
 
 
 class DetectionDecodeError(ValueError):
@@ -142,7 +151,8 @@ class DetectionBus:
     blocking there, ros-zenoh-integration.md section 6); when the queue is full the
     oldest message is dropped and counted. ``clock`` stamps each arrival;
     ``last_delivery`` is the arrival stamp of the last delivered detection (for
-    watchdogs); detections keep the stamp they were sent with. ``recv(timeout)`` waits
+    watchdogs), ``last_arrival`` its wall timing (for latency probes, ``None`` in a
+    replay); detections keep the stamp they were sent with. ``recv(timeout)`` waits
     on the queue (an OS-level wait), so it returns even if ``clock`` stopped.
     """
 
@@ -191,23 +201,25 @@ class DetectionBus:
         self._clock = clock
         self._robot_id = robot_id
         self._raw_sink = raw_sink
-        self._queue: queue.Queue[tuple[float, bytes]] = queue.Queue(maxsize=queue_size)
+        self._queue: queue.Queue[tuple[float, bytes, Arrival]] = queue.Queue(maxsize=queue_size)
         self._lock = threading.Lock()
         self.counts: Counter[str] = Counter()
         self.rejected: Counter[str] = Counter()
         self.last_delivery: float | None = None
+        self.last_arrival: Arrival | None = None
         self._closed = False
         self.at_end = False
         self._session = None  # a replay has no Zenoh session
 
     def _on_sample(self, sample: Any) -> None:
+        arrival = Arrival(time.perf_counter(), sample_age(sample))
         data = sample.payload.to_bytes()
         stamp = math.nan if self._clock is None else self._clock()
         with self._lock:
             self.counts["received"] += 1
             while True:
                 try:
-                    self._queue.put_nowait((stamp, data))
+                    self._queue.put_nowait((stamp, data, arrival))
                     return
                 except queue.Full:
                     try:
@@ -229,7 +241,7 @@ class DetectionBus:
             item = self._next(timeout)
             if item is None:
                 return None
-            stamp, data = item
+            stamp, data, arrival = item
             if self._raw_sink is not None:
                 self._raw_sink(DETECTIONS_CHANNEL, stamp, data)
             try:
@@ -243,10 +255,12 @@ class DetectionBus:
             with self._lock:
                 self.counts["delivered"] += 1
             self.last_delivery = None if math.isnan(stamp) else stamp
+            self.last_arrival = arrival
             return detection
 
-    def _next(self, timeout: float | None) -> tuple[float, bytes] | None:
-        """The next (arrival stamp, payload): from the recording, or the queue."""
+    def _next(self, timeout: float | None) -> tuple[float, bytes, Arrival | None] | None:
+        """The next (arrival stamp, payload, arrival timing): from the recording (no
+        timing), or the queue."""
         if self._recording is not None:
             frame = self._recording.take()
             if frame is None:
@@ -254,7 +268,7 @@ class DetectionBus:
                 return None
             with self._lock:
                 self.counts["received"] += 1
-            return frame.stamp, frame.data
+            return frame.stamp, frame.data, None
         try:
             return self._queue.get(timeout=timeout)
         except queue.Empty:

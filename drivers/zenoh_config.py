@@ -4,11 +4,17 @@ Follows platform-notes.md section 3 and ros-zenoh-integration.md section 6: peer
 mode, multicast and gossip scouting off (nothing leaves the machine by discovery),
 and explicit ``listen``/``connect`` endpoints such as ``tcp/127.0.0.1:7447``.
 A short transport lease makes a hung peer visible within about a second.
+Timestamping is on in every mode: each sample carries its publisher's HLC timestamp
+(real time, ``sample.timestamp``), so a subscriber on the same host can tell how long
+a sample took from ``put`` to its callback (the latency probes of field/latency.py and
+benchmarks/field.py); on different hosts it is only as good as their clock sync.
 """
 
 from __future__ import annotations
 
 import json
+import math
+import time
 from collections.abc import Sequence
 from typing import Any
 
@@ -32,10 +38,20 @@ def zenoh_config_dict(
         "listen": {"endpoints": list(listen)},
         "connect": {"endpoints": list(connect)},
         "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
+        "timestamping": {"enabled": {"router": True, "peer": True, "client": True}},
     }
     if lease_ms is not None:
         tree["transport"] = {"link": {"tx": {"lease": int(lease_ms)}}}
     return tree
+
+
+def sample_age(sample: Any, now: float | None = None) -> float:
+    """Seconds from a sample's publisher timestamp to ``now`` (default: ``time.time()``);
+    NaN when the sample carries none (its publisher's session had timestamping off)."""
+    stamp = sample.timestamp
+    if stamp is None:
+        return math.nan
+    return (time.time() if now is None else now) - stamp.get_time().timestamp()
 
 
 def zenoh_config(

@@ -3,7 +3,10 @@
 For every detection the node notes three wall-clock instants (``time.perf_counter``:
 latency inside one process, independent of the sim clock's 5 ms ticks):
 
-- *received*: the reader thread (or a bridge) queued it;
+- *received*: the reader thread (or a bridge) queued it — for a Zenoh detection
+  driver, after ``handoff`` = received - the Zenoh callback's arrival, which came
+  ``transit`` after the publisher's ``put`` (its HLC timestamp, real time: on one host
+  exact to the clock's resolution; drivers/zenoh_config.py ``sample_age``);
 - *dequeued*: the estimator thread took it off the event queue;
 - *published*: its target's fast estimate went out (``Outputs.after_detections``),
   during an event the estimator thread started at *event start*.
@@ -58,6 +61,8 @@ class LatencyProbe:
         self._dt = dt
         self._received: dict[tuple[str, int], float] = {}
         self._dequeued: dict[tuple[str, int], float] = {}
+        self.transit: deque[float] = deque(maxlen=WINDOW)
+        self.handoff: deque[float] = deque(maxlen=WINDOW)
         self.queue: deque[float] = deque(maxlen=WINDOW)
         self.hold: deque[float] = deque(maxlen=WINDOW)
         self.total: deque[float] = deque(maxlen=WINDOW)
@@ -93,8 +98,17 @@ class LatencyProbe:
         self._cpu_start = time.thread_time()
         return wall()
 
-    def received(self, target_id: str, stamp: float, t: float) -> None:
+    def received(
+        self, target_id: str, stamp: float, t: float, arrival: tuple[float, float] | None = None
+    ) -> None:
+        """Queued for the estimator at ``t``; ``arrival``: the driver's (callback wall,
+        transit) if it has them (``drivers.detections.Arrival``)."""
         self._received.setdefault(self._key(target_id, stamp), t)
+        if arrival is not None:
+            callback_wall, transit = arrival
+            self.handoff.append(t - callback_wall)
+            if transit == transit:  # not NaN: the publisher stamped it
+                self.transit.append(transit)
 
     def dequeued(self, target_id: str, stamp: float, t: float) -> None:
         key = self._key(target_id, stamp)
@@ -129,6 +143,8 @@ class LatencyProbe:
 
     def snapshot(self) -> dict[str, dict[str, float]]:
         out = {
+            "transit": _summary(self.transit),
+            "handoff": _summary(self.handoff),
             "queue": _summary(self.queue),
             "hold": _summary(self.hold),
             "total": _summary(self.total),
@@ -153,8 +169,8 @@ class LatencyProbe:
 
 def read_latency(log: str | Path, robot: str) -> dict[str, dict[str, float]]:
     """The last ``latency`` health record of ``robot`` in a run log, by series
-    (``queue``, ``hold``, ``total``, ``wait``, ``process``, ``event_wall``, ``event_cpu``,
-    ``event_offcpu``, ``service/<kind>``):
+    (``transit``, ``handoff``, ``queue``, ``hold``, ``total``, ``wait``, ``process``,
+    ``event_wall``, ``event_cpu``, ``event_offcpu``, ``service/<kind>``):
     ``n`` and p50/p99/max in ms (the inverse of ``LatencyProbe.flat``)."""
     from field.recorder import read_log
 

@@ -214,7 +214,8 @@ class RobotNode:
 
     def _put(self, event: MeasurementEvent) -> None:
         if isinstance(event.value, TargetDetection):
-            self.latency.received(event.value.target_id, event.value.stamp, wall())
+            arrival = getattr(self.drivers.get(event.device), "last_arrival", None)
+            self.latency.received(event.value.target_id, event.value.stamp, wall(), arrival)
         self.events.put(event)
 
     # ------------------------------------------------------------------ estimator

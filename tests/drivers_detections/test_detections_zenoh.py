@@ -11,6 +11,7 @@ from __future__ import annotations
 import subprocess
 import sys
 import textwrap
+import time
 
 import numpy as np
 
@@ -67,7 +68,7 @@ def test_detector_to_driver_across_processes() -> None:
         assert child.stdout is not None and child.stdin is not None
         assert child.stdout.readline().strip() == "ready"
         url = f"zenoh:fleet/husky1/detections?connect={endpoint}"
-        received = []
+        received, arrivals = [], []
         with DetectionBus(url, clock=lambda: 42.0) as bus:
             # wait for the route: the child publishes only after "go", the peers are
             # connected once the driver's session has opened (connect endpoint given)
@@ -79,6 +80,7 @@ def test_detector_to_driver_across_processes() -> None:
             sent = int(sent_line[1])
             while (det := bus.recv(timeout=2.0)) is not None:
                 received.append(det)
+                arrivals.append((bus.last_arrival, time.perf_counter()))
                 if len(received) == sent and sum(bus.rejected.values()) == 16:
                     break
             health = bus.health()
@@ -104,3 +106,9 @@ def test_detector_to_driver_across_processes() -> None:
         "malformed": 4, "unknown_version": 4, "not_finite": 4, "not_positive_definite": 4,
     }  # fmt: skip
     assert health["received"] == sent + 16 and health["last_delivery"] == 42.0
+    # each sample carries the publisher's Zenoh timestamp (zenoh_config turns it on):
+    # its transit to the callback is positive and short on one host, and the callback
+    # came before recv() returned it
+    for arrival, returned in arrivals:
+        assert arrival is not None and arrival.wall <= returned
+        assert 0.0 <= arrival.transit < 2.0

@@ -3,6 +3,8 @@ events overtake waiting device measurements; each class stays first in, first ou
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from estimation.types import ImuSample, TargetDetection
@@ -66,6 +68,22 @@ def test_latency_probe_splits_queue_and_hold() -> None:
     assert abs(snap["wait"]["p50_ms"] - 3.0) < 1e-6
     assert abs(snap["process"]["p50_ms"] - 3.0) < 1e-6
     assert probe.flat()["total/max_ms"] == snap["total"]["max_ms"]
+
+
+def test_latency_probe_takes_the_drivers_arrival_timing() -> None:
+    """A Zenoh driver's (callback wall, transit) gives ``handoff`` and ``transit``; a
+    transit of NaN (an unstamped sample) and a bridge's detection (no arrival) add none."""
+    from drivers.detections import Arrival
+    from field.latency import LatencyProbe
+
+    probe = LatencyProbe(dt=0.5)
+    probe.received("t1", 1.0, 10.004, Arrival(10.001, 0.002))
+    probe.received("t2", 1.0, 10.005, Arrival(10.001, math.nan))
+    probe.received("t3", 1.0, 10.006)
+    snap = probe.snapshot()
+    assert snap["handoff"]["n"] == 2 and snap["transit"]["n"] == 1
+    assert abs(snap["handoff"]["max_ms"] - 4.0) < 1e-6
+    assert abs(snap["transit"]["p50_ms"] - 2.0) < 1e-9
 
 
 def test_latency_summary_percentiles_and_max() -> None:
