@@ -36,7 +36,7 @@ from _fleet import fleet_copy
 from _procs import Pinner, children, each_thread, role, two_cpus
 from _results import RESULTS, publish
 
-from drivers.zenoh_config import sample_age, zenoh_config
+from drivers.zenoh_config import published_at, zenoh_config
 from estimation.fusion.messages import FusionMessage
 from estimation.fusion.wire import decode
 from field.clock import SimClockFollower
@@ -133,9 +133,9 @@ class Sampler:
     def _on_sample(self, robot: str, kind: str, sample: Any) -> None:
         """Arrival of a detection or a fast estimate, on Zenoh's thread: wall
         (monotonic), and its publisher's ``put`` on the real-time clock (its Zenoh
-        timestamp: ``now - sample_age``; NaN without one)."""
+        timestamp, ``published_at``; NaN without one)."""
         now, real = time.monotonic(), time.time()
-        put = real - sample_age(sample, real)
+        put = published_at(sample)
         try:
             payload = json.loads(sample.payload.to_bytes())
         except ValueError:

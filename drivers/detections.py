@@ -33,7 +33,6 @@ import json
 import math
 import queue
 import threading
-import time
 from collections import Counter
 from collections.abc import Callable, Iterable
 from types import TracebackType
@@ -43,7 +42,7 @@ from urllib.parse import parse_qs
 import numpy as np
 
 from drivers.raw import DETECTIONS_CHANNEL, RawSink, Recording
-from drivers.zenoh_config import sample_age, zenoh_config
+from drivers.zenoh_config import published_at, zenoh_config
 from estimation.types import TargetDetection
 
 WIRE_VERSION = 1
@@ -52,11 +51,11 @@ _KEYS = {"version", "robot", "target_id", "stamp", "relative_position", "covaria
 
 
 class Arrival(NamedTuple):
-    """When a message reached the Zenoh callback: ``wall`` (``time.perf_counter``) and
-    ``transit`` (s from its publisher's timestamp, ``sample_age``; NaN without one)."""
+    """A message at the Zenoh callback: ``wall``, the bus's ``wall`` clock then, and
+    ``published``, its publisher's timestamp (real time, ``published_at``; NaN if none)."""
 
     wall: float
-    transit: float
+    published: float
 
 
 class DetectionDecodeError(ValueError):
@@ -151,8 +150,9 @@ class DetectionBus:
     blocking there, ros-zenoh-integration.md section 6); when the queue is full the
     oldest message is dropped and counted. ``clock`` stamps each arrival;
     ``last_delivery`` is the arrival stamp of the last delivered detection (for
-    watchdogs), ``last_arrival`` its wall timing (for latency probes, ``None`` in a
-    replay); detections keep the stamp they were sent with. ``recv(timeout)`` waits
+    watchdogs); with a ``wall`` clock (the field's, for latency probes),
+    ``last_arrival`` is its ``Arrival`` (``None`` without one, and in a replay);
+    detections keep the stamp they were sent with. ``recv(timeout)`` waits
     on the queue (an OS-level wait), so it returns even if ``clock`` stopped.
     """
 
@@ -166,6 +166,7 @@ class DetectionBus:
         queue_size: int = 1024,
         robot_id: str | None = None,
         raw_sink: RawSink | None = None,
+        wall: Callable[[], float] | None = None,
     ) -> None:
         import zenoh
 
@@ -173,6 +174,7 @@ class DetectionBus:
             raise ValueError("a raw_sink needs an injected clock to stamp arrivals")
         self.key, listen, connect = parse_url(url)
         self._setup(url, clock, queue_size, robot_id, raw_sink, None)
+        self._wall = wall
         self._session = zenoh.open(zenoh_config(listen, connect))
         try:
             self._sub = self._session.declare_subscriber(self.key, self._on_sample)
@@ -190,6 +192,7 @@ class DetectionBus:
         bus = cls.__new__(cls)
         bus.key = "replay"
         bus._setup("replay:", recording.clock, 1, robot_id, raw_sink, recording)
+        bus._wall = None
         return bus
 
     def _setup(
@@ -201,7 +204,7 @@ class DetectionBus:
         self._clock = clock
         self._robot_id = robot_id
         self._raw_sink = raw_sink
-        self._queue: queue.Queue[tuple[float, bytes, Arrival]] = queue.Queue(maxsize=queue_size)
+        self._queue: queue.Queue[tuple[float, bytes, Arrival | None]] = queue.Queue(queue_size)
         self._lock = threading.Lock()
         self.counts: Counter[str] = Counter()
         self.rejected: Counter[str] = Counter()
@@ -212,7 +215,8 @@ class DetectionBus:
         self._session = None  # a replay has no Zenoh session
 
     def _on_sample(self, sample: Any) -> None:
-        arrival = Arrival(time.perf_counter(), sample_age(sample))
+        wall = self._wall
+        arrival = None if wall is None else Arrival(wall(), published_at(sample))
         data = sample.payload.to_bytes()
         stamp = math.nan if self._clock is None else self._clock()
         with self._lock:

@@ -5,16 +5,16 @@ mode, multicast and gossip scouting off (nothing leaves the machine by discovery
 and explicit ``listen``/``connect`` endpoints such as ``tcp/127.0.0.1:7447``.
 A short transport lease makes a hung peer visible within about a second.
 Timestamping is on in every mode: each sample carries its publisher's HLC timestamp
-(real time, ``sample.timestamp``), so a subscriber on the same host can tell how long
-a sample took from ``put`` to its callback (the latency probes of field/latency.py and
-benchmarks/field.py); on different hosts it is only as good as their clock sync.
+(real time, ``sample.timestamp``, ``published_at``), so a subscriber on the same host
+can tell how long a sample took from ``put`` to its callback (the latency probes of
+field/latency.py and benchmarks/field.py); across hosts only as well as their clocks
+are synchronised.
 """
 
 from __future__ import annotations
 
 import json
 import math
-import time
 from collections.abc import Sequence
 from typing import Any
 
@@ -45,13 +45,12 @@ def zenoh_config_dict(
     return tree
 
 
-def sample_age(sample: Any, now: float | None = None) -> float:
-    """Seconds from a sample's publisher timestamp to ``now`` (default: ``time.time()``);
-    NaN when the sample carries none (its publisher's session had timestamping off)."""
+def published_at(sample: Any) -> float:
+    """A sample's publisher timestamp (real time, s since the epoch); NaN when it carries
+    none (its publisher's session had timestamping off). Its age is a caller's clock
+    read minus this (drivers read no clock: tests/test_architecture.py)."""
     stamp = sample.timestamp
-    if stamp is None:
-        return math.nan
-    return (time.time() if now is None else now) - stamp.get_time().timestamp()
+    return math.nan if stamp is None else stamp.get_time().timestamp()
 
 
 def zenoh_config(

@@ -64,8 +64,9 @@ def open_device(
             return VelodyneDriver(url, clock, raw_sink=raw_sink)
         if kind == "detections":
             from drivers.detections import DetectionBus
+            from field.latency import wall
 
-            return DetectionBus(url, clock=clock, robot_id=robot_id, raw_sink=raw_sink)
+            return DetectionBus(url, clock=clock, robot_id=robot_id, raw_sink=raw_sink, wall=wall)
     except Exception as exc:  # every driver raises its own typed error: name the device
         raise DeviceError(f"cannot open {kind} at {url!r}: {exc}") from exc
     raise DeviceError(f"unknown device kind {kind!r}; known: {', '.join(DEVICE_KINDS)}")

@@ -6,7 +6,7 @@ latency inside one process, independent of the sim clock's 5 ms ticks):
 - *received*: the reader thread (or a bridge) queued it — for a Zenoh detection
   driver, after ``handoff`` = received - the Zenoh callback's arrival, which came
   ``transit`` after the publisher's ``put`` (its HLC timestamp, real time: on one host
-  exact to the clock's resolution; drivers/zenoh_config.py ``sample_age``);
+  exact to the clock's resolution; drivers/zenoh_config.py ``published_at``);
 - *dequeued*: the estimator thread took it off the event queue;
 - *published*: its target's fast estimate went out (``Outputs.after_detections``),
   during an event the estimator thread started at *event start*.
@@ -99,16 +99,26 @@ class LatencyProbe:
         return wall()
 
     def received(
-        self, target_id: str, stamp: float, t: float, arrival: tuple[float, float] | None = None
+        self,
+        target_id: str,
+        stamp: float,
+        t: float,
+        arrival: tuple[float, float] | None = None,
+        real: float | None = None,
     ) -> None:
-        """Queued for the estimator at ``t``; ``arrival``: the driver's (callback wall,
-        transit) if it has them (``drivers.detections.Arrival``)."""
+        """Queued for the estimator at ``t`` (``wall()``); ``arrival``: the driver's
+        (callback ``wall()``, publisher timestamp) if it has them
+        (``drivers.detections.Arrival``): handoff = ``t`` − the callback's wall time,
+        transit = the real time now (``real``, default ``time.time()``) − handoff − the
+        publisher's timestamp (both clocks advance alike over milliseconds)."""
         self._received.setdefault(self._key(target_id, stamp), t)
         if arrival is not None:
-            callback_wall, transit = arrival
-            self.handoff.append(t - callback_wall)
-            if transit == transit:  # not NaN: the publisher stamped it
-                self.transit.append(transit)
+            callback_wall, published = arrival
+            handoff = t - callback_wall
+            self.handoff.append(handoff)
+            if published == published:  # not NaN: the publisher stamped it
+                now = time.time() if real is None else real
+                self.transit.append(now - handoff - published)
 
     def dequeued(self, target_id: str, stamp: float, t: float) -> None:
         key = self._key(target_id, stamp)

@@ -69,7 +69,7 @@ def test_detector_to_driver_across_processes() -> None:
         assert child.stdout.readline().strip() == "ready"
         url = f"zenoh:fleet/husky1/detections?connect={endpoint}"
         received, arrivals = [], []
-        with DetectionBus(url, clock=lambda: 42.0) as bus:
+        with DetectionBus(url, clock=lambda: 42.0, wall=time.perf_counter) as bus:
             # wait for the route: the child publishes only after "go", the peers are
             # connected once the driver's session has opened (connect endpoint given)
             assert bus.recv(timeout=0.5) is None
@@ -80,7 +80,7 @@ def test_detector_to_driver_across_processes() -> None:
             sent = int(sent_line[1])
             while (det := bus.recv(timeout=2.0)) is not None:
                 received.append(det)
-                arrivals.append((bus.last_arrival, time.perf_counter()))
+                arrivals.append((bus.last_arrival, time.perf_counter(), time.time()))
                 if len(received) == sent and sum(bus.rejected.values()) == 16:
                     break
             health = bus.health()
@@ -107,8 +107,8 @@ def test_detector_to_driver_across_processes() -> None:
     }  # fmt: skip
     assert health["received"] == sent + 16 and health["last_delivery"] == 42.0
     # each sample carries the publisher's Zenoh timestamp (zenoh_config turns it on):
-    # its transit to the callback is positive and short on one host, and the callback
-    # came before recv() returned it
-    for arrival, returned in arrivals:
+    # published before it was returned, and shortly before on one host; the callback's
+    # wall time came before recv() returned it
+    for arrival, returned, real in arrivals:
         assert arrival is not None and arrival.wall <= returned
-        assert 0.0 <= arrival.transit < 2.0
+        assert 0.0 <= real - arrival.published < 2.0

@@ -71,19 +71,21 @@ def test_latency_probe_splits_queue_and_hold() -> None:
 
 
 def test_latency_probe_takes_the_drivers_arrival_timing() -> None:
-    """A Zenoh driver's (callback wall, transit) gives ``handoff`` and ``transit``; a
-    transit of NaN (an unstamped sample) and a bridge's detection (no arrival) add none."""
+    """A Zenoh driver's (callback wall, publisher timestamp) gives ``handoff`` (queued
+    minus callback) and ``transit`` (real time at the queueing minus the handoff minus
+    the publisher's timestamp); an unstamped sample (NaN) and a bridge's detection (no
+    arrival) add no transit."""
     from drivers.detections import Arrival
     from field.latency import LatencyProbe
 
     probe = LatencyProbe(dt=0.5)
-    probe.received("t1", 1.0, 10.004, Arrival(10.001, 0.002))
-    probe.received("t2", 1.0, 10.005, Arrival(10.001, math.nan))
+    probe.received("t1", 1.0, 10.004, Arrival(10.001, 1000.0), real=1000.005)
+    probe.received("t2", 1.0, 10.005, Arrival(10.001, math.nan), real=1000.006)
     probe.received("t3", 1.0, 10.006)
     snap = probe.snapshot()
     assert snap["handoff"]["n"] == 2 and snap["transit"]["n"] == 1
     assert abs(snap["handoff"]["max_ms"] - 4.0) < 1e-6
-    assert abs(snap["transit"]["p50_ms"] - 2.0) < 1e-9
+    assert abs(snap["transit"]["p50_ms"] - 2.0) < 1e-6
 
 
 def test_latency_summary_percentiles_and_max() -> None:
