@@ -35,10 +35,22 @@ class InvalidPoseFactorError(SlamError):
 
 
 def default_isam2_params() -> gtsam.ISAM2Params:
-    """The parameters measured in platform-notes §2 (threshold 0.1, relinearize every step)."""
+    """The parameters measured in platform-notes §2 (threshold 0.1, relinearize every
+    step), with QR factorization instead of Cholesky.
+
+    iSAM2 eliminates the newest nodes last, so a newest node's pivot is its marginal
+    information while its Hessian diagonal holds the edges of a few ms to its
+    neighbours: lidar-inertial, metre-level uncertainty against IMU/wheel edges of
+    sigma ~1e-5 m; wheel-GPS after a start from a GPS fix (yaw sigma pi), a 10 ms
+    motion edge of sigma 1e-4 (a restarted robot died of it,
+    tests/slam/test_wheel_gps_restart.py). The pivot then loses more than the ~8 digits
+    GTSAM 4.3's Cholesky accepts before it throws IndeterminantLinearSystem; QR works
+    on the square root (half the digits). Priors do not change that; only the model
+    would."""
     params = gtsam.ISAM2Params()
     params.setRelinearizeThreshold(0.1)
     params.relinearizeSkip = 1
+    params.setFactorization("QR")
     return params
 
 

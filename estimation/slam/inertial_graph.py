@@ -40,15 +40,7 @@ class InertialGraph:
     def __init__(
         self, imu: ImuBuffer, wheel: WheelBuffer | None, noise_scale: float = 1.0
     ) -> None:
-        params = gs.default_isam2_params()
-        # QR, not Cholesky: iSAM2 eliminates the newest nodes last, so a newest node's
-        # pivot is its marginal information (metre-level uncertainty) while its Hessian
-        # diagonal holds the IMU/wheel edges of a few ms to its neighbours (sigma ~1e-5
-        # m): the pivot loses more than the ~8 digits GTSAM 4.3's Cholesky accepts
-        # before it throws IndeterminantLinearSystem. QR works on the square root (half
-        # the digits). Priors do not change that; only the model would.
-        params.setFactorization("QR")
-        self.graph = gs.IsamGraph(params)
+        self.graph = gs.IsamGraph()  # QR factorization: gtsam_support.default_isam2_params
         self.batch = gs.UpdateBatch()
         self.chain = NodeChain()
         self.imu = imu
