@@ -239,6 +239,7 @@ class TrackingModule:
 
     def refresh_poses(self) -> None:
         """Steps 3-5 without a detection: bring in what SLAM learnt about held poses."""
+        self._let_go_of_forgotten_poses()
         if not self._poses:
             return
         self._belief, self._cf = self._absorb(self._belief, self._slam_marginal(self._poses))
@@ -265,6 +266,7 @@ class TrackingModule:
         if any(abs(d.stamp - stamp) > GRID_TOLERANCE for d in dets):
             raise InvalidDetectionError("a detection batch must share one stamp")
         name = self.pose_variable(stamp)
+        self._let_go_of_forgotten_poses()  # a state change of its own, kept on error
         poses = list(self._poses)
         if name not in {n for _, n in poses}:
             poses.append((float(stamp), name))
@@ -345,9 +347,20 @@ class TrackingModule:
         self._forget_old_poses()
 
     def _forget_old_poses(self) -> None:
-        if self.max_poses is None or len(self._poses) <= self.max_poses:
-            return
-        old = [n for _, n in self._poses[: len(self._poses) - self.max_poses]]
+        if self.max_poses is not None and len(self._poses) > self.max_poses:
+            self._marginalize_oldest_poses(len(self._poses) - self.max_poses)
+
+    def _let_go_of_forgotten_poses(self) -> None:
+        """Poses older than SLAM's ``earliest()`` (its sliding window forgot them) leave
+        the belief and the CF, as ``max_poses`` drops poses: SLAM cannot answer for
+        them any more, and the next joint marginal asked for must not list them."""
+        earliest = self.slam.earliest() - 1e-9
+        count = sum(1 for stamp, _ in self._poses if stamp < earliest)
+        if count:
+            self._marginalize_oldest_poses(count)
+
+    def _marginalize_oldest_poses(self, count: int) -> None:
+        old = [n for _, n in self._poses[:count]]
         self._belief = self._belief.marginalize(old)
         if self.use_channel_filter:
             self._cf.remove_variables(old)

@@ -9,6 +9,7 @@ sees only this interface.
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from typing import Any
@@ -37,7 +38,10 @@ class SlamEngine(ABC):
       ``add_pose_factor`` over ``s`` can be answered from the data ingested so far;
       ``-inf`` before the engine can answer anything; it never decreases and depends
       only on what was ingested (no clock). A caller holding a request until
-      ``horizon() >= s`` is never refused for lack of data.
+      ``horizon() >= s`` is never refused for lack of data;
+    - ``earliest()`` is the oldest stamp it still answers for (an engine with a
+      sliding window forgets older states; the tracking module lets go of poses
+      before it).
     """
 
     name: str = "slam"
@@ -64,6 +68,11 @@ class SlamEngine(ABC):
             f"{type(self).__name__} does not report horizon(): implement it (the newest "
             "stamp pose_marginal can answer from the data ingested so far)"
         )
+
+    def earliest(self) -> float:
+        """Oldest stamp the engine can still answer for (default ``-inf``: it keeps its
+        whole history; an engine with a sliding window moves it forward)."""
+        return -math.inf
 
     # Deferred work. An engine may leave a slow step of ``ingest`` (the lidar-inertial
     # engine's keyframe registration) as *jobs*: picklable values with an integer

@@ -140,3 +140,24 @@ def test_fusion_updates_are_validated(module: TrackingModule) -> None:
     assert module.belief.max_abs_difference(fused) == 0.0
     with pytest.raises(TrackingError):
         module.add_target("T1", *PRIOR)
+
+
+def test_poses_before_slams_earliest_stamp_are_let_go(module: TrackingModule) -> None:
+    """A SLAM engine with a sliding window forgets old states (``earliest()``): the
+    tracking module marginalizes the held poses before it out of its belief and its CF
+    and never asks SLAM for them again; the targets keep what those poses told them."""
+    held = list(module.pose_stamps)
+    assert len(held) >= 2
+    cutoff = 0.5 * (held[0] + held[1])  # the oldest is before it
+    gone = [module.pose_variable(held[0])]
+    expected = module.belief.marginalize(gone).marginal(["T1"])
+    asked: list[list[float]] = []
+    answer = module.slam.pose_marginal
+    module.slam.earliest = lambda: cutoff  # type: ignore[method-assign]
+    module.slam.pose_marginal = lambda stamps: asked.append(list(stamps)) or answer(stamps)  # type: ignore[method-assign]
+    module._let_go_of_forgotten_poses()
+    assert list(module.pose_stamps) == held[1:]
+    assert not set(gone) & (set(module.belief.names) | set(module.channel_filter.names))
+    np.testing.assert_allclose(module.belief.marginal(["T1"]).information, expected.information)
+    module.refresh_poses()
+    assert asked == [held[1:]]
