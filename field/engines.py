@@ -49,9 +49,11 @@ def make_slam_engine(
     *,
     bridge: BridgeConfig | None = None,
     robot_id: str = "robot",
+    full_history: bool = False,
 ) -> SlamEngine:
     """The engine named by ``config.engine`` with its parameters (``bridge`` and
-    ``robot_id``: the ROS 1 master and namespace of ``lio_sam``)."""
+    ``robot_id``: the ROS 1 master and namespace of ``lio_sam``; ``full_history``: no
+    sliding window whatever the parameters say, for the centralized reference)."""
     datum = _datum(config.datum)
     pose = config.initial_pose
     if config.engine is SlamEngineName.WHEEL_GPS:
@@ -59,7 +61,7 @@ def make_slam_engine(
 
         if datum is None:
             raise ConfigError(source, "slam.datum", "missing", "give the fleet's datum")
-        fixed: dict[str, Any] = {"datum": datum}
+        fixed: dict[str, Any] = {"datum": datum, **({"window_s": None} if full_history else {})}
         if pose is not None:
             fixed["initial_pose"] = tuple(pose)
         return WheelGpsEngine(_build(WheelGpsConfig, dict(config.params), fixed, source))
@@ -71,6 +73,8 @@ def make_slam_engine(
             fixed["initial_position"] = (pose[0], pose[1], 0.0)
             fixed["initial_yaw"] = pose[2]
         params = {"defer_registration": True, **config.params}  # the node's worker runs them
+        if full_history:
+            params["window_s"] = None
         return LidarInertialEngine(_build(LioConfig, params, fixed, source))
     if config.engine is SlamEngineName.LIO_SAM:
         from field.bridges import start_lio_sam

@@ -31,7 +31,7 @@ def robot_input(run_dir: Path) -> tuple[RobotInput, float, float]:
     """One robot's SLAM factors (fresh engine) and detections; (input, dt, q)."""
     config = load_robot_config(run_dir / "config.yaml")
     log = run_dir / "run.mcap"
-    engine = make_slam_engine(config.slam)
+    engine = make_slam_engine(config.slam, full_history=True)  # every detection's pose
     recorded = recording(log, config.id)
     devices = {
         kind: Measurements(replay_device(kind, frames, config.id))

@@ -165,6 +165,55 @@ class IsamGraph:
         batch.remove_tags.clear()
         batch.values = gtsam.Values()
 
+    def marginalize(self, keys: Sequence[int], order: Sequence[int] = ()) -> None:
+        """Marginalize ``keys`` out of iSAM2 (fixed-lag smoothing; ``batch`` s commit first).
+
+        One update re-eliminates every variable with ``keys`` in the first ordering
+        group, so they are eliminated before all others and sit in the leaf cliques of
+        the Bayes tree, then the variables not in ``order``, then those of ``order`` one
+        by one (a chain's states oldest first: the newest ends at the root, where the
+        next updates touch only the top of the tree; left to COLAMD, an old state could
+        end there and every later update re-eliminate the chain from it, as the
+        ``recent_keys`` of ``commit`` explain). ``ISAM2.marginalizeLeaves`` then
+        replaces the factors on ``keys`` by their Gaussian marginal on the variables
+        they touch (a ``LinearContainerFactor``
+        at the current linearization point, which stays fixed for those variables). The
+        factors it removed leave this ledger and their tags; the marginal factors join
+        it untagged. The estimate of the rest is the full smoother's up to that frozen
+        linearization. Cost: one re-elimination of the whole graph (the path from the
+        oldest variables to the root of a chain is all of it); keep calls occasional.
+        """
+        keys = [int(k) for k in dict.fromkeys(keys) if self.isam.valueExists(int(k))]
+        if not keys:
+            return
+        stored = self.isam.getLinearizationPoint().keys()  # a gtsam KeyVector
+        held = [int(k) for k in stored]
+        gone = set(keys)
+        last = [k for k in dict.fromkeys(int(k) for k in order) if k not in gone]
+        listed = gone | set(last)
+        ordered = [keys, [k for k in held if k not in listed], *([k] for k in last)]
+        groups, every = gtsam.KeyGroupMap(), gtsam.KeyList()
+        for number, group in enumerate((g for g in ordered if g), start=1):
+            for key in group:
+                groups.insert2(key, number)
+        for key in held:
+            every.push_back(key)
+        self.isam.update(gtsam.NonlinearFactorGraph(), gtsam.Values(), [], groups, None, every)
+        leaves = gtsam.KeyList()
+        for key in keys:
+            leaves.push_back(key)
+        added, deleted = self.isam.marginalizeLeavesWithIndices(leaves)
+        removed = {int(i) for i in deleted}
+        for index in removed:
+            del self._live[index]
+        self._index_of_tag = {t: i for t, i in self._index_of_tag.items() if i not in removed}
+        factors = self.isam.getFactorsUnsafe()
+        for index in added:
+            self._live[int(index)] = factors.at(int(index))
+        self.factors_added += len(added)
+        self.factors_removed += len(removed)
+        self.updates += 1
+
     def live_factors(self) -> list[gtsam.NonlinearFactor]:
         """The factors iSAM2 holds now (added and not removed), as they were added."""
         return [self._live[i] for i in sorted(self._live)]

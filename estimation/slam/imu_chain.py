@@ -21,7 +21,8 @@ gravity in the start attitude) and the whole edge uses noise densities inflated 
 from __future__ import annotations
 
 import bisect
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from typing import Any
 
 import gtsam
 import numpy as np
@@ -57,6 +58,14 @@ class ImuConfig:
         p.setGyroscopeCovariance(np.eye(3) * scale * gyro**2)
         p.setIntegrationCovariance(np.eye(3) * scale * self.integration_sigma**2)
         return p
+
+
+def drop_before(stamps: list[float], stamp: float, *columns: list[Any]) -> None:
+    """Drop the samples before ``stamp`` from ``stamps`` and its parallel ``columns``,
+    all but the last one before it (an interval from ``stamp`` on still has its start)."""
+    k = max(bisect.bisect_left(stamps, stamp) - 1, 0)
+    for column in (stamps, *columns):
+        del column[:k]
 
 
 class ImuBuffer:
@@ -96,6 +105,10 @@ class ImuBuffer:
         self._gyro.append(w)
         self._accel.append(f)
         return True
+
+    def drop_before(self, stamp: float) -> None:
+        """Forget the samples no interval from ``stamp`` on needs (a sliding window)."""
+        drop_before(self.stamps, stamp, self._gyro, self._accel)
 
     def mean_specific_force(self, t0: float, t1: float) -> FloatArray:
         """Mean accelerometer sample over [t0, t1] (the newest one if none falls there)."""
@@ -178,6 +191,10 @@ class WheelBuffer:
         self._rates.append((float(odom.v), float(odom.omega)))
         return True
 
+    def drop_before(self, stamp: float) -> None:
+        """Forget the samples no interval from ``stamp`` on needs (a sliding window)."""
+        drop_before(self.stamps, stamp, self._rates)
+
     def covers(self, t0: float, t1: float, max_gap: float = 0.2) -> bool:
         if not self.stamps or self.stamps[0] > t0 or self.stamps[-1] < t1 - max_gap:
             return False
@@ -221,23 +238,12 @@ class Node:
     keyframe: bool
 
 
-@dataclass
-class Edge:
-    """The factors joining ``start`` to the next node (iSAM2 indices once added)."""
-
-    start: int
-    end: int
-    factor_indices: list[int] = field(default_factory=list)
-    degraded: bool = False
-
-
 class NodeChain:
     """Pose nodes sorted by stamp, with the edge that leaves each one."""
 
     def __init__(self) -> None:
         self.nodes: list[Node] = []
         self._stamps: list[float] = []
-        self.edges: dict[int, Edge] = {}
         self.by_index: dict[int, Node] = {}
 
     def __len__(self) -> int:
@@ -263,6 +269,15 @@ class NodeChain:
         before = self.nodes[i - 1] if i > 0 else None
         after = self.nodes[i] if i < len(self.nodes) else None
         return before, after
+
+    def drop_before(self, stamp: float) -> list[Node]:
+        """Remove and return the nodes before ``stamp``, oldest first (never the newest)."""
+        k = min(bisect.bisect_left(self._stamps, stamp), len(self.nodes) - 1)
+        old = self.nodes[:k]
+        del self.nodes[:k], self._stamps[:k]
+        for node in old:
+            del self.by_index[node.index]
+        return old
 
     def insert(self, node: Node) -> None:
         i = bisect.bisect_left(self._stamps, node.stamp)

@@ -19,7 +19,7 @@ edges get it from the ``ImuBuffer`` (built with the same k by the owner).
 from __future__ import annotations
 
 import itertools
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import gtsam
@@ -38,7 +38,11 @@ class InertialGraph:
     """iSAM2 graph of IMU states with stamp-indexed nodes created on demand."""
 
     def __init__(
-        self, imu: ImuBuffer, wheel: WheelBuffer | None, noise_scale: float = 1.0
+        self,
+        imu: ImuBuffer,
+        wheel: WheelBuffer | None,
+        noise_scale: float = 1.0,
+        window: tuple[float, float] | None = None,
     ) -> None:
         self.graph = gs.IsamGraph()  # QR factorization: gtsam_support.default_isam2_params
         self.batch = gs.UpdateBatch()
@@ -51,6 +55,11 @@ class InertialGraph:
         self.degraded_edges = 0
         self.splits = 0
         self.last_edge_degraded = False
+        #: (window_s, step_s) of the sliding window (``forget_before``); None: keep all
+        self.window = window
+        #: the oldest stamp the window must keep (the engine's keyframe jobs' nodes)
+        self.pinned: Callable[[], float] = lambda: np.inf
+        self.forgotten = 0
 
     @property
     def imu_config(self) -> ImuConfig:
@@ -70,6 +79,42 @@ class InertialGraph:
             for key in (X(node.index), V(node.index), B(node.bias_index))
         ]
         self.graph.commit(self.batch, [X(node.index) for node in root_nodes], recent)
+
+    def slide(self) -> None:
+        """Keep ``window_s`` behind the newest node: once the oldest node is
+        ``window_s + step_s`` behind, forget the nodes more than ``window_s`` behind
+        (and not ``pinned``). The owner calls it where no query holds nodes (the
+        lidar-inertial engine: after a keyframe), so a replay slides where live did."""
+        if self.window is None or not self.chain.nodes:
+            return
+        window_s, step_s = self.window
+        newest = self.chain.last.stamp
+        if self.chain.nodes[0].stamp < newest - window_s - step_s:
+            self.forget_before(min(newest - window_s, self.pinned()))
+
+    def forget_before(self, stamp: float) -> int:
+        """Marginalize the nodes before ``stamp`` (never the newest), the bias nodes only
+        they use, and the IMU and wheel samples only their edges needed, out of the
+        graph (``IsamGraph.marginalize``); returns how many nodes went. Their
+        information stays as a marginal on the oldest kept states; stamps before the
+        first kept node are then out of range (``SlamError``), as before the start."""
+        old = self.chain.drop_before(stamp)
+        if not old:
+            return 0
+        kept_bias = {node.bias_index for node in self.chain.nodes}
+        keys = [int(k(node.index)) for node in old for k in (X, V)]
+        keys += [int(B(j)) for j in sorted({n.bias_index for n in old} - kept_bias)]
+        order: dict[int, None] = {}  # the kept states oldest first, a bias at its first use
+        for n in self.chain.nodes:
+            order.update(dict.fromkeys((int(X(n.index)), int(V(n.index)), int(B(n.bias_index)))))
+        self.graph.commit(self.batch)
+        self.graph.marginalize(keys, list(order))
+        first = self.chain.nodes[0].stamp
+        self.imu.drop_before(first)
+        if self.wheel is not None:
+            self.wheel.drop_before(first)
+        self.forgotten += len(old)
+        return len(old)
 
     # ------------------------------------------------------------------ values
     def value(self, kind: str, index: int) -> Any:

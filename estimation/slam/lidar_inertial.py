@@ -96,8 +96,10 @@ class LidarInertialEngine(SlamEngine):
             raise SlamError(f"noise_inflation must be >= 1, got {cfg.noise_inflation}")
         k = cfg.noise_inflation
         wheel = WheelBuffer(cfg.wheel) if cfg.use_wheel else None
-        self.states = InertialGraph(ImuBuffer(cfg.imu, k), wheel, k)
+        window = None if cfg.window_s is None else (cfg.window_s, cfg.window_step_s)
+        self.states = InertialGraph(ImuBuffer(cfg.imu, k), wheel, k, window)
         self._keyframes = KeyframeJobs(cfg, self.states)
+        self.states.pinned = self._keyframes.oldest_pinned
         self._ledger = PoseFactorLedger(by_content=True)
         self._T_bl = np.asarray(cfg.T_body_lidar, dtype=float)
         self._last_keyframe: Node | None = None
@@ -187,10 +189,10 @@ class LidarInertialEngine(SlamEngine):
         self._last_keyframe = node
         self._counts["keyframes"] += 1
         self._keyframes.submit(node, previous, nav, sweep)
+        self.states.slide()  # the sliding window (LioConfig.window_s), at a keyframe
 
     def take_jobs(self) -> list[KeyframeJob]:
-        """Deferred keyframe registrations (``defer_registration``), oldest first."""
-        return self._keyframes.take()
+        return self._keyframes.take()  # deferred registrations (defer_registration)
 
     def job_runner(self) -> KeyframeMapper | None:
         """A fresh mapper for the deferred jobs (it must run every job, in order)."""
@@ -296,19 +298,19 @@ class LidarInertialEngine(SlamEngine):
     def horizon(self) -> float:
         """Newest stamp answerable from the data: the last IMU sample's stamp.
 
-        ``_check_stamps`` would also accept stamps up to ``max_extrapolation`` past the
-        newest measurement (and wheel stamps past the IMU), but a node there gets an
-        IMU edge filled with a constant-velocity guess that stays degraded even when
-        the IMU samples for that interval arrive later; at 200 Hz waiting for the IMU
-        costs at most 5 ms, so the horizon leaves extrapolation out. ``-inf`` until the
-        first keyframe exists and the IMU reaches it. Pose nodes created by queries do
-        not move it (it depends on the ingested data only). During an IMU outage it
-        stalls, which ``health()['imu']`` reports.
-        """
+        ``_check_stamps`` also accepts up to ``max_extrapolation`` past the newest
+        measurement, but a node there gets an IMU edge filled with a constant-velocity
+        guess that stays degraded when the samples arrive later; at 200 Hz waiting costs
+        at most 5 ms. ``-inf`` until the first keyframe exists and the IMU reaches it;
+        query nodes do not move it; an IMU outage stalls it (``health()['imu']``)."""
         chain, last_imu = self.states.chain, self.states.imu.last_stamp
         if not chain.nodes or last_imu < chain.nodes[0].stamp - 1e-9:
             return -np.inf
         return last_imu
+
+    def earliest(self) -> float:
+        """The oldest node's stamp (the sliding window, ``LioConfig.window_s``)."""
+        return self.states.chain.nodes[0].stamp if self.states.chain.nodes else -np.inf
 
     def _node_at(self, stamp: float) -> Node:
         self._check_stamps([stamp])
@@ -350,18 +352,15 @@ class LidarInertialEngine(SlamEngine):
         )
         self.states.commit()
         self._ledger.record(factor)
+        self._ledger.forget_before(self.earliest())
         self._counts["pose_factors"] += 1
 
     def pose(self, stamp: float) -> PoseEstimate:
         """Estimate at ``stamp``: the node's value, or the IMU prediction from the node
-        before it. Read-only: no node is created, the graph and iSAM2 are untouched.
-
-        ``covariance`` is the marginal covariance of the pose node at or before
-        ``stamp`` (``ISAM2.marginalCovariance`` turned into the world frame, ROS order,
-        estimation/slam/pose_covariance.py), the graph's as ``pose_marginal`` reports it
-        (own factors inflated by ``noise_inflation``). The uncertainty the IMU prediction
-        adds from that node to ``stamp`` is not included. ``None`` while that node is not in iSAM2.
-        """
+        before it; read-only (no node created, iSAM2 untouched). ``covariance``: the
+        marginal of the pose node at or before ``stamp`` in the world frame, ROS order
+        (estimation/slam/pose_covariance.py), without the prediction's growth since;
+        ``None`` while that node is not in iSAM2."""
         self._check_stamps([stamp])
         pose = self.states.predict(float(stamp))[0].pose()
         return pose3_estimate(stamp, pose, self._node_covariance(float(stamp)))
@@ -393,6 +392,7 @@ class LidarInertialEngine(SlamEngine):
         out["nodes"] = len(s.chain)
         out["factors"] = self.graph.active_factors
         out["isam_updates"] = self.graph.updates
+        out["nodes_forgotten"] = s.forgotten
         reasons = [k for k in ("lidar", "imu") if out[k] != "ok"]
         reasons += ["gps"] if str(out["gps"]).startswith("gated") else []
         out["degradation"] = ",".join(reasons)

@@ -64,6 +64,13 @@ class LioConfig:
     #: chi-square band at k = 2 (tests/slam/test_emulated_engines.py). Replaces
     #: ``marginal_inflation``, which scaled the reported marginal instead.
     noise_inflation: float = 1.0
+    #: Sliding window (s): the graph keeps the states of the last ``window_s`` (plus up
+    #: to ``window_step_s`` before it is slid, and any a keyframe job still needs);
+    #: older ones are marginalized out (inertial_graph.py ``forget_before``), so memory
+    #: and per-update cost stay bounded on a long run. ``None``: keep every state (a
+    #: full smoother, as the centralized reference wants).
+    window_s: float | None = 30.0
+    window_step_s: float = 10.0
 
 
 COUNTERS = (

@@ -97,6 +97,15 @@ class KeyframeJobs:
         velocity = pose.rotation().unrotate(self.states.value("v", index))
         return KeyframeState(index, pose.matrix(), velocity)
 
+    def oldest_pinned(self) -> float:
+        """Stamp of the oldest node a later job may list or a job in flight refers to
+        (``inf`` if none): the graph's sliding window keeps it."""
+        indices = set(self._recent)
+        for job in self._pending.values():
+            indices.update(i for i in (job.keyframe, job.previous) if i is not None)
+        nodes = self.states.chain.by_index
+        return min((nodes[i].stamp for i in indices if i in nodes), default=np.inf)
+
     def take(self) -> list[KeyframeJob]:
         jobs, self._to_take = self._to_take, []
         return jobs

@@ -75,6 +75,13 @@ class PoseNodeRegistry:
             raise SlamError(f"no pose node at stamp {stamp}")
         return found[1]
 
+    def drop_before(self, stamp: float) -> list[int]:
+        """Remove the nodes before ``stamp`` (never the newest); their keys, oldest first."""
+        k = min(bisect.bisect_left(self._stamps, stamp), len(self._stamps) - 1)
+        keys = self._keys[:k]
+        del self._stamps[:k], self._keys[:k]
+        return keys
+
     def add(self, stamp: float) -> int:
         if self.find(stamp) is not None:
             raise SlamError(f"a pose node already exists at stamp {stamp}")
@@ -123,6 +130,17 @@ class PoseChain:
         batch.add(prior, ("prior", stamp))
         batch.values.insert(key, pose)
         return key
+
+    def forget_before(self, stamp: float, batch: UpdateBatch) -> int:
+        """Marginalize the nodes before ``stamp`` (never the newest) out of the graph
+        (``IsamGraph.marginalize``, after committing ``batch``); how many went. Their
+        information stays as a marginal on the oldest kept node; stamps before it are
+        then out of range, as before the start."""
+        keys = self.registry.drop_before(stamp)
+        if keys:
+            self.graph.commit(batch)
+            self.graph.marginalize(keys, self.registry.keys)  # the kept nodes oldest first
+        return len(keys)
 
     def _motion_factor(self, k0: int, k1: int, t0: float, t1: float) -> gtsam.NonlinearFactor:
         delta, cov = self.motion.relative(t0, t1)

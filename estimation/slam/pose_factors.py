@@ -13,6 +13,7 @@ factor that crosses the SLAM-tracking channel (paper steps 4 and 7).
 from __future__ import annotations
 
 import hashlib
+from collections import deque
 from collections.abc import Mapping, Sequence
 
 import numpy as np
@@ -115,7 +116,8 @@ class PoseFactorLedger:
     """
 
     def __init__(self, by_content: bool = False) -> None:
-        self._factors: list[PoseFactor] = []
+        #: (factor, factor_id, content digest) in the order added
+        self._entries: deque[tuple[PoseFactor, str | None, str | None]] = deque()
         self._ids: set[str] = set()
         self._by_content = by_content
         self._digests: set[str] = set()
@@ -128,13 +130,17 @@ class PoseFactorLedger:
             + np.ascontiguousarray(factor.information_vector, dtype=np.float64).tobytes()
         ).hexdigest()
 
+    @staticmethod
+    def _factor_id(factor: PoseFactor) -> str | None:
+        return factor.metadata.get("factor_id") if isinstance(factor.metadata, dict) else None
+
     def __len__(self) -> int:
-        return len(self._factors)
+        return len(self._entries)
 
     def check_new(self, factor: PoseFactor) -> None:
-        if any(f is factor for f in self._factors):
+        if any(f is factor for f, _, _ in self._entries):
             raise DuplicatePoseFactorError("this pose factor object was already added")
-        fid = factor.metadata.get("factor_id") if isinstance(factor.metadata, dict) else None
+        fid = self._factor_id(factor)
         if fid is not None and fid in self._ids:
             raise DuplicatePoseFactorError(
                 f"a pose factor with factor_id {fid!r} was already added"
@@ -143,9 +149,20 @@ class PoseFactorLedger:
             raise DuplicatePoseFactorError("a pose factor with this content was already added")
 
     def record(self, factor: PoseFactor) -> None:
-        self._factors.append(factor)
-        if self._by_content:
-            self._digests.add(self._digest(factor))
-        fid = factor.metadata.get("factor_id") if isinstance(factor.metadata, dict) else None
+        digest = self._digest(factor) if self._by_content else None
+        fid = self._factor_id(factor)
+        self._entries.append((factor, fid, digest))
+        if digest is not None:
+            self._digests.add(digest)
         if fid is not None:
             self._ids.add(fid)
+
+    def forget_before(self, stamp: float) -> None:
+        """Forget the oldest factors while they lie wholly before ``stamp`` (an engine's
+        sliding window: a factor there is out of its range, refused anyway)."""
+        while self._entries and max(self._entries[0][0].stamps) < stamp:
+            _, fid, digest = self._entries.popleft()
+            if fid is not None:
+                self._ids.discard(fid)
+            if digest is not None:
+                self._digests.discard(digest)

@@ -27,15 +27,13 @@ own/k + tracking (marginalization commutes with scaling), the estimate without p
 factors is that of k = 1, and the tracking module's channel filter stays exact
 (estimation/tracking.py; scaling the reply instead returned its information as δ/k).
 The GPS gate uses P/k, the marginal in the units of k = 1, so its decisions do not
-depend on k.
-
-Only new factors are passed to each ``ISAM2.update`` (``IsamGraph``); a GPS fix
-costs two updates (create the node, then add the fix after gating it).
+depend on k. Only new factors are passed to each ``ISAM2.update`` (``IsamGraph``); a
+GPS fix costs two updates (create the node, then add the fix after gating it). Nodes
+older than ``window_s`` are marginalized out (a sliding window, ``PoseChain``).
 """
 
 from __future__ import annotations
 
-import hashlib
 import itertools
 import math
 from collections.abc import Sequence
@@ -55,6 +53,7 @@ from estimation.slam.pose_covariance import (
     pose2_world_covariance,
     yaw_of_quaternion,
 )
+from estimation.slam.pose_factors import PoseFactorLedger
 from estimation.slam.position_factors import (
     joint_position_marginal,
     marginal_metadata,
@@ -91,7 +90,8 @@ class WheelGpsEngine(SlamEngine):
         self._last_attitude: tuple[float, float, float] | None = None
         self._last_yaw_factor = -math.inf
         self._last_stamp: dict[str, float] = {}
-        self._factor_digests: set[str] = set()
+        self._ledger = PoseFactorLedger(by_content=True)
+        self.forgotten = 0
         self._last_gps_accepted = -math.inf
         self._last_imu = -math.inf
         self._gate = GpsGate(self.config.gps_gate_chi2, self.config.gps_reacquire_after)
@@ -194,7 +194,17 @@ class WheelGpsEngine(SlamEngine):
         if odo.stamp - last >= self.config.max_keyframe_gap_s:
             self.chain.ensure_node(odo.stamp, self._batch)
         self.graph.commit(self._batch)
+        self._slide()
         return True
+
+    def _slide(self) -> None:
+        """The sliding window (``WheelGpsConfig.window_s``), after odometry: data-driven,
+        so a replay slides where live did."""
+        cfg, stamps = self.config, self.chain.registry.stamps
+        if cfg.window_s is not None and stamps[0] < stamps[-1] - cfg.window_s - cfg.window_step_s:
+            self.forgotten += self.chain.forget_before(stamps[-1] - cfg.window_s, self._batch)
+            self.motion.drop_before(self.earliest())
+            self._ledger.forget_before(self.earliest())
 
     # ------------------------------------------------------------------ graph building
     def _try_start(self) -> None:
@@ -277,6 +287,11 @@ class WheelGpsEngine(SlamEngine):
         end = self.motion.end
         return end if end is not None and len(self.chain.registry) else -math.inf
 
+    def earliest(self) -> float:
+        """The oldest node's stamp (the sliding window, ``WheelGpsConfig.window_s``)."""
+        stamps = self.chain.registry.stamps
+        return stamps[0] if stamps else -math.inf
+
     def _keys_for(self, stamps: Sequence[float]) -> list[int]:
         if not len(self.chain.registry):
             raise SlamError("the engine has no pose yet")
@@ -306,19 +321,13 @@ class WheelGpsEngine(SlamEngine):
         )
 
     def add_pose_factor(self, factor: PoseFactor) -> None:
-        digest = hashlib.sha256(
-            np.asarray(factor.stamps).tobytes()
-            + np.ascontiguousarray(factor.information).tobytes()
-            + np.ascontiguousarray(factor.information_vector).tobytes()
-        ).hexdigest()
-        if digest in self._factor_digests:
-            raise SlamError("this pose factor was already added")
+        self._ledger.check_new(factor)
         built_keys = self._keys_for(factor.stamps)
         self._batch.add(position_information_factor(
             built_keys, "pose2", factor.information, factor.information_vector
         ))
         self.graph.commit(self._batch)
-        self._factor_digests.add(digest)
+        self._ledger.record(factor)
         self.counts["pose_factors"] += 1
 
     def pose(self, stamp: float) -> PoseEstimate:
@@ -376,6 +385,7 @@ class WheelGpsEngine(SlamEngine):
             "state": state,
             "degradation": ",".join(reasons),
             "nodes": len(self.chain.registry),
+            "nodes_forgotten": self.forgotten,
             "factors": self.graph.active_factors,
             "graph_factors": self.graph.graph_factor_count(),
             "updates": self.graph.updates,

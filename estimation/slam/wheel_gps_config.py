@@ -35,6 +35,12 @@ class WheelGpsConfig:
     #: GPS at 1 Hz delivers one within this. Without a fix by then: the configured pose.
     start_gps_wait_s: float = 1.5
     stamp_tolerance: float = 1e-6
+    #: Sliding window (s): the graph keeps the pose nodes of the last ``window_s`` (plus
+    #: up to ``window_step_s`` before it slides); older ones are marginalized out
+    #: (``PoseChain.forget_before``), so memory and per-update cost stay bounded on a
+    #: long run. ``None``: keep every node (a full smoother, for the reference).
+    window_s: float | None = 30.0
+    window_step_s: float = 10.0
     #: Factor k >= 1 on the covariance of every factor the engine builds from its own
     #: measurements and priors (motion, GPS, IMU yaw, the start prior); 1 = none.
     #: ``add_pose_factor`` information is added at face value and ``pose_marginal``

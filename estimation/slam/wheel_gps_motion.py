@@ -157,6 +157,11 @@ class PlanarMotionLog:
         self._ends.append(odo.stamp)
         return step
 
+    def drop_before(self, stamp: float) -> None:
+        """Forget the steps that end before ``stamp`` (the engine's sliding window)."""
+        k = bisect.bisect_left(self._ends, stamp)
+        del self._steps[:k], self._ends[:k]
+
     def covers(self, stamp: float) -> bool:
         return bool(self._steps) and self._steps[0].t0 <= stamp <= self._ends[-1]
 

@@ -1,7 +1,8 @@
 """End to end: `field sim` runs sim_hw and two robot processes over real transports
 (python-can-remote CAN, MAVLink over TCP, VLP-16 over UDP, Zenoh), the robots fuse
 their common targets, the summary and report are written, and `field replay`
-reproduces each robot's recorded estimates exactly from its raw device bytes."""
+reproduces each robot's recorded estimates exactly from its raw device bytes, also
+where the SLAM graph slides (the wheel-GPS robot runs a 3 s window here)."""
 
 from __future__ import annotations
 
@@ -10,18 +11,29 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 from field.cli import main
 from field.recorder import read_log
+from field.sim import DEFAULT_FLEET
 
 COMMON = ("t1", "t2", "t5")
+
+
+#: the wheel-GPS robot's SLAM sliding window, short enough to slide in a 12 s run
+WINDOW = {"window_s": 3.0, "window_step_s": 1.5}
 
 
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("sim")
-    code = main(["sim", "--duration", "12", "--run-dir", str(out / "run"), "--reference",
-                 "--json", str(out / "summary.json")])  # fmt: skip
+    fleet = yaml.safe_load(DEFAULT_FLEET.read_text())
+    for robot in fleet["robots"]:
+        if robot["slam"]["engine"] == "wheel_gps":
+            robot["slam"]["params"] = dict(WINDOW)
+    (out / "fleet.yaml").write_text(yaml.safe_dump(fleet))
+    code = main(["sim", str(out / "fleet.yaml"), "--duration", "12", "--run-dir",
+                 str(out / "run"), "--reference", "--json", str(out / "summary.json")])  # fmt: skip
     assert code == 0, (out / "run" / "husky1" / "process.log").read_text()[-3000:]
     return out
 
@@ -82,3 +94,11 @@ def test_replay_reproduces_the_recorded_estimates_exactly(run_dir: Path, robot: 
     assert main(["replay", str(run_dir / "run" / robot), "--json", str(out)]) == 0
     report = json.loads(out.read_text())
     assert report["identical"] and report["estimates"] == report["recorded"] > 10
+
+
+def test_replay_slides_the_slam_window_where_live_did(run_dir: Path) -> None:
+    from field.replay import replay
+
+    result = replay(run_dir / "run" / "husky2")
+    assert result.slam_health["nodes_forgotten"] > 0
+    assert not result.diverged and result.max_difference() == 0.0
