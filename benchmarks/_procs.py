@@ -8,6 +8,17 @@ import threading
 from collections.abc import Callable
 from pathlib import Path
 
+TICK = os.sysconf("SC_CLK_TCK")
+
+
+def cpu_s(pid: int) -> float | None:
+    """CPU seconds (utime + stime) of process ``pid`` so far; None once it is gone."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+    return (int(fields[11]) + int(fields[12])) / TICK
+
 
 def children(pid: int) -> list[int]:
     """The child processes of ``pid`` (those its main thread started); [] once it is gone."""

@@ -33,7 +33,7 @@ from typing import Any
 import _paths  # noqa: F401  (before any project import: see _paths.py)
 import numpy as np
 from _fleet import fleet_copy
-from _procs import Pinner, children, each_thread, role, two_cpus
+from _procs import Pinner, children, cpu_s, each_thread, role, two_cpus
 from _results import RESULTS, publish
 
 from drivers.zenoh_config import published_at, zenoh_config
@@ -49,7 +49,6 @@ from field.recorder import from_ros_time, read_log, read_metadata
 
 ROOT = Path(__file__).resolve().parents[1]
 ROBOTS = ("husky1", "husky2")
-TICK = os.sysconf("SC_CLK_TCK")
 #: SCHED_FIFO priority of the estimator threads in the real-time rows (field/priority.py)
 REALTIME = 10
 #: the benchmark's own threads in those rows: below the nodes, above everything else
@@ -58,14 +57,6 @@ EPS = 1e-9
 
 
 # ---------------------------------------------------------------------- live sampling
-def _cpu_s(pid: int) -> float | None:
-    try:
-        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    except OSError:
-        return None
-    return (int(fields[11]) + int(fields[12])) / TICK  # utime, stime
-
-
 def _all_threads(policy: int, priority: int) -> None:
     """Every thread of this process to ``policy`` at ``priority`` (Linux)."""
     param = os.sched_param(priority)
@@ -117,9 +108,9 @@ class Sampler:
                 now = time.monotonic()
                 self.clock_samples.append((now, clock.now()))
                 for pid in children(self.sim_pid):
-                    name, cpu = role(pid), _cpu_s(pid)
+                    name, cpu = role(pid), cpu_s(pid)
                     if name in ROBOTS and cpu is not None:  # + its SLAM worker process
-                        cpu += sum(_cpu_s(c) or 0.0 for c in children(pid))
+                        cpu += sum(cpu_s(c) or 0.0 for c in children(pid))
                     if name is not None and cpu is not None:
                         self.cpu.setdefault(name, []).append((now, cpu))
         finally:
