@@ -54,6 +54,15 @@ def default_isam2_params() -> gtsam.ISAM2Params:
     return params
 
 
+def window_cutoff(oldest: float, newest: float, window: tuple[float, float] | None) -> float | None:
+    """Where a sliding window ``(window_s, step_s)`` over node stamps cuts: at
+    ``newest - window_s`` once the oldest node is ``window_s + step_s`` behind the
+    newest, else ``None`` (also without a window): the engines' slides."""
+    if window is None or oldest >= newest - window[0] - window[1]:
+        return None
+    return newest - window[0]
+
+
 # --------------------------------------------------------------------------- graph ledger
 @dataclass
 class UpdateBatch:

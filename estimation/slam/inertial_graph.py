@@ -85,12 +85,11 @@ class InertialGraph:
         ``window_s + step_s`` behind, forget the nodes more than ``window_s`` behind
         (and not ``pinned``). The owner calls it where no query holds nodes (the
         lidar-inertial engine: after a keyframe), so a replay slides where live did."""
-        if self.window is None or not self.chain.nodes:
+        if not self.chain.nodes:
             return
-        window_s, step_s = self.window
-        newest = self.chain.last.stamp
-        if self.chain.nodes[0].stamp < newest - window_s - step_s:
-            self.forget_before(min(newest - window_s, self.pinned()))
+        cut = gs.window_cutoff(self.chain.nodes[0].stamp, self.chain.last.stamp, self.window)
+        if cut is not None:
+            self.forget_before(min(cut, self.pinned()))
 
     def forget_before(self, stamp: float) -> int:
         """Marginalize the nodes before ``stamp`` (never the newest), the bias nodes only

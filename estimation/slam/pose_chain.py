@@ -52,6 +52,13 @@ class PoseNodeRegistry:
         return tuple(self._stamps)
 
     @property
+    def span(self) -> tuple[float, float]:
+        """(oldest, newest) node stamp, without copying the stamps (``SlamError`` if none)."""
+        if not self._stamps:
+            raise SlamError("no pose node exists yet")
+        return self._stamps[0], self._stamps[-1]
+
+    @property
     def keys(self) -> tuple[int, ...]:
         return tuple(self._keys)
 

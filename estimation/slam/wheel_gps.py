@@ -45,7 +45,7 @@ import numpy as np
 from estimation.geodesy import GeodesyError
 from estimation.slam.base import SlamEngine, SlamError
 from estimation.slam.gps_gate import GateOutcome, GpsGate
-from estimation.slam.gtsam_support import IsamGraph, SlamGraphExport, UpdateBatch
+from estimation.slam.gtsam_support import IsamGraph, SlamGraphExport, UpdateBatch, window_cutoff
 from estimation.slam.pose_chain import PoseChain
 from estimation.slam.pose_covariance import (
     compose_pose2_covariance,
@@ -200,9 +200,10 @@ class WheelGpsEngine(SlamEngine):
     def _slide(self) -> None:
         """The sliding window (``WheelGpsConfig.window_s``), after odometry: data-driven,
         so a replay slides where live did."""
-        cfg, stamps = self.config, self.chain.registry.stamps
-        if cfg.window_s is not None and stamps[0] < stamps[-1] - cfg.window_s - cfg.window_step_s:
-            self.forgotten += self.chain.forget_before(stamps[-1] - cfg.window_s, self._batch)
+        cfg = self.config
+        window = None if cfg.window_s is None else (cfg.window_s, cfg.window_step_s)
+        if (cut := window_cutoff(*self.chain.registry.span, window)) is not None:
+            self.forgotten += self.chain.forget_before(cut, self._batch)
             self.motion.drop_before(self.earliest())
             self._ledger.forget_before(self.earliest())
 
@@ -289,8 +290,7 @@ class WheelGpsEngine(SlamEngine):
 
     def earliest(self) -> float:
         """The oldest node's stamp (the sliding window, ``WheelGpsConfig.window_s``)."""
-        stamps = self.chain.registry.stamps
-        return stamps[0] if stamps else -math.inf
+        return self.chain.registry.span[0] if len(self.chain.registry) else -math.inf
 
     def _keys_for(self, stamps: Sequence[float]) -> list[int]:
         if not len(self.chain.registry):
