@@ -12,7 +12,7 @@ Threads (all stopped by ``stop()``; the node closes what it opened):
   order among themselves (deprioritising scans starved them when the queue was busy);
 - Zenoh's callback threads put link events (frames, liveliness) in the same queue;
 - SLAM's deferred jobs (keyframe registration) run in a worker process
-  (``field.slam_worker``); their outcomes come back as events;
+  (``field.slam_worker``, given ready); their outcomes come back as events;
 - one estimator thread consumes the queue in order — the only thread that touches
   the estimator — and journals what it consumed, so ``field replay`` can feed the
   same events in the same order (``field.journal``). It times each event and each
@@ -73,6 +73,7 @@ class RobotNode:
         *,
         epoch: int = 0,
         max_pending_scans: int = 4,
+        jobs: SlamJobWorker | None = None,
     ) -> None:
         self.config = config
         self.estimator = estimator
@@ -94,7 +95,9 @@ class RobotNode:
         self._links: dict[str, ZenohLink] = {}
         self._token: Any = None
         self._round_opened: float | None = None
-        self._jobs: SlamJobWorker | None = None
+        if (jobs is None) != (estimator.slam.job_runner() is None):
+            raise ValueError("RobotNode: a SLAM job worker exactly when SLAM defers jobs")
+        self._jobs = jobs
         self._event_start = 0.0  # wall time the current event's processing started
         self._next_health: float | None = None
         self.error: BaseException | None = None
@@ -106,11 +109,8 @@ class RobotNode:
         me, epoch = self.config.id, self.epoch
         for n in self.config.neighbours:
             self._links[n.id] = ZenohLink(self.session, me, n.id, epoch, self.events)
-        runner = self.estimator.slam.job_runner()
-        if runner is not None:
-            done = lambda outcome: self.events.put(JobOutcomeEvent(outcome))  # noqa: E731
-            self._jobs = SlamJobWorker(runner, done, self._fail)
-            self._jobs.wait_ready()
+        if self._jobs is not None:
+            self._jobs.attach(lambda outcome: self.events.put(JobOutcomeEvent(outcome)), self._fail)
         for name, driver in self.drivers.items():
             self._spawn(f"{name}-reader", functools.partial(self._read, name, driver))
         self.estimator.on_released = self._after_detections

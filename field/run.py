@@ -32,6 +32,7 @@ from field.node import RobotNode
 from field.outputs import Outputs
 from field.priority import check_priority
 from field.recorder import RunRecorder
+from field.slam_worker import SlamJobWorker
 
 #: seconds after which a shutdown still in progress dumps all thread stacks
 SHUTDOWN_REPORT_S = 10.0
@@ -113,6 +114,7 @@ def start_robot(config: RobotConfig, run_dir: Path, *, clock_timeout: float = 10
     )
     drivers: dict[str, Driver] = {}
     clock: Clock = SystemClock()
+    jobs: SlamJobWorker | None = None
     try:
         if config.clock is ClockSource.SIM:
             clock = SimClockFollower(session)
@@ -122,6 +124,11 @@ def start_robot(config: RobotConfig, run_dir: Path, *, clock_timeout: float = 10
                     f"and reachable at {z.connect}?"
                 )
         epoch = int(time.time() * 1000) & 0xFFFFFFFF  # grows across restarts (ms, wraps ~49 d)
+        slam = make_slam_engine(config.slam, bridge=config.bridge, robot_id=config.id)
+        runner = slam.job_runner()
+        if runner is not None:  # ready before any device is open: no data waits on it
+            jobs = SlamJobWorker(runner)
+            jobs.wait_ready()
         for kind in DEVICE_KINDS:
             url = getattr(config.devices, kind)
             if url:
@@ -130,11 +137,10 @@ def start_robot(config: RobotConfig, run_dir: Path, *, clock_timeout: float = 10
             bridges.attach_base(drivers["base"])
         start = clock.now()
         recorder.metadata("run", {"robot": config.id, "start": repr(start), "epoch": epoch})
-        estimator = RobotEstimator(
-            estimator_spec(config, start, epoch),
-            make_slam_engine(config.slam, bridge=config.bridge, robot_id=config.id),
+        estimator = RobotEstimator(estimator_spec(config, start, epoch), slam)
+        node = RobotNode(
+            config, estimator, clock, session, drivers, outputs, epoch=epoch, jobs=jobs
         )
-        node = RobotNode(config, estimator, clock, session, drivers, outputs, epoch=epoch)
         # bridge detections and LIO-SAM's outputs -> the node's queue, before the node
         # starts: nothing that arrives meanwhile is lost (the queue holds it)
         bridges.attach_node(node.inject, clock.now, outputs, estimator.slam)
@@ -144,6 +150,8 @@ def start_robot(config: RobotConfig, run_dir: Path, *, clock_timeout: float = 10
         bridges.stop_inputs()
         for driver in drivers.values():
             driver.close()
+        if jobs is not None:
+            jobs.close()
         outputs.close()
         bridges.close()
         if isinstance(clock, SimClockFollower):

@@ -9,8 +9,10 @@ executor thread: the node queues it as an event, journals where it applied it, a
 ``field replay`` runs the same job at that point in-line, with the same result).
 
 The worker is a ``spawn`` process (the node has Zenoh and driver threads: no fork)
-started with the node and niced by ``WORKER_NICE`` so that, on a busy machine, the
-estimator thread wins the CPU over registrations. A job that raises, or a worker that
+started before the robot's devices are opened (``field.run``: its imports take a second
+or two, during which a device's socket would fill with data nobody reads), and niced
+by ``WORKER_NICE`` so that, on a busy machine, the estimator thread wins the CPU over
+registrations. A job that raises, or a worker that
 dies, is reported through ``on_error``: the node stops, visibly.
 """
 
@@ -49,13 +51,11 @@ class SlamJobWorker:
     def __init__(
         self,
         runner: Any,
-        on_outcome: Callable[[Any], None],
-        on_error: Callable[[BaseException], None],
         *,
         nice: int = WORKER_NICE,
     ) -> None:
-        self._on_outcome = on_outcome
-        self._on_error = on_error
+        self._on_outcome: Callable[[Any], None] | None = None
+        self._on_error: Callable[[BaseException], None] | None = None
         self._pool = ProcessPoolExecutor(
             max_workers=1,
             mp_context=multiprocessing.get_context("spawn"),
@@ -70,13 +70,22 @@ class SlamJobWorker:
         """Start the worker now (imports take a second or two) rather than at the first job."""
         self._pool.submit(_ready).result(timeout)
 
+    def attach(
+        self, on_outcome: Callable[[Any], None], on_error: Callable[[BaseException], None]
+    ) -> None:
+        """Where outcomes and errors go (called on an executor thread); before any job."""
+        self._on_outcome, self._on_error = on_outcome, on_error
+
     def submit(self, job: Any) -> None:
+        if self._on_outcome is None:
+            raise RuntimeError("SlamJobWorker.submit before attach(): its outcome would be lost")
         self.submitted += 1
         self._pool.submit(_run, job).add_done_callback(self._done)
 
     def _done(self, future: Future[Any]) -> None:
         if future.cancelled() or self._closed:
             return
+        assert self._on_outcome is not None and self._on_error is not None  # submit checked
         exc = future.exception()
         if exc is not None:
             self._on_error(exc)

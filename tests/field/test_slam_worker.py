@@ -31,8 +31,9 @@ class PidRunner:
 def _worker(runner: object) -> tuple[SlamJobWorker, queue.Queue, queue.Queue]:
     outcomes: queue.Queue = queue.Queue()
     errors: queue.Queue = queue.Queue()
-    worker = SlamJobWorker(runner, outcomes.put, errors.put)
+    worker = SlamJobWorker(runner)
     worker.wait_ready()
+    worker.attach(outcomes.put, errors.put)
     return worker, outcomes, errors
 
 
@@ -53,6 +54,16 @@ def test_jobs_run_in_order_in_another_process_and_errors_are_reported() -> None:
     pid = got[0][1]
     with pytest.raises(ProcessLookupError):
         os.kill(pid, 0)  # the worker is gone
+
+
+def test_a_job_submitted_before_its_outcome_has_a_place_is_refused() -> None:
+    worker = SlamJobWorker(PidRunner())
+    try:
+        with pytest.raises(RuntimeError, match="before attach"):
+            worker.submit(1)
+        assert worker.submitted == 0
+    finally:
+        worker.close()
 
 
 def test_keyframe_outcomes_from_the_worker_equal_in_process_ones() -> None:
