@@ -3,9 +3,15 @@
 On a robot this is the deployment entry point (system clock, real devices); in
 ``field sim`` each robot process is one of these (sim clock, emulated devices).
 Stops gracefully on SIGINT/SIGTERM: drivers and Zenoh closed, the run log finished.
-Exit status 0 on a clean stop, 1 if the node failed, 2 for a bad config, a device
-that cannot be opened or a ``runtime`` priority the process may not take (the message
-names the file/key, the device and URL, or the capability and the fix).
+Exit status (the message names the file/key, the device and URL, or the capability
+and the fix):
+
+- 0: a clean stop;
+- 1: the node failed while running (a SLAM update that raised, a worker that died);
+- 2: it cannot run as configured: a bad config, or a ``runtime`` priority the process
+  may not take (restarting will not help; ``deploy/systemd`` does not);
+- 3: a device that cannot be opened or no sim clock (it may come: at boot the CAN
+  interface or the autopilot may not be up yet; the systemd unit restarts it).
 """
 
 from __future__ import annotations
@@ -35,9 +41,12 @@ def run(args: argparse.Namespace) -> int:
     print(f"field run: {config.id} -> {run_dir}", flush=True)
     try:
         return run_until_signalled(config, run_dir)
-    except (DeviceError, RunError, ConfigError, PriorityError) as err:
+    except (ConfigError, PriorityError) as err:
         print(f"field run: {err}", file=sys.stderr)
         return 2
+    except (DeviceError, RunError) as err:
+        print(f"field run: {err}", file=sys.stderr)
+        return 3
 
 
 def register(parser: argparse.ArgumentParser) -> None:
