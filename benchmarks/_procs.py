@@ -1,4 +1,7 @@
-"""The processes of a running ``field sim``, from /proc (Linux), for the field benchmarks."""
+"""Placing the processes of a running ``field sim`` on CPUs (Linux), for the field benchmarks.
+
+Who is who, CPU and memory: ``field.proc_stats``.
+"""
 
 from __future__ import annotations
 
@@ -8,39 +11,9 @@ import threading
 from collections.abc import Callable
 from pathlib import Path
 
-TICK = os.sysconf("SC_CLK_TCK")
+import _paths  # noqa: F401  (before any project import: see _paths.py)
 
-
-def cpu_s(pid: int) -> float | None:
-    """CPU seconds (utime + stime) of process ``pid`` so far; None once it is gone."""
-    try:
-        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    except OSError:
-        return None
-    return (int(fields[11]) + int(fields[12])) / TICK
-
-
-def children(pid: int) -> list[int]:
-    """The child processes of ``pid`` (those its main thread started); [] once it is gone."""
-    try:
-        text = Path(f"/proc/{pid}/task/{pid}/children").read_text()
-    except OSError:
-        return []
-    return [int(p) for p in text.split()]
-
-
-def role(pid: int) -> str | None:
-    """``sim_hw``, the robot id of a ``field run <robot>/launch.yaml`` node, or None."""
-    try:
-        argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
-    except OSError:
-        return None
-    args = [a.decode() for a in argv if a]
-    if "sim_hw" in args:
-        return "sim_hw"
-    if "run" in args and any(a.endswith("launch.yaml") for a in args):
-        return Path(next(a for a in args if a.endswith("launch.yaml"))).parent.name
-    return None
+from field.proc_stats import children, role
 
 
 def two_cpus() -> tuple[int, int]:

@@ -33,7 +33,7 @@ from typing import Any
 import _paths  # noqa: F401  (before any project import: see _paths.py)
 import numpy as np
 from _fleet import fleet_copy
-from _procs import Pinner, children, cpu_s, each_thread, role, two_cpus
+from _procs import Pinner, each_thread, two_cpus
 from _results import RESULTS, publish
 
 from drivers.zenoh_config import published_at, zenoh_config
@@ -45,7 +45,9 @@ from field.journal import CLOSE_ROUND, MEASUREMENT
 from field.latency import read_latency
 from field.machine import machine
 from field.priority import PriorityError, check_priority
+from field.proc_stats import children, cpu_s, role
 from field.recorder import from_ros_time, read_log, read_metadata
+from field.soak import node_backlog
 
 ROOT = Path(__file__).resolve().parents[1]
 ROBOTS = ("husky1", "husky2")
@@ -189,38 +191,6 @@ class Sampler:
 
 
 # ---------------------------------------------------------------------- log analysis
-def backlog(log: Path, robot: str) -> dict[str, Any]:
-    rows = []
-    links: dict[str, dict[str, Any]] = {}
-    for m in read_log(log, {f"/{robot}/diagnostics"}):
-        for s in m.message.status:
-            v = {kv.key: kv.value for kv in s.values}
-            if s.name == f"{robot}/backlog":
-                rows.append((m.log_time, int(v["queue"]), float(v["lag_s"]), v))
-            elif s.name.startswith(f"{robot}/link/"):
-                link = links.setdefault(s.name.rsplit("/", 1)[1], {"degraded_at": None})
-                link["rule"] = v.get("rule", "")
-                if v.get("ok") == "False" and link["degraded_at"] is None:
-                    link["degraded_at"], link["reason"] = m.log_time, v.get("reason", "")
-    queue = np.array([q for _, q, _, _ in rows])
-    lag = np.array([lag for _, _, lag, _ in rows if math.isfinite(lag)])  # none before data
-    quarter = max(1, len(rows) // 4)
-    last = rows[-1][3] if rows else {}
-    return {
-        "samples": len(rows),
-        "queue_max": int(queue.max()) if rows else 0,
-        "queue_p50": float(np.median(queue)) if rows else 0.0,
-        "lag_s_p50": float(np.median(lag)) if lag.size else math.nan,
-        "lag_s_max": float(lag.max()) if lag.size else math.nan,
-        "growing": bool(rows and queue[-quarter:].mean() > queue[:quarter].mean() + 50),
-        "scans_skipped": int(last.get("scans_skipped", 0)),
-        "detections_late": int(last.get("estimator/detections_late", 0)),
-        "rounds": int(last.get("rounds", 0)),
-        "rounds_missed": int(last.get("estimator/rounds_missed", 0)),
-        "links": links,
-    }
-
-
 #: the device whose stamps move each engine's ``horizon()`` (estimation/slam): the wheel
 #: odometry (base) for wheel-GPS, the IMU (autopilot) for lidar-inertial
 HORIZON_DEVICES = {"wheel_gps": {"base"}, "lidar_inertial": {"autopilot"}}
@@ -424,7 +394,7 @@ def run_once(
         for key in ("e2e", "out"):
             lat[f"zenoh_{key}_ms"] = {k: 1000 * v for k, v in wall[key].items()}
         result["robots"][robot] = {
-            "backlog": backlog(robot_dir / "run.mcap", robot),
+            "backlog": node_backlog(robot_dir / "run.mcap", robot),
             "latency": lat,
             "node_latency": read_latency(robot_dir / "run.mcap", robot),
             "nees_mean_common": float(

@@ -1,15 +1,14 @@
 """Soak benchmark: memory and CPU of each robot node over a long emulated run (issue 5).
 
-Runs ``field sim`` on the default fleet for ``--duration`` sim seconds (default 600 at
-the default 1.5x), once per variant (``VARIANTS``: as configured, and with the SLAM
-engines' sliding window off), and samples, every ``--every`` wall seconds, each robot's node
-process (``/proc/<pid>/status`` VmRSS; utime + stime of ``/proc/<pid>/stat``) and the
-node's child processes (the lidar-inertial robot's SLAM job worker) apart. Reported
-per process: RSS at the first and last sample, the growth rate (least-squares slope of
-RSS over the samples after the first third of the run: start-up allocations and the
-caches filling are left out) in MB per wall minute and per hour, CPU in cores over
-the run; from the run log, the node's in-node detection latency (``field.latency``:
-queue + hold, p50 / p99) over its last window.
+Runs ``field soak`` (field/soak.py: ``field sim`` on the default fleet, every robot
+process's RSS and CPU sampled, the run judged) for ``--duration`` sim seconds
+(default 600 at the default 1.5x), once per variant (``VARIANTS``: as configured, and
+with the SLAM engines' sliding window off), and reports per process: RSS at the first
+and last sample, the growth rate (least-squares slope of RSS after the first third of
+the run) in MB per hour, CPU in cores; per node its lag and, from the run log, its
+in-node detection latency (``field.latency``: queue + hold, p50 / p99, last window);
+and the soak's verdict (``field soak``'s criteria: a variant may fail them, that is
+what the criteria are for).
 
 ``.venv/bin/python benchmarks/soak.py [--duration 600] [--quick]`` writes
 benchmarks/results/soak.{json,md}.
@@ -18,66 +17,21 @@ benchmarks/results/soak.{json,md}.
 from __future__ import annotations
 
 import argparse
+import json
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 from typing import Any
 
 import _paths  # noqa: F401  (before any project import: see _paths.py)
-import numpy as np
 from _fleet import fleet_copy
-from _procs import children, cpu_s, role
 from _results import publish
 
 from field.latency import read_latency
 from field.machine import machine
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def rss_mb(pid: int) -> float | None:
-    try:
-        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1]) / 1024
-    except OSError:
-        return None
-    return None
-
-
-def sample(parent: int) -> dict[str, tuple[float, float]]:
-    """(RSS MB, CPU s) of each robot node (``<robot>``) and its children (``<robot>/worker``)."""
-    out: dict[str, tuple[float, float]] = {}
-    for pid in children(parent):
-        robot = role(pid)
-        if robot is None or robot == "sim_hw":
-            continue
-        for name, p in [(robot, pid)] + [(f"{robot}/worker", c) for c in children(pid)]:
-            rss, cpu = rss_mb(p), cpu_s(p)
-            if rss is not None and cpu is not None:
-                out[name] = (rss, cpu)
-    return out
-
-
-def growth(series: list[tuple[float, float, float]]) -> dict[str, float]:
-    """First/last RSS, slope after the first third (MB/min), CPU cores over the run."""
-    t = np.array([s[0] for s in series])
-    rss = np.array([s[1] for s in series])
-    late = t >= t[0] + (t[-1] - t[0]) / 3
-    slope = float(np.polyfit(t[late], rss[late], 1)[0]) * 60 if late.sum() >= 3 else float("nan")
-    cores = (series[-1][2] - series[0][2]) / (t[-1] - t[0]) if t[-1] > t[0] else float("nan")
-    return {
-        "rss_first_mb": float(rss[0]),
-        "rss_last_mb": float(rss[-1]),
-        "rss_max_mb": float(rss.max()),
-        "growth_mb_per_min": slope,
-        "growth_mb_per_hour": 60 * slope,
-        "cpu_cores": float(cores),
-        "samples": len(series),
-    }
-
 
 #: variant -> what it changes in every robot's config sections (benchmarks/_fleet.py)
 VARIANTS: dict[str, dict[str, dict[str, Any]]] = {
@@ -89,28 +43,17 @@ VARIANTS: dict[str, dict[str, dict[str, Any]]] = {
 def run(variant: str, duration: float, speed: float, every: float, tmp: Path) -> dict[str, Any]:
     run_dir = tmp / "run"
     fleet = fleet_copy(tmp / "fleet.yaml", robot_sections=VARIANTS[variant])
-    cmd = [sys.executable, "-m", "field.cli", "sim", str(fleet), "--speed", f"{speed:g}",
-           "--duration", f"{duration:g}", "--run-dir", str(run_dir), "--no-reference"]  # fmt: skip
-    series: dict[str, list[tuple[float, float, float]]] = {}
-    start = time.monotonic()
-    with subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL) as proc:
-        while proc.poll() is None:
-            now = time.monotonic() - start
-            for name, (rss, cpu) in sample(proc.pid).items():
-                series.setdefault(name, []).append((now, rss, cpu))
-            time.sleep(every)
-    if proc.returncode != 0:
-        raise SystemExit(f"field sim exited with {proc.returncode}; see {run_dir}")
-    result: dict[str, Any] = {
-        "variant": variant, "duration_sim_s": duration, "speed": speed, "processes": {},
-    }  # fmt: skip
-    for name, rows in sorted(series.items()):
-        result["processes"][name] = growth(rows)
-    for robot in [n for n in series if "/" not in n]:
-        log = run_dir / robot / "run.mcap"
-        lat = read_latency(log, robot)
-        result["processes"][robot]["latency_total_ms"] = lat.get("total", {})
-    return result
+    cmd = [sys.executable, "-m", "field.cli", "soak", str(fleet), "--speed", f"{speed:g}",
+           "--duration", f"{duration:g}", "--every", f"{every:g}",
+           "--run-dir", str(run_dir)]  # fmt: skip
+    code = subprocess.run(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, check=False).returncode
+    if code not in (0, 1):  # 1: it ran and failed its criteria (reported)
+        raise SystemExit(f"field soak exited with {code}; see {run_dir}")
+    soak = json.loads((run_dir / "soak.json").read_text())
+    for robot in soak["backlog"]:
+        lat = read_latency(run_dir / robot / "run.mcap", robot)
+        soak["processes"][robot]["latency_total_ms"] = lat.get("total", {})
+    return {"variant": variant, **soak}
 
 
 def markdown(report: dict[str, Any]) -> str:
@@ -119,25 +62,32 @@ def markdown(report: dict[str, Any]) -> str:
         "# Soak: memory and CPU of the robot nodes over a long emulated run",
         "",
         f"Machine: {m['cpu']}, {m['cores']} cores (shared), Python {m['python']}, "
-        f"{m['platform']}; 1-min load at start {m['load_avg_1m']:.2f}. `field sim` on "
+        f"{m['platform']}; 1-min load at start {m['load_avg_1m']:.2f}. `field soak` on "
         f"the default fleet, {first['duration_sim_s']:g} sim s at {first['speed']:g}x, "
         "the variants one after the other; growth: least-squares slope of RSS after the "
-        "first third of the run; latency: detection queued to its estimate published "
+        "first third of the run; lag: node time minus the SLAM watermark (`backlog` "
+        "health, each node second); latency: detection queued to its estimate published "
         "(`field.latency` `total`, the node's last window of 2048 detections).",
         "",
-        "| variant | process | RSS first / last / max (MB) | growth (MB/min wall) "
-        "| growth (MB/h) | CPU (cores) | in-node latency p50 / p99 (ms) |",
+        "| variant | process | RSS first / last / max (MB) | growth (MB/h) | CPU (cores) "
+        "| lag p50 / max (s) | in-node latency p50 / p99 (ms) |",
         "|---|---|---|---|---|---|---|",
     ]
     for r in report["runs"]:
         for name, p in r["processes"].items():
             lat = p.get("latency_total_ms", {})
             latency = f"{lat['p50_ms']:.1f} / {lat['p99_ms']:.1f}" if "p99_ms" in lat else "-"
+            b = r["backlog"].get(name)
+            lag = f"{b['lag_s_p50']:.3f} / {b['lag_s_max']:.3f}" if b else "-"
             lines.append(
                 f"| {r['variant']} | {name} | {p['rss_first_mb']:.0f} / {p['rss_last_mb']:.0f}"
-                f" / {p['rss_max_mb']:.0f} | {p['growth_mb_per_min']:.2f} "
-                f"| {p['growth_mb_per_hour']:.0f} | {p['cpu_cores']:.2f} | {latency} |"
+                f" / {p['rss_max_mb']:.0f} | {p['growth_mb_per_hour']:.0f} "
+                f"| {p['cpu_cores']:.2f} | {lag} | {latency} |"
             )
+    lines += ["", "| variant | soak verdict (`field soak` criteria) |", "|---|---|"]
+    for r in report["runs"]:
+        verdict = "passed" if r["passed"] else "failed: " + "; ".join(r["failures"])
+        lines.append(f"| {r['variant']} | {verdict} |")
     return "\n".join(lines) + "\n"
 
 

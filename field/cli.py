@@ -17,6 +17,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "run": ("field.commands.run", "run one robot from its launch config"),
     "replay": ("field.commands.replay", "re-run a robot's estimator from its run log, exactly"),
     "sim": ("field.commands.sim", "emulated fleet run: sim_hw plus one process per robot"),
+    "soak": ("field.commands.soak", "long emulated run, judged: memory, keeping up, links"),
     "inspect": ("field.commands.inspect", "summarize a capture (pcap, .tlog, candump log)"),
     "review": ("field.commands.review", "HTML report of a run directory (RUN/report.html)"),
     "demo": ("field.commands.demo", "fusion Monte Carlo demo: DDF modes vs centralized"),
