@@ -91,11 +91,30 @@ class UpdateBatch:
         return not self.factors and not self.remove_tags and self.values.size() == 0
 
 
-class IsamGraph:
-    """One iSAM2 instance fed only by :class:`UpdateBatch` es (each factor passed once)."""
+#: removed factors' slots an ``ISAM2`` may keep before :meth:`IsamGraph.marginalize`
+#: rebuilds it (about 55 bytes each: 2.7 MB)
+DEAD_SLOTS_MAX = 50_000
 
-    def __init__(self, params: gtsam.ISAM2Params | None = None) -> None:
-        self.isam = gtsam.ISAM2(params if params is not None else default_isam2_params())
+
+class IsamGraph:
+    """One iSAM2 instance fed only by :class:`UpdateBatch` es (each factor passed once).
+
+    ``dead_slots_max``: GTSAM never reuses the slot of a removed factor (its factor
+    graph keeps a null entry, about 55 bytes, measured), so an engine that replaces
+    factors and slides its window grows by its factor rate (24 slots per sim second
+    for the wheel-GPS robot of the default fleet, 13 for the lidar one: 5 and 3 MB/h);
+    ``marginalize`` rebuilds iSAM2 from its live factors once more slots than that are
+    dead (:meth:`compact`)."""
+
+    def __init__(
+        self, params: gtsam.ISAM2Params | None = None, *, dead_slots_max: int = DEAD_SLOTS_MAX
+    ) -> None:
+        if dead_slots_max < 0:
+            raise ValueError(f"dead_slots_max must be >= 0, not {dead_slots_max}")
+        self.params = params if params is not None else default_isam2_params()
+        self.isam = gtsam.ISAM2(self.params)
+        self.dead_slots_max = dead_slots_max
+        self.compactions = 0
         self._index_of_tag: dict[Hashable, int] = {}
         self._live: dict[int, gtsam.NonlinearFactor] = {}  # iSAM2 index -> the factor
         self.factors_added = 0
@@ -201,8 +220,8 @@ class IsamGraph:
         last = [k for k in dict.fromkeys(int(k) for k in order) if k not in gone]
         listed = gone | set(last)
         ordered = [keys, [k for k in held if k not in listed], *([k] for k in last)]
-        groups, every = gtsam.KeyGroupMap(), gtsam.KeyList()
-        for number, group in enumerate((g for g in ordered if g), start=1):
+        groups, every = gtsam.KeyGroupMap(), gtsam.KeyList()  # numbered from 0: see compact
+        for number, group in enumerate(g for g in ordered if g):
             for key in group:
                 groups.insert2(key, number)
         for key in held:
@@ -221,6 +240,49 @@ class IsamGraph:
             self._live[int(index)] = factors.at(int(index))
         self.factors_added += len(added)
         self.factors_removed += len(removed)
+        self.updates += 1
+        if self.dead_slots() > self.dead_slots_max:
+            self.compact(last)
+
+    def dead_slots(self) -> int:
+        """Slots of removed factors iSAM2 still keeps (null entries of its factor graph)."""
+        factors = self.isam.getFactorsUnsafe()
+        return int(factors.size() - factors.nrFactors())
+
+    def compact(self, order: Sequence[int] = ()) -> None:
+        """Rebuild iSAM2 from its live factors, dropping the removed factors' slots.
+
+        One batch ``ISAM2.update`` of a fresh instance with every live factor (in index
+        order, so the ledger maps old to new indices in order) at the old linearization
+        point, variables eliminated as in :meth:`marginalize` (those not in ``order``
+        first, then ``order`` one by one). The model and the linearization point are
+        unchanged; the estimate is the exact solution at that point, where the old
+        instance's was iSAM2's partial (wildfire) update of it, so estimates move by
+        that approximation's size. Cost: one elimination of the whole graph."""
+        old = self.isam.getFactorsUnsafe()
+        indices = sorted(self._live)
+        graph = gtsam.NonlinearFactorGraph()
+        for index in indices:
+            graph.add(old.at(index))
+        theta = self.isam.getLinearizationPoint()
+        stored = theta.keys()  # a gtsam KeyVector
+        held = {int(k) for k in stored}
+        last = [k for k in dict.fromkeys(int(k) for k in order) if k in held]
+        ordered = [sorted(held - set(last)), *([k] for k in last)]
+        # numbered from 0: CCOLAMD wants every group number below the number of
+        # variables, and here (as in marginalize) every group may be a single variable
+        groups = gtsam.KeyGroupMap()
+        for number, group in enumerate(g for g in ordered if g):
+            for key in group:
+                groups.insert2(key, number)
+        fresh = gtsam.ISAM2(self.params)
+        result = fresh.update(graph, theta, [], groups, None, gtsam.KeyList())
+        new = [int(i) for i in result.getNewFactorsIndices()]
+        renumber = dict(zip(indices, new, strict=True))
+        self._live = {renumber[i]: self._live[i] for i in indices}
+        self._index_of_tag = {t: renumber[i] for t, i in self._index_of_tag.items()}
+        self.isam = fresh
+        self.compactions += 1
         self.updates += 1
 
     def live_factors(self) -> list[gtsam.NonlinearFactor]:
