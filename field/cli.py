@@ -21,7 +21,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "inspect": ("field.commands.inspect", "summarize a capture (pcap, .tlog, candump log)"),
     "review": ("field.commands.review", "HTML report of a run directory (RUN/report.html)"),
     "demo": ("field.commands.demo", "fusion Monte Carlo demo: DDF modes vs centralized"),
-    "bench": ("field.commands.bench", "benchmarks (fusion: accuracy, NEES, bytes)"),
+    "bench": ("field.commands.bench", "run a benchmark of benchmarks/ (none named: list them)"),
 }
 
 
