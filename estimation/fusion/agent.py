@@ -25,6 +25,7 @@ an HS-CI message on an HS-CF link degrades too, so both ends converge on HS-CI.
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Literal
@@ -45,6 +46,10 @@ from estimation.gaussian import InfoGaussian
 from estimation.models import ConstantVelocityModel
 
 PredictionMode = Literal["filter", "conservative"]
+
+#: deflation factors λ an agent keeps, newest last (a robot node predicts for hours;
+#: Monte Carlo runs and tests read them all: they run far fewer steps)
+LAMBDA_HISTORY = 10_000
 
 
 @dataclass
@@ -98,7 +103,7 @@ class FusionAgent:
         self.prediction = prediction
         self.epoch = epoch
         self.links: dict[str, LinkState] = {}
-        self.lambdas: list[float] = []
+        self.lambdas: deque[float] = deque(maxlen=LAMBDA_HISTORY)  # newest deflations
         self._prepared: _Prediction | None = None
 
     # ------------------------------------------------------------------ set-up

@@ -47,12 +47,12 @@ def test_prepared_step_is_bit_identical_to_the_plain_step(prediction: str) -> No
     ahead = copy.deepcopy(plain)
     expected, local = plain.predict(belief, targets)
     ahead.prepare_prediction(belief, targets)
-    assert ahead.lambdas == []  # preparing commits nothing
+    assert list(ahead.lambdas) == []  # preparing commits nothing
     cf_states = {p: link.cf.state for p, link in ahead.links.items()}
     assert all(_same(cf_states[p], link.cf.state) for p, link in ahead.links.items())
     got, local_ahead = ahead.predict(belief, targets)
     assert _same(got, expected) and local_ahead == local
-    assert ahead.lambdas == plain.lambdas
+    assert list(ahead.lambdas) == list(plain.lambdas)
     for peer, link in plain.links.items():
         assert _same(ahead.links[peer].cf.state, link.cf.state)
 
@@ -69,7 +69,7 @@ def test_a_changed_belief_is_predicted_afresh() -> None:
     got, _ = ahead.predict(changed, targets)
     assert _same(got, expected)
     assert _same(ahead.links[peer].cf.state, plain.links[peer].cf.state)
-    assert ahead.lambdas == plain.lambdas
+    assert list(ahead.lambdas) == list(plain.lambdas)
 
 
 def test_a_cf_changed_after_preparing_is_predicted_afresh() -> None:
@@ -85,3 +85,14 @@ def test_a_cf_changed_after_preparing_is_predicted_afresh() -> None:
     assert _same(got, expected)
     assert _same(ahead.links[peer].cf.state, plain.links[peer].cf.state)
     assert not _same(ahead.links[peer].cf.state, stale)
+
+
+def test_an_agent_keeps_only_its_newest_deflation_factors(monkeypatch) -> None:
+    """A robot node predicts for hours: the λ history is bounded (``LAMBDA_HISTORY``)."""
+    import estimation.fusion.agent as agent_module
+
+    monkeypatch.setattr(agent_module, "LAMBDA_HISTORY", 3)
+    agent, belief, targets = _agent("conservative")
+    for _ in range(5):
+        belief, _ = agent.predict(belief, targets)
+    assert len(agent.lambdas) == 3 and all(0.0 < lam <= 1.0 for lam in agent.lambdas)
