@@ -151,7 +151,7 @@ def markdown(report: dict[str, Any]) -> str:
     lines += [
         "",
         "Stages: see the docstring of benchmarks/field_compute.py. The two halves show "
-        "whether a stage's cost grows with the run (the SLAM graph is never trimmed).",
+        "whether a stage's cost grows with the run (SLAM slides: `slam.params.window_s`).",
         "",
     ]
     return "\n".join(lines)
