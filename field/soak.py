@@ -149,6 +149,8 @@ def judge(
     for name, code in exit_codes.items():
         if code != 0:
             fail(f"{name} exited with {code} (its process.log says why)")
+    if not processes:
+        fail("no robot process was sampled (see the sim's console, sim.log)")
     for name, p in processes.items():
         rate = p["growth_mb_per_hour"]
         if math.isnan(rate):

@@ -52,8 +52,6 @@ def run(args: argparse.Namespace) -> int:
     }
     summary_path = run_dir / "summary.json"
     summary = json.loads(summary_path.read_text()) if summary_path.is_file() else None
-    if not processes:
-        print(f"field soak: no robot process was seen; see {run_dir / 'sim.log'}", file=sys.stderr)
     verdict = judge(processes, backlogs, summary, {"field sim": code}, criteria)
     result = report(processes, backlogs, verdict, criteria)
     result.update(duration_sim_s=args.duration, speed=args.speed, fleet=str(fleet))

@@ -86,6 +86,11 @@ def test_each_criterion_fails_the_run_and_says_how(change: dict[str, Any], words
     assert len(verdict.failures) == 1 and words in verdict.failures[0], verdict.failures
 
 
+def test_a_run_without_a_sampled_process_fails() -> None:
+    verdict = judge({}, {}, _summary(), {"sim": 0}, Criteria())
+    assert verdict.failures == ["no robot process was sampled (see the sim's console, sim.log)"]
+
+
 def test_a_missing_fleet_config_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     assert main(["soak", str(tmp_path / "nope.yaml"), "--run-dir", str(tmp_path / "r")]) == 2
     assert "no fleet config" in capsys.readouterr().err
