@@ -2,8 +2,9 @@
 
 Runs ``field soak`` (field/soak.py: ``field sim`` on the default fleet, every robot
 process's RSS and CPU sampled, the run judged) for ``--duration`` sim seconds
-(default 600 at the default 1.5x), once per variant (``VARIANTS``: as configured, and
-with the SLAM engines' sliding window off), and reports per process: RSS at the first
+(default 600 at the default 1.5x), once per variant (``VARIANTS``: as configured,
+with the SLAM engines' sliding window off, and with glibc's malloc limited to 2 arenas),
+and reports per process: RSS at the first
 and last sample, the growth rate (least-squares slope of RSS after the first third of
 the run) in MB per hour, CPU in cores; per node its lag and, from the run log, its
 in-node detection latency (``field.latency``: queue + hold, p50 / p99, last window);
@@ -18,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -37,7 +39,11 @@ ROOT = Path(__file__).resolve().parents[1]
 VARIANTS: dict[str, dict[str, dict[str, Any]]] = {
     "default": {},
     "no SLAM window": {"slam": {"params": {"window_s": None}}},
+    "MALLOC_ARENA_MAX=2": {},
 }
+#: variant -> environment of its processes (glibc reads MALLOC_ARENA_MAX at start-up:
+#: at most 2 malloc arenas instead of 8 per core, for the nodes' many threads)
+ENVIRONMENT: dict[str, dict[str, str]] = {"MALLOC_ARENA_MAX=2": {"MALLOC_ARENA_MAX": "2"}}
 
 
 def run(variant: str, duration: float, speed: float, every: float, tmp: Path) -> dict[str, Any]:
@@ -46,7 +52,8 @@ def run(variant: str, duration: float, speed: float, every: float, tmp: Path) ->
     cmd = [sys.executable, "-m", "field.cli", "soak", str(fleet), "--speed", f"{speed:g}",
            "--duration", f"{duration:g}", "--every", f"{every:g}",
            "--run-dir", str(run_dir)]  # fmt: skip
-    code = subprocess.run(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, check=False).returncode
+    env = {**os.environ, **ENVIRONMENT.get(variant, {})}
+    code = subprocess.run(cmd, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, check=False).returncode
     if code not in (0, 1):  # 1: it ran and failed its criteria (reported)
         raise SystemExit(f"field soak exited with {code}; see {run_dir}")
     soak = json.loads((run_dir / "soak.json").read_text())
