@@ -7,6 +7,11 @@ warm-up, the nodes keeping up, no link degraded, estimates consistent, every pro
 ending cleanly. Writes ``soak.json`` and ``soak.md`` into the run directory next to
 the sim's own outputs (``sim.log``: its console), prints the table and exits 0 when
 the run passed, 1 when it failed (each failure printed), 2 when it could not start.
+
+Memory settles slowly (the SLAM window fills in its first 40 sim s, allocator and
+caches for minutes after): judge growth on runs of the default length or longer. On
+the default fleet at 1.5x, the lidar robot's node grew 108 MB/h over the last two
+thirds of a 360 s run and 15 MB/h over those of a 600 s run.
 """
 
 from __future__ import annotations
@@ -65,7 +70,10 @@ def run(args: argparse.Namespace) -> int:
 def register(parser: argparse.ArgumentParser) -> None:
     d = Criteria()
     parser.add_argument("fleet", nargs="?", help="fleet config (default: the embedded default)")
-    parser.add_argument("--duration", type=float, default=600.0, help="sim seconds (600)")
+    parser.add_argument(
+        "--duration", type=float, default=600.0,
+        help="sim seconds (600; shorter runs still see memory settling)",
+    )  # fmt: skip
     parser.add_argument("--speed", type=float, default=1.5, help="sim s per wall s (1.5)")
     parser.add_argument("--every", type=float, default=2.0, help="wall s between samples (2)")
     parser.add_argument("--run-dir", help="run directory (default runs/soak-<time>)")
