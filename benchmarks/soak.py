@@ -32,6 +32,7 @@ from _results import publish
 
 from field.latency import read_latency
 from field.machine import machine
+from field.soak import process_cells
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -84,13 +85,8 @@ def markdown(report: dict[str, Any]) -> str:
         for name, p in r["processes"].items():
             lat = p.get("latency_total_ms", {})
             latency = f"{lat['p50_ms']:.1f} / {lat['p99_ms']:.1f}" if "p99_ms" in lat else "-"
-            b = r["backlog"].get(name)
-            lag = f"{b['lag_s_p50']:.3f} / {b['lag_s_max']:.3f}" if b else "-"
-            lines.append(
-                f"| {r['variant']} | {name} | {p['rss_first_mb']:.0f} / {p['rss_last_mb']:.0f}"
-                f" / {p['rss_max_mb']:.0f} | {p['growth_mb_per_hour']:.0f} "
-                f"| {p['cpu_cores']:.2f} | {lag} | {latency} |"
-            )
+            cells = [r["variant"], name, *process_cells(p, r["backlog"].get(name)), latency]
+            lines.append("| " + " | ".join(cells) + " |")
     lines += ["", "| variant | soak verdict (`field soak` criteria) |", "|---|---|"]
     for r in report["runs"]:
         verdict = "passed" if r["passed"] else "failed: " + "; ".join(r["failures"])

@@ -205,6 +205,17 @@ def report(
     }
 
 
+def process_cells(p: dict[str, float], b: dict[str, Any] | None) -> list[str]:
+    """A process's table cells: RSS first / last / max, growth, CPU, lag p50 / max."""
+    lag = f"{b['lag_s_p50']:.3f} / {b['lag_s_max']:.3f}" if b else "-"
+    return [
+        f"{p['rss_first_mb']:.0f} / {p['rss_last_mb']:.0f} / {p['rss_max_mb']:.0f}",
+        f"{p['growth_mb_per_hour']:.0f}",
+        f"{p['cpu_cores']:.2f}",
+        lag,
+    ]
+
+
 def markdown(result: dict[str, Any], title: str) -> str:
     """One row per process: memory, growth, CPU, lag, queue; then the verdict."""
     lines = [
@@ -216,12 +227,9 @@ def markdown(result: dict[str, Any], title: str) -> str:
     ]
     for name, p in result["processes"].items():
         b = result["backlog"].get(name)
-        lag = f"{b['lag_s_p50']:.3f} / {b['lag_s_max']:.3f}" if b else "-"
-        lines.append(
-            f"| {name} | {p['rss_first_mb']:.0f} / {p['rss_last_mb']:.0f} / "
-            f"{p['rss_max_mb']:.0f} | {p['growth_mb_per_hour']:.0f} | {p['cpu_cores']:.2f} "
-            f"| {lag} | {b['queue_max'] if b else '-'} | {b['scans_skipped'] if b else '-'} |"
-        )
+        cells = [name, *process_cells(p, b)]
+        cells += [str(b["queue_max"]), str(b["scans_skipped"])] if b else ["-", "-"]
+        lines.append("| " + " | ".join(cells) + " |")
     lines += ["", "passed" if result["passed"] else "FAILED:"]
     lines += [f"- {f}" for f in result["failures"]]
     return "\n".join(lines) + "\n"
