@@ -25,7 +25,7 @@ logging: {run_dir: /var/log/fieldstack, record_raw: true}
 bridge: {ros2: true, ros2_namespace: /husky1}
 # opt-in: the estimator thread at SCHED_FIFO 10 (field/priority.py; in the emulated
 # fleet, with a CPU per robot and a camera's 50 ms detector latency, detection to
-# estimate p99 was 11 ms against 31-47 ms at normal scheduling without the pinning:
+# estimate p99 was 15-17 ms against 97-165 ms at normal scheduling without the pinning:
 # benchmarks/results/field.md). It needs CAP_SYS_NICE, e.g.
 # AmbientCapabilities=CAP_SYS_NICE in the robot's systemd unit; without it field run
 # refuses to start, saying so.
