@@ -8,7 +8,8 @@ and the run's ``summary.json``, and judges the run against ``Criteria``:
 
 - memory: RSS growth, the least-squares slope over the samples after the warm-up
   (the first ``warmup`` fraction of the run: start-up allocations and caches filling
-  are left out), at most ``max_growth_mb_per_h`` per process;
+  are left out), at most ``max_growth_mb_per_h`` per process (a node's child process
+  seen in fewer than ``MIN_SAMPLES`` samples is a short-lived helper, listed only);
 - keeping up: the node's lag (node time minus the SLAM watermark) at most
   ``max_lag_s`` and its event queue not growing (last quarter of the run vs the first);
 - links: none degraded (an HS-CF link that missed a round or an ack runs HS-CI);
@@ -153,6 +154,8 @@ def judge(
         fail("no robot process was sampled (see the sim's console, sim.log)")
     for name, p in processes.items():
         rate = p["growth_mb_per_hour"]
+        if "/" in name and p["samples"] < MIN_SAMPLES:
+            continue  # a node's short-lived helper process (seen in fewer samples): no leak
         if math.isnan(rate):
             fail(
                 f"{name}: memory growth not judged: {p['samples_after_warmup']} samples after "

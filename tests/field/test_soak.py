@@ -86,6 +86,21 @@ def test_each_criterion_fails_the_run_and_says_how(change: dict[str, Any], words
     assert len(verdict.failures) == 1 and words in verdict.failures[0], verdict.failures
 
 
+def test_a_short_lived_helper_of_a_node_is_listed_not_judged() -> None:
+    """A node may run a helper for a moment (a child seen in one sample): no leak to
+    judge; the node itself, seen as briefly, is still a failure."""
+    processes = {
+        "husky1": growth(_series(0.5), 1 / 3),
+        "husky1/child42": growth(_series(0.5, n=1), 1 / 3),
+    }
+    verdict = judge(processes, {"husky1": _backlog()}, _summary(), {"sim": 0}, Criteria())
+    assert verdict.passed
+    processes["husky1"] = growth(_series(0.5, n=1), 1 / 3)
+    verdict = judge(processes, {"husky1": _backlog()}, _summary(), {"sim": 0}, Criteria())
+    assert len(verdict.failures) == 1
+    assert verdict.failures[0].startswith("husky1: memory growth not judged")
+
+
 def test_a_run_without_a_sampled_process_fails() -> None:
     verdict = judge({}, {}, _summary(), {"sim": 0}, Criteria())
     assert verdict.failures == ["no robot process was sampled (see the sim's console, sim.log)"]
@@ -106,9 +121,9 @@ def test_a_short_soak_of_the_default_fleet_samples_judges_and_reports(tmp_path: 
     assert code == 0, (result["failures"], (run_dir / "sim.log").read_text()[-3000:])
     assert result["passed"] and result["failures"] == []
     assert {"husky1", "husky1/worker", "husky2"} <= set(result["processes"])
-    assert set(result["processes"]) <= {"husky1", "husky1/worker", "husky1/resource_tracker",
-                                        "husky2"}  # fmt: skip
     for name, p in result["processes"].items():
+        if name.split("/")[-1].startswith("child"):
+            continue  # a short-lived helper of a node (listed, not judged)
         assert p["samples_after_warmup"] >= MIN_SAMPLES, name
         if not name.endswith("resource_tracker"):
             assert p["rss_max_mb"] > 20, name  # a Python process with numpy and GTSAM
