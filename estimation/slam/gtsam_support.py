@@ -63,6 +63,18 @@ def window_cutoff(oldest: float, newest: float, window: tuple[float, float] | No
     return newest - window[0]
 
 
+def key_groups(ordered: Sequence[Sequence[int]], first: int) -> gtsam.KeyGroupMap:
+    """iSAM2's constrained ordering: the non-empty groups of ``ordered`` numbered in
+    order from ``first`` (GTSAM wants consecutive numbers; CCOLAMD wants each below the
+    number of variables, so a map listing every variable, possibly one per group, starts
+    at 0; an incremental update's unlisted variables are group 0, so there start at 1)."""
+    groups = gtsam.KeyGroupMap()
+    for number, group in enumerate((g for g in ordered if g), start=first):
+        for key in group:
+            groups.insert2(key, number)
+    return groups
+
+
 # --------------------------------------------------------------------------- graph ledger
 @dataclass
 class UpdateBatch:
@@ -159,7 +171,7 @@ class IsamGraph:
             graph.add(factor)
         remove = [self._index_of_tag.pop(tag) for tag in batch.remove_tags]
         if root_keys:
-            groups, extra = gtsam.KeyGroupMap(), gtsam.KeyList()
+            extra = gtsam.KeyList()
             root = {int(k) for k in root_keys}
             stored = batch.values.keys()  # a gtsam KeyVector
             new = {int(k) for k in stored} - root
@@ -168,10 +180,7 @@ class IsamGraph:
                 for key in dict.fromkeys(int(k) for k in recent_keys)
                 if key not in root and key not in new and self.isam.valueExists(key)
             ]
-            ordered = [group for group in (recent, sorted(new), sorted(root)) if group]
-            for number, group in enumerate(ordered, start=1):
-                for key in group:
-                    groups.insert2(key, number)
+            groups = key_groups([recent, sorted(new), sorted(root)], first=1)
             for key in sorted(root):
                 extra.push_back(key)
             result = self.isam.update(graph, batch.values, remove, groups, None, extra)
@@ -220,10 +229,7 @@ class IsamGraph:
         last = [k for k in dict.fromkeys(int(k) for k in order) if k not in gone]
         listed = gone | set(last)
         ordered = [keys, [k for k in held if k not in listed], *([k] for k in last)]
-        groups, every = gtsam.KeyGroupMap(), gtsam.KeyList()  # numbered from 0: see compact
-        for number, group in enumerate(g for g in ordered if g):
-            for key in group:
-                groups.insert2(key, number)
+        groups, every = key_groups(ordered, first=0), gtsam.KeyList()  # every key listed
         for key in held:
             every.push_back(key)
         self.isam.update(gtsam.NonlinearFactorGraph(), gtsam.Values(), [], groups, None, every)
@@ -256,9 +262,11 @@ class IsamGraph:
         order, so the ledger maps old to new indices in order) at the old linearization
         point, variables eliminated as in :meth:`marginalize` (those not in ``order``
         first, then ``order`` one by one). The model and the linearization point are
-        unchanged; the estimate is the exact solution at that point, where the old
-        instance's was iSAM2's partial (wildfire) update of it, so estimates move by
-        that approximation's size. Cost: one elimination of the whole graph."""
+        unchanged, and so is the estimate at the rebuild (tests/slam/
+        test_isam_compaction.py: to 1e-9); the fresh instance has no partial (wildfire)
+        updates or relinearization history behind it, so later estimates may differ
+        from the old instance's by iSAM2's own approximation. Cost: one elimination of
+        the whole graph."""
         old = self.isam.getFactorsUnsafe()
         indices = sorted(self._live)
         graph = gtsam.NonlinearFactorGraph()
@@ -269,12 +277,7 @@ class IsamGraph:
         held = {int(k) for k in stored}
         last = [k for k in dict.fromkeys(int(k) for k in order) if k in held]
         ordered = [sorted(held - set(last)), *([k] for k in last)]
-        # numbered from 0: CCOLAMD wants every group number below the number of
-        # variables, and here (as in marginalize) every group may be a single variable
-        groups = gtsam.KeyGroupMap()
-        for number, group in enumerate(g for g in ordered if g):
-            for key in group:
-                groups.insert2(key, number)
+        groups = key_groups(ordered, first=0)  # every key listed, maybe one per group
         fresh = gtsam.ISAM2(self.params)
         result = fresh.update(graph, theta, [], groups, None, gtsam.KeyList())
         new = [int(i) for i in result.getNewFactorsIndices()]

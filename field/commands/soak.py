@@ -11,7 +11,8 @@ the run passed, 1 when it failed (each failure printed), 2 when it could not sta
 Memory settles slowly (the SLAM window fills in its first 40 sim s, allocator and
 caches for minutes after): judge growth on runs of the default length or longer. On
 the default fleet at 1.5x, the lidar robot's node grew 108 MB/h over the last two
-thirds of a 360 s run and 15 MB/h over those of a 600 s run.
+thirds of a 360 s run (measured once, by hand) and -37 MB/h over those of the 600 s
+run in benchmarks/results/soak.md.
 """
 
 from __future__ import annotations

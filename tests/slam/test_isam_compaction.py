@@ -125,10 +125,9 @@ def test_a_compacting_wheel_gps_engine_answers_like_one_that_does_not() -> None:
     assert_marginals_agree(plain, compacted, [horizon - 2.0, horizon], 1e-6, 1e-6)
 
 
-@pytest.mark.parametrize("bad", [-1])
-def test_dead_slots_max_must_be_a_count(bad: int) -> None:
+def test_dead_slots_max_must_be_a_count() -> None:
     with pytest.raises(ValueError, match="dead_slots_max"):
-        IsamGraph(dead_slots_max=bad)
+        IsamGraph(dead_slots_max=-1)
 
 
 def test_a_compacting_lidar_inertial_engine_answers_like_one_that_does_not() -> None:
