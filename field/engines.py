@@ -110,8 +110,8 @@ def _engine_config(
         fixed["initial_position"] = (pose[0], pose[1], 0.0)
         fixed["initial_yaw"] = pose[2]
     params = {"defer_registration": True, **config.params}  # the node's worker runs them
-    if full_history:
-        params["window_s"] = None
+    if full_history:  # the reference: every node kept, every keyframe registered inline
+        params.update(window_s=None, defer_registration=False)
     return _build(LioConfig, params, fixed, source), set(fixed)
 
 
@@ -156,7 +156,9 @@ def make_slam_engine(
 ) -> SlamEngine:
     """The engine named by ``config.engine`` with its parameters (``bridge`` and
     ``robot_id``: the ROS 1 master and namespace of ``lio_sam``; ``full_history``: no
-    sliding window whatever the parameters say, for the centralized reference)."""
+    sliding window and no deferred keyframe registration whatever the parameters say,
+    for the centralized reference: it has no job worker, so a deferred registration
+    would never run and its scan-matching factor would be missing)."""
     if config.engine is SlamEngineName.WHEEL_GPS:
         from estimation.slam.wheel_gps import WheelGpsEngine
 

@@ -121,3 +121,20 @@ def test_unrecorded_params_lists_dotted_paths() -> None:
     assert "window_s" in missing and "noise.k_lat" in missing and "noise.k_ds" not in missing
     assert "noise" not in missing
     assert unrecorded_params(effective_slam_config(slam)) == []
+
+
+@pytest.mark.parametrize("name", ["husky1.yaml", "husky2.yaml"])
+def test_the_reference_engine_keeps_every_node_and_registers_every_keyframe_itself(
+    name: str,
+) -> None:
+    """The centralized reference runs a fresh engine with no job worker: an engine that
+    deferred its keyframe registrations would never get them run, and the reference
+    would lack every scan-matching factor (it did, until this test)."""
+    config = load_robot_config(CONFIGS / name).slam
+    config = config.model_copy(update={"datum": config.datum or DATUM})
+    live = make_slam_engine(config)
+    reference = make_slam_engine(config, full_history=True)
+    assert reference.config.window_s is None  # type: ignore[attr-defined]
+    assert reference.job_runner() is None
+    if config.engine.value == "lidar_inertial":
+        assert live.job_runner() is not None  # the node's worker runs the live ones
