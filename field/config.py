@@ -145,6 +145,8 @@ class FusionSchedule(_Section):
 class LoggingConfig(_Section):
     run_dir: str = "runs"
     record_raw: bool = True
+    #: build the centralized reference's input while running (field/reference_feed.py)
+    reference_inputs: bool = False
 
 
 class RuntimeConfig(_Section):

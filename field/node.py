@@ -8,15 +8,15 @@ Threads (all stopped by ``stop()``; the node closes what it opened):
   ``max_pending_scans`` (4 = 0.4 s at 10 Hz, more than the estimator's bursts of work)
   scans are already waiting. Detections, link frames and SLAM job outcomes overtake
   the device measurements waiting (``field.events``); a burst of detections is taken
-  at once and processed as one batch. Measurements keep their
-  order among themselves (deprioritising scans starved them when the queue was busy);
+  at once, as one batch. Measurements keep their order among themselves (deprioritising
+  scans starved them when the queue was busy);
 - Zenoh's callback threads put link events (frames, liveliness) in the same queue;
 - SLAM's deferred jobs (keyframe registration) run in a worker process
   (``field.slam_worker``, given ready); their outcomes come back as events;
 - one estimator thread consumes the queue in order — the only thread that touches
-  the estimator — and journals what it consumed, so ``field replay`` can feed the
-  same events in the same order (``field.journal``). It times each event and each
-  detection's path (``field.latency``, health component ``latency``).
+  the estimator — and journals what it consumed (``field replay`` feeds the same events
+  in the same order: ``field.journal``; ``Outputs.consumed`` gets each measurement). It
+  times each event and each detection's path (``field.latency``, component ``latency``).
 
 Estimates: right after a batch of held detections is processed, before their pose
 information goes back to SLAM, the detected targets' estimates go out
@@ -182,8 +182,8 @@ class RobotNode:
     # ------------------------------------------------------------------ readers
     def inject(self, device: str, value: Any) -> int:
         """Queue ``value`` as the next measurement of a bridge-fed ``device`` (any thread;
-        e.g. ``ros2_detections``, ``field.bridge_inputs``) and return its index; journalled
-        like a driver's, so ``field replay`` needs ``device``'s raw recording."""
+        e.g. ``ros2_detections``, ``field.bridge_inputs``), journalled like a driver's
+        (``field replay`` needs ``device``'s raw recording); its index."""
         if device in self.drivers:
             raise ValueError(f"{device!r} is a driver of this node; inject another name")
         with self._lock:
@@ -283,6 +283,7 @@ class RobotNode:
         elif isinstance(event.value, TargetDetection):
             self.latency.dequeued(event.value.target_id, event.value.stamp, wall())
         self.journal.measurement(event.value.stamp, event.device, event.index, digest(event.value))
+        self.outputs.consumed(event.value)
         self.estimator.ingest(event.value, release=release)
         self.counts["measurements"] += 1
 
@@ -309,12 +310,10 @@ class RobotNode:
         self.outputs.link_frame(self.clock.now(), frame, "out", self.estimator)
 
     def _rounds(self) -> bool:
-        """Open the due round, close it when complete or timed out; repeat while due.
-        True if a round was opened or closed.
-
-        ``field replay`` reproduces exactly this: rounds open whenever the estimator
-        says one is due (after every event), and close where the journal says.
-        """
+        """Open the due round, close it when complete or timed out; repeat while due
+        (True if a round was opened or closed). ``field replay`` reproduces exactly
+        this: rounds open whenever the estimator says one is due (after every event),
+        and close where the journal says."""
         est = self.estimator
         acted = False
         while True:

@@ -38,6 +38,7 @@ if TYPE_CHECKING:
     from estimation.fusion.agent import FusionAgent
     from field.estimator import RobotEstimator, TargetEstimate
     from field.node import RobotNode
+    from field.reference_feed import ReferenceFeed
 
 ESTIMATE_VERSION = 1
 
@@ -69,8 +70,10 @@ class Outputs:
         *,
         record_raw: bool = True,
         sinks: Sequence[EstimateSink] = (),
+        reference: ReferenceFeed | None = None,
     ) -> None:
         self.robot = robot
+        self.reference = reference
         self.sinks = list(sinks)
         self.sink_errors: Counter[str] = Counter()
         self.recorder = recorder
@@ -86,6 +89,11 @@ class Outputs:
             self._pub_fast = session.declare_publisher(f"fleet/{robot}/estimate/targets_fast")
 
     # ------------------------------------------------------------------ inputs
+    def consumed(self, value: object) -> None:
+        """A measurement the estimator took, in its order (for the reference's input)."""
+        if self.reference is not None:
+            self.reference.feed(value)
+
     def raw_sink(self, device: str) -> RawSink | None:
         """The raw tap for ``device``: frames go to ``/<robot>/raw/<device>/<channel>``."""
         if not self.record_raw:

@@ -9,6 +9,7 @@ session closed, the log finished).
 
 from __future__ import annotations
 
+import dataclasses
 import faulthandler
 import gc
 import signal
@@ -33,6 +34,7 @@ from field.node import RobotNode
 from field.outputs import Outputs
 from field.priority import check_priority
 from field.recorder import RunRecorder
+from field.reference_feed import REFERENCE_INPUT, ReferenceFeed
 from field.slam_worker import SlamJobWorker
 
 #: seconds after which a shutdown still in progress dumps all thread stacks
@@ -80,8 +82,12 @@ class RobotRun:
     outputs: Outputs
     clock: Clock
     bridges: Bridges
+    reference: ReferenceFeed | None = None
+    problems: list[str] = dataclasses.field(default_factory=list)
 
     def close(self) -> None:
+        """Stop the node, then close everything; the reference's input is finished last
+        (its worker may still be catching up), and what went wrong is in ``problems``."""
         self.bridges.stop_inputs()  # no cmd_vel reaches a driver being closed
         self.node.stop()
         self.outputs.close()
@@ -90,6 +96,9 @@ class RobotRun:
             self.clock.close()
         self.recorder.close()
         self.session.close()
+        self.problems += self.node.shutdown_problems
+        problem = self.reference.close() if self.reference is not None else None
+        self.problems += [problem] if problem else []
 
 
 def start_robot(config: RobotConfig, run_dir: Path, *, clock_timeout: float = 10.0) -> RobotRun:
@@ -118,7 +127,10 @@ def start_robot(config: RobotConfig, run_dir: Path, *, clock_timeout: float = 10
     drivers: dict[str, Driver] = {}
     clock: Clock = SystemClock()
     jobs: SlamJobWorker | None = None
+    reference = None
     try:
+        if config.logging.reference_inputs:  # started before the devices, as the SLAM worker
+            reference = outputs.reference = ReferenceFeed(config, run_dir / REFERENCE_INPUT)
         if config.clock is ClockSource.SIM:
             clock = SimClockFollower(session)
             if not clock.wait_started(clock_timeout):
@@ -155,6 +167,8 @@ def start_robot(config: RobotConfig, run_dir: Path, *, clock_timeout: float = 10
             driver.close()
         if jobs is not None:
             jobs.close()
+        if reference is not None:
+            reference.abort()
         outputs.close()
         bridges.close()
         if isinstance(clock, SimClockFollower):
@@ -162,7 +176,7 @@ def start_robot(config: RobotConfig, run_dir: Path, *, clock_timeout: float = 10
         recorder.close()
         session.close()
         raise
-    return RobotRun(node, session, recorder, outputs, clock, bridges)
+    return RobotRun(node, session, recorder, outputs, clock, bridges, reference)
 
 
 def run_until_signalled(config: RobotConfig, run_dir: Path) -> int:
@@ -185,7 +199,7 @@ def run_until_signalled(config: RobotConfig, run_dir: Path) -> int:
             print(f"{config.id}: stopping", flush=True)
             robot.close()
             faulthandler.cancel_dump_traceback_later()
-            for problem in robot.node.shutdown_problems:
+            for problem in robot.problems:
                 print(f"{config.id}: while stopping: {problem}", flush=True)
             print(f"{config.id}: stopped", flush=True)
         if robot.node.error is not None:

@@ -33,7 +33,14 @@ from typing import IO, Any
 
 import yaml
 
-from field.config import ConfigError, FleetConfig, RobotConfig, dump, load_fleet_config
+from field.config import (
+    ConfigError,
+    FleetConfig,
+    RobotConfig,
+    SlamEngineName,
+    dump,
+    load_fleet_config,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_FLEET = ROOT / "launch_configs" / "sim_default.yaml"
@@ -94,9 +101,15 @@ def scenario_path(fleet: FleetConfig, source: Path) -> Path:
 
 
 def robot_configs(
-    fleet: FleetConfig, endpoints: dict[tuple[str, str], str], scenario: dict[str, Any]
+    fleet: FleetConfig,
+    endpoints: dict[tuple[str, str], str],
+    scenario: dict[str, Any],
+    *,
+    reference: bool = False,
 ) -> dict[str, RobotConfig]:
-    """Each robot's effective config: ``auto`` devices, datum, start pose, Zenoh endpoints."""
+    """Each robot's effective config: ``auto`` devices, datum, start pose, Zenoh endpoints;
+    with ``reference``, it builds the centralized reference's input while it runs
+    (``logging.reference_inputs``; not for ``lio_sam``, which the reference cannot run)."""
     clock_url = endpoints[("*", "clock")]
     sim_endpoint = clock_url.split("connect=", 1)[1]
     ports = {r.id: free_port() for r in fleet.robots}
@@ -125,9 +138,11 @@ def robot_configs(
         for n in data["neighbours"]:
             if not n.get("common_targets"):
                 n["common_targets"] = sorted(targets[robot.id] & targets[n["id"]])
+        tap = reference and robot.slam.engine is not SlamEngineName.LIO_SAM
         data.update(
             devices=devices,
             slam=slam,
+            logging={**data["logging"], "reference_inputs": tap},
             zenoh={
                 "mode": "peer",
                 "listen": [f"tcp/127.0.0.1:{ports[robot.id]}"],
@@ -167,8 +182,10 @@ def launch(
     speed: float | None,
     duration: float | None,
     sim_nice: int = SIM_HW_NICE,
+    reference: bool = False,
 ) -> tuple[SimProcesses, FleetConfig]:
-    """Start sim_hw (holding time) and every robot process; returns when all are up."""
+    """Start sim_hw (holding time) and every robot process; returns when all are up
+    (``reference``: see :func:`robot_configs`)."""
     fleet = load_fleet_config(fleet_path)
     scenario_file = scenario_path(fleet, fleet_path)
     scenario = yaml.safe_load(scenario_file.read_text())
@@ -201,7 +218,8 @@ def launch(
     procs = SimProcesses(sim, {}, logs)
     try:
         endpoints = _read_endpoints(sim, 60.0)
-        for robot_id, config in robot_configs(fleet, endpoints, scenario).items():
+        configs = robot_configs(fleet, endpoints, scenario, reference=reference)
+        for robot_id, config in configs.items():
             robot_dir = run_dir / robot_id
             robot_dir.mkdir(exist_ok=True)
             dump(config, robot_dir / "launch.yaml")

@@ -3,8 +3,9 @@
 With no FLEET it runs the embedded default (``launch_configs/sim_default.yaml``):
 sim_hw plus two robots with different SLAM engines, five targets of which three are
 seen by both, over real transports (python-can-remote CAN, MAVLink over TCP, VLP-16
-over UDP, Zenoh). After the run it rebuilds the centralized reference from the robots'
-logs (``field.reference``; ``--no-reference`` skips it). It prints a table per robot
+over UDP, Zenoh). After the run it solves the centralized reference from what the
+robots measured (``field.reference``: each robot builds its input while it runs, else it
+is rebuilt from its log; ``--no-reference`` skips it). It prints a table per robot
 and target (RMSE vs truth, RMSE vs the centralized reference, NEES) and the bytes
 exchanged versus sending the whole state, writes the run directory
 (``runs/sim-<time>/``: truth, each robot's log and config, the fleet log, the
@@ -22,8 +23,12 @@ from pathlib import Path
 from typing import Any
 
 from field.config import ConfigError
+from field.reference_feed import DRAIN_S, input_source
 from field.sim import DEFAULT_FLEET, SIM_HW_NICE, SimError, launch
 from field.summary import robot_records, summarize, write_fleet_log
+
+#: seconds the robots have to stop: they may finish the reference's input first
+STOP_S = DRAIN_S + 30.0
 
 
 def _table(summary: dict) -> str:
@@ -95,8 +100,9 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.monotonic()
     try:
         procs, fleet = launch(
-            fleet_path, run_dir, speed=args.speed, duration=args.duration, sim_nice=args.sim_nice
-        )
+            fleet_path, run_dir, speed=args.speed, duration=args.duration,
+            sim_nice=args.sim_nice, reference=args.reference,
+        )  # fmt: skip
     except (ConfigError, SimError) as err:
         print(f"field sim: {err}", file=sys.stderr)
         return 2
@@ -107,7 +113,7 @@ def run(args: argparse.Namespace) -> int:
             if "devices stay up until SIGTERM" in line:
                 break  # robots stop first (graceful), then sim_hw
     finally:
-        codes = procs.terminate()
+        codes = procs.terminate(STOP_S)
     wall = time.monotonic() - t0
     robots = [r.id for r in fleet.robots]
     failed = {name: code for name, code in codes.items() if code != 0}
@@ -117,12 +123,16 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
     reference, reference_s, reference_error = None, None, None
+    sources: dict[str, str] = {}
     if args.reference and not failed:
-        print("field sim: solving the centralized reference from the logs", flush=True)
+        sources = {r: input_source(run_dir / r) for r in robots}
+        shown = ", ".join(f"{r} {how}" for r, how in sources.items())
+        print(f"field sim: solving the centralized reference (inputs: {shown})", flush=True)
         reference, reference_s, reference_error = solve_reference(run_dir, robots)
     records = robot_records(run_dir, robots)
     summary = summarize(run_dir, robots, wall, reference, records)
     summary["reference_s"] = reference_s
+    summary["reference_inputs"] = sources
     if reference_error:
         summary["reference_error"] = reference_error
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
@@ -154,9 +164,9 @@ def register(parser: argparse.ArgumentParser) -> None:
         "--reference",
         action=argparse.BooleanOptionalAction,
         default=True,
-        help="after the run, solve the centralized reference (one batch problem over every "
-        "robot's SLAM factors and detections, rebuilt from the raw logs) for "
-        "rmse_vs_centralized (default; about 16 s for the 120 s default run); "
-        "--no-reference skips it",
+        help="solve the centralized reference (one batch problem over every robot's SLAM "
+        "factors and detections, from a fresh engine each robot feeds while it runs) for "
+        "rmse_vs_centralized (default; about 1 s after the 120 s default run, whose robots "
+        "then take about 0.1 core each for it); --no-reference skips it",
     )
     parser.set_defaults(func=run)

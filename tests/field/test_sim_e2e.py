@@ -58,15 +58,22 @@ def test_both_robots_track_the_common_targets_consistently(run_dir: Path) -> Non
     assert summary["sim_s"] > 11.0 and summary["wall_s"] > 0 and summary["reference_s"] > 0
 
 
-def test_the_reference_is_the_same_decoded_in_parallel_or_in_process(run_dir: Path) -> None:
+def test_the_reference_is_the_same_built_live_or_decoded_from_the_logs(run_dir: Path) -> None:
+    """Each robot built its input while it ran (``reference_input.pkl``); re-decoding the
+    logs, in parallel or in this process, gives the same reference, bit for bit."""
     from field.reference import solve
 
-    parallel = solve(run_dir / "run", ["husky1", "husky2"], workers=2)
-    serial = solve(run_dir / "run", ["husky1", "husky2"], workers=1)
-    assert set(parallel) == set(serial) and len(serial) >= 3
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["reference_inputs"] == {"husky1": "live", "husky2": "live"}
+    robots = ["husky1", "husky2"]
+    live = solve(run_dir / "run", robots)
+    parallel = solve(run_dir / "run", robots, workers=2, from_logs=True)
+    serial = solve(run_dir / "run", robots, workers=1, from_logs=True)
+    assert set(live) == set(parallel) == set(serial) and len(serial) >= 3
     for tid, (times, means) in serial.items():
-        np.testing.assert_array_equal(parallel[tid][0], times)
-        np.testing.assert_allclose(parallel[tid][1], means, rtol=0, atol=1e-12)
+        for other in (live, parallel):
+            np.testing.assert_array_equal(other[tid][0], times)
+            np.testing.assert_array_equal(other[tid][1], means)
 
 
 def test_links_exchange_only_the_common_targets(run_dir: Path) -> None:
