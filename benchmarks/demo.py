@@ -1,15 +1,20 @@
 """Benchmark of the embedded default demo (issue 5): what `make demo` runs, timed.
 
 Runs ``field sim`` with no fleet argument (the default two-robot emulation, its
-default speed and duration, the centralized reference rebuilt from the logs after
-the run) as a child process, ``--runs`` times, and records per run: the whole
+default speed and duration, the centralized reference from the inputs the robots built
+while running) as a child process, ``--runs`` times, and records per run: the whole
 command's wall time (process start to exit: the "within 2 minutes" of the issue),
 the run phase (``wall_s`` of the summary), the centralized reference
 (``reference_s``), the rest (summary, fleet log, report, start-up), and the table the
 demo prints (per robot and target RMSE vs truth, RMSE vs the centralized reference,
-NEES; per link bytes vs the homogeneous state).
+NEES; per link bytes vs the homogeneous state). After each run it also rebuilds the
+reference from the robots' logs (``solve(from_logs=True)``, what ``field sim`` did
+before the robots built their inputs), times it, and checks that both give the same
+target means. ``--compare`` alternates with runs that rebuild the inputs from the logs
+(``--no-reference-inputs``), the same machine state for both.
 
-``.venv/bin/python benchmarks/demo.py [--runs N]`` writes benchmarks/results/demo.{json,md}.
+``.venv/bin/python benchmarks/demo.py [--runs N] [--compare]`` writes
+benchmarks/results/demo.{json,md}.
 """
 
 from __future__ import annotations
@@ -24,25 +29,46 @@ from pathlib import Path
 from typing import Any
 
 import _paths  # noqa: F401  (before any project import: see _paths.py)
+import numpy as np
 from _results import publish
 
 from field.machine import machine
+from field.reference import solve
 
 ROOT = Path(__file__).resolve().parents[1]
 LIMIT_S = 120.0
 
 
-def run_demo(work: Path) -> dict[str, Any]:
+def run_demo(work: Path, live_inputs: bool) -> dict[str, Any]:
     summary_path = work / "summary.json"
     cmd = [sys.executable, "-m", "field.cli", "sim", "--run-dir", str(work / "run"),
            "--json", str(summary_path)]  # fmt: skip
+    if not live_inputs:
+        cmd.append("--no-reference-inputs")
     started = time.monotonic()
-    done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
+    done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=900)
     total = time.monotonic() - started
     if done.returncode != 0:
         raise RuntimeError(f"field sim failed ({done.returncode}): {done.stderr[-2000:]}")
     summary = json.loads(summary_path.read_text())
-    return {"total_wall_s": total, "summary": summary}
+    sources = set(summary["reference_inputs"].values())
+    if sources != {"live" if live_inputs else "log"}:
+        raise RuntimeError(f"reference inputs {summary['reference_inputs']}, live: {live_inputs}")
+    row: dict[str, Any] = {"live_inputs": live_inputs, "total_wall_s": total, "summary": summary}
+    if live_inputs:  # the same reference from the logs: timed, and compared
+        robots = sorted(summary["robots"])
+        live = solve(work / "run", robots)
+        started = time.monotonic()
+        logs = solve(work / "run", robots, from_logs=True)
+        row["reference_from_logs_s"] = time.monotonic() - started
+        if set(live) != set(logs) or any(
+            not np.array_equal(live[t][0], logs[t][0]) for t in logs
+        ):
+            raise RuntimeError("the live and the log-built references differ in targets or times")
+        row["reference_max_difference"] = max(
+            float(np.max(np.abs(live[t][1] - logs[t][1]))) for t in logs
+        )
+    return row
 
 
 def markdown(report: dict[str, Any]) -> str:
@@ -53,16 +79,20 @@ def markdown(report: dict[str, Any]) -> str:
         f"Machine: {m['cpu']}, {m['cores']} cores (shared), Python {m['python']}, "
         f"{m['platform']}; 1-min load at start {m['load_avg_1m']:.2f}.",
         "",
-        "| run | sim s | run phase (s) | centralized reference (s) | rest (s) "
-        f"| whole command (s) | within {LIMIT_S:.0f} s |",
-        "|---|---|---|---|---|---|---|",
+        "| run | reference inputs | sim s | run phase (s) | centralized reference (s) "
+        f"| rest (s) | whole command (s) | within {LIMIT_S:.0f} s "
+        "| same run's reference from the logs (s) | max difference (m) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for i, r in enumerate(report["runs"]):
         s = r["summary"]
         rest = r["total_wall_s"] - s["wall_s"] - s["reference_s"]
+        logs = (f"{r['reference_from_logs_s']:.1f} | {r['reference_max_difference']:.1e}"
+                if r["live_inputs"] else "- | -")  # fmt: skip
         lines.append(
-            f"| {i + 1} | {s['sim_s']:.1f} | {s['wall_s']:.1f} | {s['reference_s']:.1f} "
-            f"| {rest:.1f} | {r['total_wall_s']:.1f} | {r['total_wall_s'] <= LIMIT_S} |"
+            f"| {i + 1} | {'live' if r['live_inputs'] else 'from the logs'} | {s['sim_s']:.1f} "
+            f"| {s['wall_s']:.1f} | {s['reference_s']:.1f} | {rest:.1f} "
+            f"| {r['total_wall_s']:.1f} | {r['total_wall_s'] <= LIMIT_S} | {logs} |"
         )
     last = report["runs"][-1]["summary"]
     lines += [
@@ -94,8 +124,11 @@ def markdown(report: dict[str, Any]) -> str:
     lines += [
         "",
         "run phase: `field sim` launch to the robots' and sim_hw's exit (the summary's "
-        "`wall_s`); centralized reference: `field.reference.solve` (each robot's log "
-        "re-decoded by a fresh engine in its own process, then one batch problem); rest: "
+        "`wall_s`; it includes the robots building the reference's input, "
+        "field/reference_feed.py); centralized reference: `field.reference.solve` on those "
+        "inputs (one batch problem); reference from the logs: the same from each robot's "
+        "log re-decoded by a fresh engine in its own process, after the run; max "
+        "difference: between the two references' target means; rest: "
         "summary, fleet log, HTML report and interpreter start-up; whole command: the "
         "child process from start to exit, as `make demo` after its install step.",
         "",
@@ -106,12 +139,19 @@ def markdown(report: dict[str, Any]) -> str:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--runs", type=int, default=2, help="repetitions (default 2)")
+    parser.add_argument(
+        "--compare", action="store_true",
+        help="alternate with runs whose reference inputs are rebuilt from the logs "
+        "(--no-reference-inputs): an A/B on the same machine state",
+    )  # fmt: skip
     args = parser.parse_args()
     report: dict[str, Any] = {"machine": machine(), "runs": []}
-    for i in range(args.runs):
-        print(f"field sim (the default demo), run {i + 1} of {args.runs} ...", flush=True)
+    modes = [True, False] if args.compare else [True]
+    plan = [modes[(i + r) % len(modes)] for i in range(args.runs) for r in range(len(modes))]
+    for i, live_inputs in enumerate(plan):
+        print(f"field sim (the default demo), run {i + 1} of {len(plan)} ...", flush=True)
         work = Path(tempfile.mkdtemp(prefix=f"demo-bench-{i + 1}-"))
-        report["runs"].append(run_demo(work))
+        report["runs"].append(run_demo(work, live_inputs))
         report["runs"][-1]["run_dir"] = str(work / "run")  # kept for `field review`
     publish("demo", report, markdown(report))
     return 0

@@ -15,8 +15,8 @@ worker is: its imports take a second or two), so the robot's own work wins the C
 busy machine it falls behind and catches up after the run (``close`` waits up to
 ``DRAIN_S``). Its CPU is not free: where the machine is saturated (the default fleet at
 1.5x on 2 cores) it comes out of sim_hw's pace, and the run phase gets longer. Its queue
-is unbounded: nothing is dropped, and a worker that died is noticed within ``CHECK_EVERY``
-feeds (no more values are queued) and reported by ``close``. Without a file the reference is
+is unbounded: nothing is dropped, and a worker that died is noticed at the next ``feed`` (no
+more values are queued) and reported by ``close``. Without a file the reference is
 rebuilt from the log, as before: same values, same order, the same result
 (tests/field/test_sim_e2e.py).
 """
@@ -26,6 +26,7 @@ from __future__ import annotations
 import multiprocessing
 import os
 import pickle
+import signal
 from pathlib import Path
 from typing import Any
 
@@ -36,9 +37,8 @@ REFERENCE_INPUT = "reference_input.pkl"
 #: niceness added to the worker (below the SLAM job worker's: the robot's work first)
 FEED_NICE = 10
 #: seconds ``close`` waits for the worker to finish the queued values and write the file
+#: (a service manager's stop timeout must allow for it: ``field run`` leaves it off)
 DRAIN_S = 120.0
-#: values queued between two checks that the worker is alive
-CHECK_EVERY = 256
 
 
 def input_source(run_dir: Path) -> str:
@@ -47,9 +47,15 @@ def input_source(run_dir: Path) -> str:
 
 
 def _serve(inbox: Any, config: RobotConfig, out: str, nice: int) -> None:
-    """The worker: build from the queued values until ``None``, then write ``out``."""
+    """The worker: build from the queued values until ``None``, then write ``out``.
+
+    It ignores SIGINT and SIGTERM: a Ctrl-C or a service manager's stop reaches the
+    whole process group, and the robot process, which stops it with the end of its
+    values (or kills it), must not lose the input it is finishing."""
     from field.reference import ReferenceInputBuilder
 
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
     if nice:
         os.nice(nice)
     builder = ReferenceInputBuilder(config)
@@ -66,6 +72,7 @@ class ReferenceFeed:
     """The node's side: ``feed`` each consumed measurement, ``close`` once at the end."""
 
     def __init__(self, config: RobotConfig, out: Path, *, nice: int = FEED_NICE) -> None:
+        out.unlink(missing_ok=True)  # a reused run directory: never an earlier run's input
         ctx = multiprocessing.get_context("spawn")  # the node has Zenoh and driver threads
         self._queue: Any = ctx.Queue()
         self._process = ctx.Process(
@@ -80,7 +87,7 @@ class ReferenceFeed:
         """Queue ``value`` for the worker (never blocks; nothing once the worker died)."""
         if not self._alive:
             return
-        if self.fed % CHECK_EVERY == 0 and not self._process.is_alive():
+        if not self._process.is_alive():  # a non-blocking waitpid: microseconds
             self._alive = False
             return
         self._queue.put(value)
@@ -89,9 +96,9 @@ class ReferenceFeed:
     def abort(self) -> None:
         """Stop the worker without a result (the robot did not start)."""
         self._alive = False
-        self._process.terminate()
+        self._process.kill()
         self._process.join(5.0)
-        self._queue.close()
+        self._release_queue(worker_gone=True)
 
     def close(self, timeout: float = DRAIN_S) -> str | None:
         """Let the worker finish and write the file; what went wrong, or None."""
@@ -100,13 +107,21 @@ class ReferenceFeed:
         self._process.join(timeout)
         problem = None
         if self._process.is_alive():
-            self._process.terminate()
+            self._process.kill()
             self._process.join(5.0)
-            problem = f"not done within {timeout:g} s; terminated"
+            problem = f"not done within {timeout:g} s; killed"
         elif self._process.exitcode != 0:
             problem = f"worker exited with code {self._process.exitcode} (its traceback is above)"
-        self._queue.close()
-        self._queue.join_thread()
+        self._alive = False
+        self._release_queue(worker_gone=problem is not None)
         if problem is not None:
             return f"reference input {self.out.name}: {problem}; rebuild it from the log"
         return None
+
+    def _release_queue(self, *, worker_gone: bool) -> None:
+        """Close the queue; when nobody reads the pipe any more, the values still queued
+        are dropped (waiting for them to be written would wait forever)."""
+        if worker_gone:
+            self._queue.cancel_join_thread()
+        self._queue.close()
+        self._queue.join_thread()

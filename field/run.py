@@ -26,7 +26,7 @@ from drivers.zenoh_config import zenoh_config
 from estimation.fusion.messages import MessageKind
 from field.bridges import Bridges, start_bridges
 from field.clock import Clock, SimClockFollower, SystemClock
-from field.config import ClockSource, ConfigError, RobotConfig, dump
+from field.config import ClockSource, ConfigError, RobotConfig, SlamEngineName, dump
 from field.devices import DEVICE_KINDS, Driver, open_device
 from field.engines import effective_slam_config, make_slam_engine
 from field.estimator import EstimatorSpec, LinkSpec, RobotEstimator
@@ -34,7 +34,7 @@ from field.node import RobotNode
 from field.outputs import Outputs
 from field.priority import check_priority
 from field.recorder import RunRecorder
-from field.reference_feed import REFERENCE_INPUT, ReferenceFeed
+from field.reference_feed import DRAIN_S, REFERENCE_INPUT, ReferenceFeed
 from field.slam_worker import SlamJobWorker
 
 #: seconds after which a shutdown still in progress dumps all thread stacks
@@ -130,6 +130,11 @@ def start_robot(config: RobotConfig, run_dir: Path, *, clock_timeout: float = 10
     reference = None
     try:
         if config.logging.reference_inputs:  # started before the devices, as the SLAM worker
+            if config.slam.engine is SlamEngineName.LIO_SAM:
+                raise ConfigError(
+                    "<config>", "logging.reference_inputs", "true with slam.engine lio_sam",
+                    "the centralized reference cannot run LIO-SAM: set it false",
+                )  # fmt: skip
             reference = outputs.reference = ReferenceFeed(config, run_dir / REFERENCE_INPUT)
         if config.clock is ClockSource.SIM:
             clock = SimClockFollower(session)
@@ -195,7 +200,8 @@ def run_until_signalled(config: RobotConfig, run_dir: Path) -> int:
                     break
         finally:
             # a shutdown that hangs shows every thread's stack in the process log
-            faulthandler.dump_traceback_later(SHUTDOWN_REPORT_S, exit=False)
+            draining = DRAIN_S if robot.reference is not None else 0.0  # may take that long
+            faulthandler.dump_traceback_later(SHUTDOWN_REPORT_S + draining, exit=False)
             print(f"{config.id}: stopping", flush=True)
             robot.close()
             faulthandler.cancel_dump_traceback_later()

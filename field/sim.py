@@ -66,17 +66,22 @@ class SimProcesses:
     robots: dict[str, subprocess.Popen[str]]
     logs: list[IO[str]]
 
-    def terminate(self, timeout: float = 20.0) -> dict[str, int]:
+    def terminate(
+        self, timeout: float = 20.0, robots_timeout: float | None = None
+    ) -> dict[str, int]:
         """SIGTERM every robot, wait for them, then sim_hw; returns exit codes.
 
-        A process that does not stop within ``timeout`` is killed (its code is then -9).
+        A process that does not stop within ``timeout`` (robots: ``robots_timeout`` if
+        given) is killed (its code is then -9).
         """
         codes = {}
-        for group in (list(self.robots.items()), [("sim_hw", self.sim)]):
+        robots = list(self.robots.items())
+        groups = [(robots, robots_timeout or timeout), ([("sim_hw", self.sim)], timeout)]
+        for group, limit in groups:
             for _, proc in group:
                 if proc.poll() is None:
                     proc.send_signal(signal.SIGTERM)
-            deadline = time.monotonic() + timeout
+            deadline = time.monotonic() + limit
             for name, proc in group:
                 try:
                     codes[name] = proc.wait(max(0.1, deadline - time.monotonic()))

@@ -98,10 +98,11 @@ def run(args: argparse.Namespace) -> int:
     fleet_path = Path(args.fleet) if args.fleet else DEFAULT_FLEET
     run_dir = Path(args.run_dir or f"runs/sim-{time.strftime('%Y%m%d-%H%M%S')}").resolve()
     t0 = time.monotonic()
+    live_inputs = args.reference and args.reference_inputs
     try:
         procs, fleet = launch(
             fleet_path, run_dir, speed=args.speed, duration=args.duration,
-            sim_nice=args.sim_nice, reference=args.reference,
+            sim_nice=args.sim_nice, reference=live_inputs,
         )  # fmt: skip
     except (ConfigError, SimError) as err:
         print(f"field sim: {err}", file=sys.stderr)
@@ -113,7 +114,7 @@ def run(args: argparse.Namespace) -> int:
             if "devices stay up until SIGTERM" in line:
                 break  # robots stop first (graceful), then sim_hw
     finally:
-        codes = procs.terminate(STOP_S)
+        codes = procs.terminate(robots_timeout=STOP_S if live_inputs else None)
     wall = time.monotonic() - t0
     robots = [r.id for r in fleet.robots]
     failed = {name: code for name, code in codes.items() if code != 0}
@@ -168,5 +169,14 @@ def register(parser: argparse.ArgumentParser) -> None:
         "factors and detections, from a fresh engine each robot feeds while it runs) for "
         "rmse_vs_centralized (default; about 1 s after the 120 s default run, whose robots "
         "then take about 0.1 core each for it); --no-reference skips it",
+    )
+    parser.add_argument(
+        "--reference-inputs",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="with --reference: the robots build its inputs while they run (default: "
+        "each feeds a fresh engine in a worker process of its own); "
+        "--no-reference-inputs rebuilds them from the logs after the run instead (about "
+        "25 s more for the default run, the same result)",
     )
     parser.set_defaults(func=run)
