@@ -15,7 +15,7 @@ worker is: its imports take a second or two), so the robot's own work wins the C
 busy machine it falls behind and catches up after the run (``close`` waits up to
 ``DRAIN_S``). Its CPU is not free: where the machine is saturated (the default fleet at
 1.5x on 2 cores) it comes out of sim_hw's pace, and the run phase gets longer. Its queue
-is unbounded: nothing is dropped, and a worker that died is noticed at the next ``feed`` (no
+is unbounded: nothing is dropped, and a worker that died is noticed at the next batch (no
 more values are queued) and reported by ``close``. Without a file the reference is
 rebuilt from the log, as before: same values, same order, the same result
 (tests/field/test_sim_e2e.py).
@@ -39,6 +39,8 @@ FEED_NICE = 10
 #: seconds ``close`` waits for the worker to finish the queued values and write the file
 #: (a service manager's stop timeout must allow for it: ``field run`` leaves it off)
 DRAIN_S = 120.0
+#: values per queue hand-over (about 0.2 s of the default robots' measurements)
+BATCH = 64
 
 
 def input_source(run_dir: Path) -> str:
@@ -59,8 +61,9 @@ def _serve(inbox: Any, config: RobotConfig, out: str, nice: int) -> None:
     if nice:
         os.nice(nice)
     builder = ReferenceInputBuilder(config)
-    while (value := inbox.get()) is not None:
-        builder.add(value)
+    while (batch := inbox.get()) is not None:
+        for value in batch:
+            builder.add(value)
     result = builder.result()
     partial = Path(out + ".partial")
     with partial.open("wb") as f:
@@ -81,17 +84,27 @@ class ReferenceFeed:
         self._process.start()
         self.out = out
         self.fed = 0
+        self._batch: list[object] = []
         self._alive = True
 
     def feed(self, value: object) -> None:
-        """Queue ``value`` for the worker (never blocks; nothing once the worker died)."""
+        """Queue ``value`` for the worker (never blocks; nothing once the worker died).
+
+        Values go in batches of ``BATCH``: one queue hand-over (a wake-up of the queue's
+        writer thread, which takes the GIL) per batch, not per IMU sample."""
         if not self._alive:
             return
+        self._batch.append(value)
+        self.fed += 1
+        if len(self._batch) >= BATCH:
+            self._flush()
+
+    def _flush(self) -> None:
         if not self._process.is_alive():  # a non-blocking waitpid: microseconds
             self._alive = False
-            return
-        self._queue.put(value)
-        self.fed += 1
+        elif self._batch:
+            self._queue.put(self._batch)
+        self._batch = []
 
     def abort(self) -> None:
         """Stop the worker without a result (the robot did not start)."""
@@ -102,7 +115,9 @@ class ReferenceFeed:
 
     def close(self, timeout: float = DRAIN_S) -> str | None:
         """Let the worker finish and write the file; what went wrong, or None."""
-        if self._alive and self._process.is_alive():
+        if self._alive:
+            self._flush()
+        if self._alive:
             self._queue.put(None)
         self._process.join(timeout)
         problem = None

@@ -21,7 +21,7 @@ from estimation.types import (
 )
 from field.config import load_robot_config
 from field.reference import ReferenceInputBuilder, saved_input
-from field.reference_feed import REFERENCE_INPUT, ReferenceFeed, input_source
+from field.reference_feed import BATCH, REFERENCE_INPUT, ReferenceFeed, input_source
 
 CONFIGS = Path(__file__).resolve().parents[2] / "launch_configs"
 
@@ -88,8 +88,10 @@ def test_values_fed_after_the_worker_died_are_not_queued(tmp_path: Path) -> None
     feed = ReferenceFeed(_config(datum=None), tmp_path / REFERENCE_INPUT)
     feed._process.join(60.0)  # it fails at start-up
     assert feed._process.exitcode == 1
-    feed.feed(TargetDetection.create(1.0, "t1", [1.0, 2.0], np.eye(2)))
-    assert feed.fed == 0
+    detection = TargetDetection.create(1.0, "t1", [1.0, 2.0], np.eye(2))
+    for _ in range(3 * BATCH):
+        feed.feed(detection)
+    assert feed.fed == BATCH  # the first batch found the worker gone; nothing since
     assert feed.close(timeout=5.0) is not None
 
 
@@ -110,9 +112,8 @@ def test_close_returns_when_the_worker_died_with_values_still_queued(tmp_path: P
     """Values beyond a pipe's buffer, queued for a worker that then died: ``close`` must not
     wait for them to be written (nobody reads them), and says what happened."""
     feed = ReferenceFeed(_config(datum=None), tmp_path / REFERENCE_INPUT)  # dies at start-up
-    scan = LidarScan(0.1, np.zeros(30000, dtype=LIDAR_POINT_DTYPE))  # about 600 KB pickled
-    for _ in range(4):
-        feed.feed(scan)
+    for _ in range(BATCH):  # one batch of about 40 MB, queued while the worker starts
+        feed.feed(LidarScan(0.1, np.zeros(30000, dtype=LIDAR_POINT_DTYPE)))
     problems: list[str | None] = []
     closer = threading.Thread(target=lambda: problems.append(feed.close(30.0)), daemon=True)
     closer.start()

@@ -7,6 +7,7 @@ where the SLAM graph slides (the wheel-GPS robot runs a 3 s window here)."""
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -58,10 +59,14 @@ def test_both_robots_track_the_common_targets_consistently(run_dir: Path) -> Non
     assert summary["sim_s"] > 11.0 and summary["wall_s"] > 0 and summary["reference_s"] > 0
 
 
-def test_the_reference_is_the_same_built_live_or_decoded_from_the_logs(run_dir: Path) -> None:
+def test_the_reference_is_the_same_built_live_or_decoded_from_the_logs(
+    run_dir: Path, tmp_path: Path
+) -> None:
     """Each robot built its input while it ran (``reference_input.pkl``); re-decoding the
-    logs, in parallel or in this process, gives the same reference, bit for bit."""
+    logs, in parallel or in this process, or one robot's only, gives the same reference,
+    bit for bit."""
     from field.reference import solve
+    from field.reference_feed import REFERENCE_INPUT, input_source
 
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["reference_inputs"] == {"husky1": "live", "husky2": "live"}
@@ -69,9 +74,14 @@ def test_the_reference_is_the_same_built_live_or_decoded_from_the_logs(run_dir: 
     live = solve(run_dir / "run", robots)
     parallel = solve(run_dir / "run", robots, workers=2, from_logs=True)
     serial = solve(run_dir / "run", robots, workers=1, from_logs=True)
-    assert set(live) == set(parallel) == set(serial) and len(serial) >= 3
+    mixed_run = tmp_path / "run"
+    shutil.copytree(run_dir / "run", mixed_run)
+    (mixed_run / "husky2" / REFERENCE_INPUT).unlink()
+    assert [input_source(mixed_run / r) for r in robots] == ["live", "log"]
+    mixed = solve(mixed_run, robots)
+    assert set(live) == set(parallel) == set(serial) == set(mixed) and len(serial) >= 3
     for tid, (times, means) in serial.items():
-        for other in (live, parallel):
+        for other in (live, parallel, mixed):
             np.testing.assert_array_equal(other[tid][0], times)
             np.testing.assert_array_equal(other[tid][1], means)
 
