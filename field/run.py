@@ -105,8 +105,14 @@ def start_robot(config: RobotConfig, run_dir: Path, *, clock_timeout: float = 10
     """Open everything and start the node; the caller stops it with ``RobotRun.close``.
 
     A ``runtime`` priority the process may not take raises ``PriorityError`` first,
-    before anything is opened (no liveliness token appears and vanishes)."""
+    before anything is opened (no liveliness token appears and vanishes), as does a
+    reference input asked of a ``lio_sam`` robot (``ConfigError``)."""
     check_priority(config.runtime)
+    if config.logging.reference_inputs and config.slam.engine is SlamEngineName.LIO_SAM:
+        raise ConfigError(
+            "<config>", "logging.reference_inputs", "true with slam.engine lio_sam",
+            "the centralized reference cannot run LIO-SAM: set it false",
+        )  # fmt: skip
     run_dir.mkdir(parents=True, exist_ok=True)
     # every engine parameter, defaults filled in: a replay builds the engine this run had
     dump(config.model_copy(update={"slam": effective_slam_config(config.slam)}),
@@ -130,11 +136,6 @@ def start_robot(config: RobotConfig, run_dir: Path, *, clock_timeout: float = 10
     reference = None
     try:
         if config.logging.reference_inputs:  # started before the devices, as the SLAM worker
-            if config.slam.engine is SlamEngineName.LIO_SAM:
-                raise ConfigError(
-                    "<config>", "logging.reference_inputs", "true with slam.engine lio_sam",
-                    "the centralized reference cannot run LIO-SAM: set it false",
-                )  # fmt: skip
             reference = outputs.reference = ReferenceFeed(config, run_dir / REFERENCE_INPUT)
         if config.clock is ClockSource.SIM:
             clock = SimClockFollower(session)

@@ -8,8 +8,8 @@ robots measured (``field.reference``: each robot builds its input while it runs,
 is rebuilt from its log; ``--no-reference`` skips it). It prints a table per robot
 and target (RMSE vs truth, RMSE vs the centralized reference, NEES) and the bytes
 exchanged versus sending the whole state, writes the run directory
-(``runs/sim-<time>/``: truth, each robot's log and config, the fleet log, the
-summary) and the report, and exits 0 when every process ended cleanly.
+(``runs/sim-<time>/``: truth, each robot's log, config and reference input, the fleet
+log, the summary) and the report, and exits 0 when every process ended cleanly.
 """
 
 from __future__ import annotations

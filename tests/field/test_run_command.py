@@ -24,7 +24,7 @@ UNIT = ROOT / "deploy" / "systemd" / "fieldstack@.service"
 def _config(tmp_path: Path, **over: object) -> Path:
     config = yaml.safe_load((ROOT / "launch_configs" / "husky2.yaml").read_text())
     config.update(zenoh={"mode": "peer", "listen": ["tcp/127.0.0.1:0"], "connect": []})
-    config.update(bridge={}, logging={"run_dir": str(tmp_path / "logs")}, **over)
+    config.update({"bridge": {}, "logging": {"run_dir": str(tmp_path / "logs")}, **over})
     path = tmp_path / "robot.yaml"
     path.write_text(yaml.safe_dump(config))
     return path
@@ -48,6 +48,17 @@ def test_a_bad_config_exits_2_naming_the_key(
 ) -> None:
     assert _run(_config(tmp_path, fusion={"period_s": -1}), tmp_path) == 2
     assert "fusion.period_s" in capsys.readouterr().err
+
+
+def test_a_reference_input_of_a_lio_sam_robot_exits_2_naming_the_key(
+    tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
+    logging = {"run_dir": str(tmp_path / "logs"), "reference_inputs": True}
+    path = _config(tmp_path, slam={"engine": "lio_sam"}, logging=logging)
+    assert _run(path, tmp_path) == 2
+    err = capsys.readouterr().err
+    assert "logging.reference_inputs" in err and "lio_sam" in err, err
+    assert not (tmp_path / "run" / "run.mcap").exists()  # refused before anything opened
 
 
 def _unit() -> configparser.ConfigParser:
