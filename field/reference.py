@@ -25,12 +25,14 @@ from __future__ import annotations
 
 import os
 import pickle
+import sys
 from concurrent.futures import ProcessPoolExecutor
 from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
 
+from estimation.slam.base import SlamError
 from estimation.slam.reference import CentralizedReference, RobotInput, TargetModel
 from estimation.types import TargetDetection
 from field.config import RobotConfig, load_robot_config
@@ -51,14 +53,19 @@ class ReferenceInputBuilder:
         self._config = config
         self._engine = make_slam_engine(config.slam, full_history=True)  # every detection's pose
         self._detections: list[TargetDetection] = []
+        self.rejected = 0  # measurements the engine refused (``SlamError``), as live
 
     def add(self, value: object) -> None:
         """A measurement as the estimator consumed it: detections are kept, the rest goes
-        to the engine."""
+        to the engine; one it refuses is skipped and counted, as the robot's estimator
+        does (``RobotEstimator.ingest``)."""
         if isinstance(value, TargetDetection):
             self._detections.append(value)
-        else:
+            return
+        try:
             self._engine.ingest(value)
+        except SlamError:
+            self.rejected += 1
 
     def result(self) -> RobotReference:
         """The engine's graph with nodes at the detection stamps it covers, and those
@@ -69,6 +76,12 @@ class ReferenceInputBuilder:
         usable = [d for d in self._detections if first <= d.stamp <= last]  # where SLAM has data
         export = engine.export_graph(sorted({d.stamp for d in usable}))  # type: ignore[attr-defined]
         tracking = config.tracking
+        if self.rejected:
+            print(
+                f"reference input of {config.id}: its engine refused {self.rejected} "
+                "measurements (skipped, as the robot's estimator did)",
+                file=sys.stderr,
+            )
         return RobotInput(config.id, export, usable), tracking.dt_s, tracking.process_noise
 
 

@@ -7,10 +7,12 @@ from __future__ import annotations
 
 import threading
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
+from estimation.slam.base import SlamError
 from estimation.types import (
     LIDAR_POINT_DTYPE,
     GpsFix,
@@ -120,3 +122,31 @@ def test_close_returns_when_the_worker_died_with_values_still_queued(tmp_path: P
     closer.join(90.0)
     assert not closer.is_alive(), "close() hung on the dead worker's pipe"
     assert problems[0] is not None and "exited with code 1" in problems[0]
+
+
+def test_a_measurement_the_engine_refuses_is_skipped_and_counted_as_live(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """As ``RobotEstimator.ingest`` does: a measurement the engine refuses (``SlamError``;
+    the GTSAM engines count their own errors and return False instead) does not end the
+    input."""
+    config = _config()
+    builder = ReferenceInputBuilder(config)
+    engine = builder._engine
+    refused = ImuSample(0.5, np.zeros(3), np.array([0.0, 0.0, 9.81]))
+
+    def ingest(value: object) -> bool:
+        if value is refused:
+            raise SlamError("refused")
+        return engine.ingest(value)
+
+    builder._engine = SimpleNamespace(  # type: ignore[assignment]
+        ingest=ingest, trajectory=engine.trajectory, export_graph=engine.export_graph
+    )
+    values = _standing_still(config, seconds=3.0)
+    for value in [*values[:50], refused, *values[50:]]:
+        builder.add(value)
+    assert builder.rejected == 1
+    robot, *_ = builder.result()
+    assert [d.stamp for d in robot.detections] == [1.5, 2.5]
+    assert "refused 1 measurements" in capsys.readouterr().err
