@@ -9,9 +9,10 @@ the run phase (``wall_s`` of the summary), the centralized reference
 demo prints (per robot and target RMSE vs truth, RMSE vs the centralized reference,
 NEES; per link bytes vs the homogeneous state). After each run it also rebuilds the
 reference from the robots' logs (``solve(from_logs=True)``, what ``field sim`` did
-before the robots built their inputs), times it, and checks that both give the same
-target means. ``--compare`` alternates with runs that rebuild the inputs from the logs
-(``--no-reference-inputs``), the same machine state for both.
+before the robots built their inputs), times it, checks that both have the same targets
+and grid times, and records the largest difference of their target means. ``--compare``
+alternates with runs that rebuild the inputs from the logs (``--no-reference-inputs``),
+the same machine state for both.
 
 ``.venv/bin/python benchmarks/demo.py [--runs N] [--compare]`` writes
 benchmarks/results/demo.{json,md}.
