@@ -18,7 +18,8 @@ Where the measurements come from:
 - *from the log* otherwise (or ``from_logs=True``): the raw device bytes are re-decoded
   by the robot's drivers (``field.replay``) and fed in the recorded order. Same values,
   same order, same engine: the same input (tests/field/test_sim_e2e.py), at the cost of
-  decoding everything again after the run (most of the reference's time).
+  reading and decoding everything again after the run (about half of the reference's
+  CPU time: ``field.reference_feed``).
 """
 
 from __future__ import annotations

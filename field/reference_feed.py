@@ -30,7 +30,7 @@ import signal
 from pathlib import Path
 from typing import Any
 
-from field.config import RobotConfig
+from field.config import RobotConfig, SlamEngineName
 
 #: the live-built reference input, in the robot's run directory (``field.reference``)
 REFERENCE_INPUT = "reference_input.pkl"
@@ -41,6 +41,12 @@ FEED_NICE = 10
 DRAIN_S = 120.0
 #: values per queue hand-over (about 0.2 s of the default robots' measurements)
 BATCH = 64
+
+
+def can_build(engine: SlamEngineName) -> bool:
+    """Whether a fresh engine of this kind can be run for the reference (not ``lio_sam``,
+    which is LIO-SAM itself, behind ROS 1)."""
+    return engine is not SlamEngineName.LIO_SAM
 
 
 def input_source(run_dir: Path) -> str:

@@ -26,7 +26,7 @@ from drivers.zenoh_config import zenoh_config
 from estimation.fusion.messages import MessageKind
 from field.bridges import Bridges, start_bridges
 from field.clock import Clock, SimClockFollower, SystemClock
-from field.config import ClockSource, ConfigError, RobotConfig, SlamEngineName, dump
+from field.config import ClockSource, ConfigError, RobotConfig, dump
 from field.devices import DEVICE_KINDS, Driver, open_device
 from field.engines import effective_slam_config, make_slam_engine
 from field.estimator import EstimatorSpec, LinkSpec, RobotEstimator
@@ -34,7 +34,7 @@ from field.node import RobotNode
 from field.outputs import Outputs
 from field.priority import check_priority
 from field.recorder import RunRecorder
-from field.reference_feed import DRAIN_S, REFERENCE_INPUT, ReferenceFeed
+from field.reference_feed import DRAIN_S, REFERENCE_INPUT, ReferenceFeed, can_build
 from field.slam_worker import SlamJobWorker
 
 #: seconds after which a shutdown still in progress dumps all thread stacks
@@ -108,7 +108,7 @@ def start_robot(config: RobotConfig, run_dir: Path, *, clock_timeout: float = 10
     before anything is opened (no liveliness token appears and vanishes), as does a
     reference input asked of a ``lio_sam`` robot (``ConfigError``)."""
     check_priority(config.runtime)
-    if config.logging.reference_inputs and config.slam.engine is SlamEngineName.LIO_SAM:
+    if config.logging.reference_inputs and not can_build(config.slam.engine):
         raise ConfigError(
             "<config>", "logging.reference_inputs", "true with slam.engine lio_sam",
             "the centralized reference cannot run LIO-SAM: set it false",

@@ -33,14 +33,8 @@ from typing import IO, Any
 
 import yaml
 
-from field.config import (
-    ConfigError,
-    FleetConfig,
-    RobotConfig,
-    SlamEngineName,
-    dump,
-    load_fleet_config,
-)
+from field.config import ConfigError, FleetConfig, RobotConfig, dump, load_fleet_config
+from field.reference_feed import can_build
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_FLEET = ROOT / "launch_configs" / "sim_default.yaml"
@@ -143,7 +137,7 @@ def robot_configs(
         for n in data["neighbours"]:
             if not n.get("common_targets"):
                 n["common_targets"] = sorted(targets[robot.id] & targets[n["id"]])
-        tap = reference and robot.slam.engine is not SlamEngineName.LIO_SAM
+        tap = reference and can_build(robot.slam.engine)
         data.update(
             devices=devices,
             slam=slam,
