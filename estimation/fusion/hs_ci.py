@@ -4,8 +4,11 @@ No channel filter: the message j→i is the plain marginal (Λ̄_C^j, η̄_C^j).
 
 1. recomputes its *current* marginal Λ̄_C^i (never a stale one, §13);
 2. finds ω* = argmin_{ω∈[0,1]} det((ωΛ̄_C^i + (1−ω)Λ̄_C^j)⁻¹) with
-   ``scipy.optimize.minimize_scalar(method="bounded", options={"xatol": 1e-4})``;
-3. sets Λ_i ← Λ_i + E_C(ω*Λ̄_C^i + (1−ω*)Λ̄_C^j − Λ̄_C^i)E_Cᵀ (η likewise).
+   ``scipy.optimize.minimize_scalar(method="bounded", options={"xatol": 1e-4})``,
+   and takes ω = ½ instead when ½ is within 0.1 % of the optimum in geometric-mean
+   variance (:func:`ci_weight`: the determinant's flat zone, where it would otherwise
+   keep or discard a marginal whole on a difference of 1e-5 nats);
+3. sets Λ_i ← Λ_i + E_C(ωΛ̄_C^i + (1−ω)Λ̄_C^j − Λ̄_C^i)E_Cᵀ (η likewise).
 
 So p_f = p^i(χ_L | χ_C) · p_CI(χ_C): the local conditional is kept (Λ_LL and Λ_LC do not
 change) and the common marginal becomes the CI combination, which is consistent for
@@ -17,22 +20,31 @@ given χ_C. After a few rounds it is not: the receiver's own bias measurements r
 the neighbour's common marginal through earlier messages (a hidden dependency). For
 some cross-correlations the claimed covariance is then smaller than the true error
 covariance (tests/estimation/test_fusion_ci_full.py), and on 2T_2A it is even smaller
-than the centralized (MMSE) covariance: min eig(P_ddf − P_cent) = −0.0037 (r0, k = 20),
-a deterministic proof of overconfidence. Monte Carlo, M = 50, N = 100, seeds 0-3
-(benchmarks/results/ci_consistency.md): anchor and cycle stay conservative on average
-(mean NEES 4.4-5.3 for n = 6) with 0-3 % of steps above the 95 % bound, but on the 5T_3A
-chain the end robots are above the bound at 2-22 % of the steps (r2: 12 % seed 0, 22 %
-seed 3; r0: 4-10 %) with mean NEES 10.26-10.68 for n = 10 on every seed, while the
-centralized estimator is at 0-4 % and the full-joint CI at 0-4 % (mean 9.67-10.26). Use
-:mod:`estimation.fusion.ci_full` when the whole state must be consistent.
+than the centralized (MMSE) covariance: min eig(P_ddf − P_cent) = −0.0034 (r0, k = 19),
+a deterministic proof of overconfidence. Use :mod:`estimation.fusion.ci_full` when the
+whole state must be provably consistent.
 
-**Where the dependency comes from, and the state that removes it.** On the 5T_3A chain
-the determinant criterion has each end robot adopt the middle robot's marginal (ω* = 0
-at every exchange, the middle robot ω* = 1: tests/estimation/test_fusion_ci_augmented.py):
-HS-CI is then "replace my marginal of C_k by the neighbour's". The receiver's
-conditional p(L | C_k) came from filtering: marginalizing C_{k−1} folded the marginal
-it adopted at k − 1 into its local block (the fill-in of check 8), and the neighbour's
-new marginal of C_k carries the same earlier data, so that data counts twice through L.
+**Measured** (Monte Carlo, M = 50, N = 100, seeds 0-3, benchmarks/results/ci_consistency.md):
+no robot is above the 95 % bound at any step on the anchor tree, the 3-robot cycle or
+the 5T_3A chain, with mean NEES 4.6-4.95 (n = 6), 4.1-4.8 (n = 6) and 8.6-9.0 (n = 10),
+11.7-12.1 (n = 14): conservative on average, while the centralized estimator is above
+at 0-6 % of the steps. The flat-zone ½ is what gets there: with the bare determinant
+the chain's end robots were above at 2-22 % of the steps (mean 10.26-10.68 for n = 10),
+and the cycle's robots, whose marginals are exactly equally informative, were each
+their own Kalman filter with its chance excursions (r1 at k = 1-3, seed 1). The price is
+the hazard's reach: the chain's middle robot, which the bare criterion left as its own
+filter, now blends too, and at k = 1 its covariance dips 1.0e-6 below the centralized
+one (min eig(P_ddf − P_cent), against −3e-11 round-off elsewhere).
+
+**Where the dependency comes from, and the state that removes it.** With the bare
+determinant criterion the chain's end robots adopt the middle robot's marginal
+(ω* = 0 at every exchange, the middle robot ω* = 1): HS-CI is then "replace my marginal
+of C_k by the neighbour's". The receiver's conditional p(L | C_k) came from filtering:
+marginalizing C_{k−1} folded the marginal it adopted at k − 1 into its local block (the
+fill-in of check 8), and the neighbour's new marginal of C_k carries the same earlier
+data, so that data counts twice through L. Blending with ½ keeps half of each robot's
+own marginal, which dilutes the echo but does not remove it
+(tests/estimation/test_fusion_ci_augmented.py).
 
 Keeping the common targets' past states (``hs_ci_augmented`` in
 estimation/scenarios/fleet.py, the augmented state of HS-CF) removes the fill-in, and a
@@ -84,6 +96,9 @@ from estimation.gaussian import FloatArray, InfoGaussian
 
 #: ω tolerance of the bounded scalar search (ddf-math §7).
 OMEGA_XATOL = 1e-4
+#: How close (nats of log det per dimension) ω = ½ must come to the determinant
+#: optimum to be taken instead (:func:`ci_weight`): 0.1 % of the geometric-mean variance.
+OMEGA_LOGDET_TOL = 1e-3
 
 
 def prepare_ci_message(
@@ -114,8 +129,8 @@ def _neg_logdet(matrix: FloatArray) -> float:
     return float(-logdet) if sign > 0 else float("inf")
 
 
-def ci_weight(lam_i: FloatArray, lam_j: FloatArray) -> float:
-    """ω* minimising det((ωΛ_i + (1−ω)Λ_j)⁻¹) = maximising log det(ωΛ_i + (1−ω)Λ_j)."""
+def _determinant_weight(lam_i: FloatArray, lam_j: FloatArray) -> float:
+    """The §7 search: ω* maximising log det(ωΛ_i + (1−ω)Λ_j) on [0, 1]."""
     result = minimize_scalar(
         lambda w: _neg_logdet(w * lam_i + (1.0 - w) * lam_j),
         bounds=(0.0, 1.0),
@@ -128,6 +143,32 @@ def ci_weight(lam_i: FloatArray, lam_j: FloatArray) -> float:
     candidates[1.0] = _neg_logdet(lam_i)
     candidates[0.0] = _neg_logdet(lam_j)
     return min(candidates, key=lambda w: candidates[w])
+
+
+def ci_weight(lam_i: FloatArray, lam_j: FloatArray) -> float:
+    """ω for two-input CI: the determinant criterion of §7, with ½ where it cannot tell.
+
+    f(ω) = log det(ωΛ_i + (1−ω)Λ_j) is concave; its maximiser ω* is the §7 weight
+    (:func:`_determinant_weight`). When f(½) ≥ f(ω*) − δ, δ = n·``OMEGA_LOGDET_TOL``
+    (n = dim Λ), the inputs are equally informative to within δ and ω = ½ is returned;
+    otherwise ω*.
+
+    Why: when the two inputs carry nearly the same information (robots with comparable
+    sensors), f is nearly constant and the determinant picks an end point on a
+    difference of 1e-5 nats (the 5T_3A chain's end robots at every exchange; the
+    3-robot cycle, where f is exactly constant). The robot then gains nothing: its
+    marginal is its own or its neighbour's. Every ω is as consistent (CI), and ½ costs
+    at most a factor e^(δ/n) in geometric-mean variance, but the means differ: with
+    equal covariances P and any cross-covariance X of the two errors,
+    [[P, X], [Xᵀ, P]] ⪰ 0 gives 2P − X − Xᵀ ⪰ 0, so the ½-blend's error covariance
+    (2P + X + Xᵀ)/4 ⪯ P: never worse than either input, for every correlation, and
+    better unless the two errors are the same.
+    """
+    omega = _determinant_weight(lam_i, lam_j)
+    best = _neg_logdet(omega * lam_i + (1.0 - omega) * lam_j)
+    if _neg_logdet(0.5 * (lam_i + lam_j)) <= best + OMEGA_LOGDET_TOL * lam_i.shape[0]:
+        return 0.5
+    return omega
 
 
 def validated_marginals(

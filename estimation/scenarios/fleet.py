@@ -24,10 +24,10 @@ Modes: ``hs_cf`` (plain filtering, overconfident, check 8), ``hs_cf_conservative
 (§6, one λ), ``hs_cf_split`` (§6, a common factor and the Schur local block),
 ``hs_cf_window`` (the augmented state within a window, split deflation per window),
 ``hs_cf_augmented`` (one round per step), ``hs_cf_augmented_diameter``, ``hs_ci`` (the
-paper's §7 rule), ``hs_ci_augmented`` (CI over the common targets' whole trajectories,
-past states kept as in ``hs_cf_augmented``, each robot fusing a round's messages
-together over its whole shared set: provably consistent, see
-:mod:`estimation.fusion.hs_ci`) and
+paper's §7 rule, with ω = ½ in the determinant's flat zone: ``ci_weight``),
+``hs_ci_augmented`` (CI over the common targets' whole trajectories, past states kept
+as in ``hs_cf_augmented``, each robot fusing a round's messages together over its whole
+shared set: provably consistent, see :mod:`estimation.fusion.hs_ci`) and
 ``ci_full`` (full-joint CI, :mod:`estimation.fusion.ci_full`, provably consistent).
 """
 

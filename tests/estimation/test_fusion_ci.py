@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from estimation.fusion import ci_weight, fuse_ci_message, prepare_ci_message
+from estimation.fusion.hs_ci import OMEGA_LOGDET_TOL
 from estimation.gaussian import InfoGaussian
 from estimation.scenarios.definitions import (
     anchor,
@@ -42,11 +43,52 @@ def test_check10_local_blocks_kept_and_common_marginal_is_ci_combination() -> No
     a, b = mine.marginal(["T1"]).information, theirs.marginal(["T1"]).information
     assert np.max(np.abs(fused.marginal(["T1"]).information
                          - (omega * a + (1 - omega) * b))) <= 1e-9
-    # ω is the determinant minimiser to the search tolerance
+    # ω is the determinant minimiser to the search tolerance (an interior optimum)
     grid = np.linspace(0, 1, 2001)
     best = grid[np.argmax([np.linalg.slogdet(w * a + (1 - w) * b)[1] for w in grid])]
+    assert 0.0 < best < 1.0
     assert abs(omega - best) <= 1e-3
     assert abs(ci_weight(a, b) - omega) == 0.0
+
+
+def test_ci_weight_keeps_a_clear_end_point() -> None:
+    """The receiver knows much more (or much less): ω* = 1 (or 0), as in §7."""
+    rng = np.random.default_rng(7)
+    m = rng.normal(size=(4, 4))
+    a = m @ m.T + np.eye(4)
+    assert ci_weight(10.0 * a, a) == 1.0
+    assert ci_weight(a, 10.0 * a) == 0.0
+
+
+def test_ci_weight_keeps_the_optimum_when_half_is_measurably_worse() -> None:
+    """log det at ½ more than δ below the optimum: the §7 weight stands."""
+    a = np.eye(4)
+    b = np.eye(4) * 1.01
+    assert 4 * np.log(1.01) - 4 * np.log(1.005) > 4 * OMEGA_LOGDET_TOL  # f(0) − f(½) > δ
+    assert ci_weight(a, b) == 0.0
+    assert ci_weight(b, a) == 1.0
+
+
+def test_ci_weight_breaks_a_flat_determinant_toward_one_half() -> None:
+    """Equal or nearly equal information (f varies by less than δ): ω = ½, the blend
+    that is never worse than either input whatever their correlation."""
+    rng = np.random.default_rng(8)
+    m = rng.normal(size=(4, 4))
+    a = m @ m.T + np.eye(4)
+    assert ci_weight(a, a) == 0.5
+    assert ci_weight(a, a * (1 + 1e-4)) == 0.5
+    assert ci_weight(a * (1 + 1e-4), a) == 0.5
+    # the ½-blend's error covariance (2P + X + Xᵀ)/4 ⪯ P for any admissible X
+    p = np.linalg.inv(a)
+    for _ in range(20):
+        g = rng.normal(size=(8, 8))
+        joint = g @ g.T  # any joint covariance of two errors: whiten its diagonal blocks
+        l1, l2 = np.linalg.cholesky(joint[:4, :4]), np.linalg.cholesky(joint[4:, 4:])
+        cross = np.linalg.solve(l1, np.linalg.solve(l2, joint[4:, :4]).T)
+        root = np.linalg.cholesky(p)
+        x = root @ cross @ root.T  # cross-covariance of two errors, each of cov P
+        blend = (2 * p + x + x.T) / 4
+        assert np.linalg.eigvalsh(p - blend).min() >= -1e-12
 
 
 def nees_stats(res, robot):
@@ -56,26 +98,26 @@ def nees_stats(res, robot):
     return float(per_run.mean()), float(per_run.std(ddof=1) / np.sqrt(res.runs)), above
 
 
-@pytest.mark.parametrize(("scenario", "robots"), [(anchor, 2), (cycle3, 3)])
-def test_check10_hs_ci_monte_carlo_tree_and_cycle_characterised(scenario, robots) -> None:
-    """Paper HS-CI, M = 50, N = 100, seed 1 (the seed of the issue's finding).
+@pytest.mark.parametrize(("scenario", "robots"),
+                         [(anchor, 2), (cycle3, 3), (five_targets_chain, 3)])
+def test_check10_hs_ci_monte_carlo_no_step_above_the_bound(scenario, robots) -> None:
+    """HS-CI, M = 50, N = 100, seed 1, on a tree, a cycle and the 5T_3A chain: 0 % of
+    steps above the 95 % upper bound for every robot (check 10), conservative on average
+    (mean NEES below n) but not by inflation (above 0.6 n).
 
-    Mean NEES in §12's range (tree 5.1-5.2, cycle 4.7-4.8: conservative on average) and
-    at most 5 % of steps above the 95 % upper bound. Not 0 %: on the cycle, r1 is above
-    at k = 1-3 (7.00-7.12 vs 6.997). There every robot's common marginal has the same
-    information matrix, CI gains nothing, and r1's estimate equals its own Kalman filter
-    (``ci_full`` gives the same numbers): an exact filter's 2.5 %-per-step excursion,
-    not fusion. The hidden-dependency hazard is proven deterministically in
-    test_fusion_ci_full.py (HS-CI's covariance below the centralized one on 2T_2A); its
-    Monte Carlo size (5T_3A, up to 22 % of steps above) is in
-    benchmarks/results/ci_consistency.md.
+    Seed 1: anchor 4.60-4.65 (n = 6), cycle 4.13-4.35 (n = 6), chain 8.86-8.93 (n = 10)
+    and 12.14 (n = 14). Before ω = ½ in the determinant's flat zone
+    (:func:`~estimation.fusion.hs_ci.ci_weight`) the cycle's r1 was above at k = 1-3
+    (its estimate was its own Kalman filter's) and the chain's end robots at 2-22 % of
+    the steps (benchmarks/results/ci_consistency.md then and now). HS-CI is still not
+    provably consistent: test_fusion_ci_full.py proves the hidden dependency on 2T_2A.
     """
     res = run_monte_carlo(scenario(), "hs_ci", runs=50, steps=100, seed=1)
     assert len(res.nees_robot) == robots
     for r in res.nees_robot:
         mean, _se, above = nees_stats(res, r)
-        assert above <= 0.05
-        assert 4.3 < mean < 5.5
+        assert above == 0.0, r
+        assert 0.6 * res.dims[r] < mean < res.dims[r], r
 
 
 @pytest.mark.parametrize("scenario", [anchor, cycle3])

@@ -1,9 +1,10 @@
 """HS-CI over the common targets' trajectories ("hs_ci_augmented", estimation/fusion/hs_ci.py).
 
-Why the paper's HS-CI is overconfident on the 5T_3A chain (the end robots adopt the
-middle robot's marginal, and filtering folds what they adopted into their local
-block), and the structural step of the argument that the augmented state removes it:
-every robot's local rows stay those of its own unfused filter.
+Why the paper's HS-CI is not provably consistent (filtering folds what a robot took
+from its neighbours into its local block: the end robots of the 5T_3A chain adopt the
+middle robot's marginal at k = 0 and blend with it after), and the structural step of
+the argument that the augmented state removes it: every robot's local rows stay those of
+its own unfused filter.
 """
 
 import numpy as np
@@ -35,12 +36,19 @@ class Unfused(Fleet):
         return []
 
 
-def test_chain_end_robots_adopt_the_middle_robots_marginal() -> None:
-    """The determinant criterion picks the end points (covariances only: any seed)."""
+def test_chain_weights_end_points_first_then_one_half() -> None:
+    """The 5T_3A chain's weights (covariances only: any seed). At k = 0 the end robots
+    adopt the middle robot's marginal (ω* = 0) and it keeps its own (ω* = 1): the
+    determinant tells them apart. From then on (k ≥ 1 for the ends, k ≥ 2 at the
+    middle) the marginals are equally informative to within the flat zone and every
+    robot blends with ω = ½ (estimation/fusion/hs_ci.py ``ci_weight``)."""
     fleet = run_fleet(Fleet(five_targets_chain(), "hs_ci"), 20)
-    assert max(fleet.nodes["r0"].omegas) <= 1e-3
-    assert max(fleet.nodes["r2"].omegas) <= 1e-3
-    assert min(fleet.nodes["r1"].omegas) >= 1 - 1e-3
+    for end in ("r0", "r2"):
+        assert fleet.nodes[end].omegas[0] <= 1e-3
+        assert set(fleet.nodes[end].omegas[1:]) == {0.5}
+    middle = fleet.nodes["r1"].omegas  # two messages per step: from r0 and from r2
+    assert min(middle[:2]) >= 1 - 1e-3
+    assert set(middle[4:]) == {0.5}
 
 
 @pytest.mark.parametrize(
@@ -97,21 +105,19 @@ def test_never_claims_less_than_the_centralized_covariance(scenario) -> None:
 
 
 
-def test_filtered_hs_ci_changes_the_end_robots_local_rows() -> None:
-    """The hazard itself: with past states filtered out, what an end robot adopted
-    reaches its local rows (the middle robot, which never adopts, keeps its own)."""
+def test_filtered_hs_ci_changes_the_local_rows() -> None:
+    """The hazard itself: with past states filtered out, what a robot took from its
+    neighbours reaches its local rows: every robot of the chain, since each gives a
+    message weight (``ω < 1``) at some exchange."""
     sc = five_targets_chain()
     fused = run_fleet(Fleet(sc, "hs_ci"), 12)
     alone = run_fleet(Unfused(sc, "hs_ci"), 12)
-    moved = {}
     for name, node in fused.nodes.items():
         names = list(node.joint.names)
         rows = node.joint.indices([n for n in names if n not in fused.shared(name)])
         own = alone.nodes[name].joint.reorder(names)
         diff = np.abs(node.joint.reorder(names).information[rows] - own.information[rows])
-        moved[name] = float(diff.max() / np.abs(own.information).max())
-    assert moved["r0"] > 1e-4 and moved["r2"] > 1e-4  # 4.9e-4
-    assert moved["r1"] <= 1e-12
+        assert diff.max() / np.abs(own.information).max() > 1e-5, name  # 5e-5 at the middle
 
 
 def _joint(seed: int, blocks, scale: float = 1.0) -> InfoGaussian:

@@ -153,7 +153,7 @@ def test_ci_full_never_claims_less_than_centralized_hs_ci_does_on_2t_2a() -> Non
                 worst = min(worst, scipy.linalg.eigvalsh(node.joint.covariance() - P_c).min())
         gaps[mode] = worst
     assert gaps["ci_full"] >= -1e-9
-    assert gaps["hs_ci"] < -1e-3  # -0.0037 (r0, k = 20): provably overconfident
+    assert gaps["hs_ci"] < -1e-3  # -0.0034 (r0, k = 19): provably overconfident
 
 
 @pytest.mark.parametrize("scale", [0.5, 1.0, 1.5, 2.0, 4.0, 10.0])
