@@ -1,7 +1,8 @@
 """HS-CI vs full-joint CI consistency study (issue 2 finding 1; ddf-math §7, §11).
 
 For each scenario (anchor tree, 3-robot cycle, 5T_3A chain, 2T_2A) and seed, runs
-M = 50 Monte Carlo runs of N = 100 steps of ``hs_ci`` (the paper's rule) and
+M = 50 Monte Carlo runs of N = 100 steps of ``hs_ci`` (the paper's rule, with ω = ½ in the
+determinant's flat zone: ``estimation.fusion.hs_ci.ci_weight``) and
 ``ci_full`` (:mod:`estimation.fusion.ci_full`), and of N = 20 steps of
 ``hs_ci_augmented`` (HS-CI over the common targets' trajectories, whose state grows
 every step: :mod:`estimation.fusion.hs_ci`), and reports per robot the mean NEES,
