@@ -29,6 +29,7 @@ from estimation.fusion.wire import decode
 from estimation.slam.base import SlamEngine
 from estimation.types import TargetDetection
 from field.bridge_ros1 import replay_lio_sam
+from field.code_identity import code_differences, code_identity
 from field.config import RobotConfig, SlamEngineName, load_robot_config
 from field.devices import Driver, replay_device
 from field.engines import make_slam_engine, unrecorded_params
@@ -65,6 +66,9 @@ class ReplayResult:
     #: engine parameters the run's config.yaml does not record (a run directory from
     #: before they were recorded): replayed with today's defaults, which may differ
     defaulted: list[str] = field(default_factory=list)
+    #: how the code replaying differs from the code that recorded the run
+    #: (:func:`field.code_identity.code_differences`; empty: the same code)
+    code_changes: list[str] = field(default_factory=list)
 
     def max_difference(self) -> float:
         """Largest |Δ| over all recorded vs replayed target states and covariances."""
@@ -171,7 +175,8 @@ def replay(run_dir: str | Path) -> ReplayResult:
     if not log.exists():
         raise ReplayError(f"{run_dir}: no run.mcap")
     config = load_robot_config(run_dir / "config.yaml")
-    info = read_metadata(log).get("run")
+    metadata = read_metadata(log)
+    info = metadata.get("run")
     if info is None:
         raise ReplayError(f"{log}: no 'run' metadata (start stamp, epoch)")
     spec = estimator_spec(config, float(info["start"]), int(info["epoch"]))
@@ -181,6 +186,7 @@ def replay(run_dir: str | Path) -> ReplayResult:
     outputs = Outputs(config.id)  # no log, no Zenoh: the same calls into the estimator
     result = ReplayResult()
     result.defaulted = unrecorded_params(config.slam, run_dir / "config.yaml")
+    result.code_changes = code_differences(metadata.get("code"), code_identity())
     for m in read_log(log, {f"/{config.id}/targets"}):
         msg = m.message
         result.recorded.append(

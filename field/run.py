@@ -26,6 +26,7 @@ from drivers.zenoh_config import zenoh_config
 from estimation.fusion.messages import MessageKind
 from field.bridges import Bridges, start_bridges
 from field.clock import Clock, SimClockFollower, SystemClock
+from field.code_identity import code_identity
 from field.config import ClockSource, ConfigError, RobotConfig, dump
 from field.devices import DEVICE_KINDS, Driver, open_device
 from field.engines import effective_slam_config, make_slam_engine
@@ -158,6 +159,7 @@ def start_robot(config: RobotConfig, run_dir: Path, *, clock_timeout: float = 10
             bridges.attach_base(drivers["base"])
         start = clock.now()
         recorder.metadata("run", {"robot": config.id, "start": repr(start), "epoch": epoch})
+        recorder.metadata("code", code_identity())
         estimator = RobotEstimator(estimator_spec(config, start, epoch), slam)
         node = RobotNode(
             config, estimator, clock, session, drivers, outputs, epoch=epoch, jobs=jobs

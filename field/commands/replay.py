@@ -6,7 +6,9 @@ bytes, the estimator is fed in the journal's order, and the target estimates aft
 every fusion round are compared with the recorded ones. Exit status 0 when they are
 identical, 1 when they differ (the first differing round is named), 2 when RUN
 cannot be replayed. A run directory from before ``config.yaml`` recorded every SLAM engine
-parameter is replayed with today's defaults for the missing ones, and says which.
+parameter is replayed with today's defaults for the missing ones, and says which; a
+run recorded by other code (field/code_identity.py: the sources' fingerprint, the
+numeric libraries' versions) is replayed all the same, and says what differs.
 """
 
 from __future__ import annotations
@@ -36,6 +38,7 @@ def run(args: argparse.Namespace) -> int:
         "diverged_at_events": result.diverged[:10],
         "identical": diff == 0.0 and not result.diverged,
         "defaulted_params": result.defaulted,
+        "code_changes": result.code_changes,
     }
     if args.json:
         Path(args.json).write_text(json.dumps(report, indent=2))
@@ -50,6 +53,12 @@ def run(args: argparse.Namespace) -> int:
             f"parameters ({names}): "
             "the run directory predates their recording, and the replay used today's defaults "
             "(a default changed since the run makes the replay differ)"
+        )
+    if result.code_changes:
+        print(
+            "field replay: this is not the code that recorded the run ("
+            + "; ".join(result.code_changes)
+            + "): a difference may come from the code, not the log"
         )
     if report["identical"]:
         print("field replay: identical to the recorded run")

@@ -115,6 +115,26 @@ def test_replay_reproduces_the_recorded_estimates_exactly(run_dir: Path, robot: 
     assert main(["replay", str(run_dir / "run" / robot), "--json", str(out)]) == 0
     report = json.loads(out.read_text())
     assert report["identical"] and report["estimates"] == report["recorded"] > 10
+    assert report["code_changes"] == []  # recorded by this very code
+
+
+def test_replay_by_other_code_says_what_differs(
+    run_dir: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """Replaying with other code (here: a pretended gtsam release) still replays, and
+    says the code differs, so a difference is not blamed on the log."""
+    import field.replay
+    from field.code_identity import code_identity
+
+    other = {**code_identity(), "gtsam": "9.9.9"}
+    monkeypatch.setattr(field.replay, "code_identity", lambda: other)
+    out = tmp_path / "replay.json"
+    assert main(["replay", str(run_dir / "run" / "husky1"), "--json", str(out)]) == 0
+    report = json.loads(out.read_text())
+    assert report["identical"]
+    assert report["code_changes"] == [f"gtsam: {code_identity()['gtsam']} at the run, 9.9.9 now"]
+    assert "not the code that recorded the run" in capsys.readouterr().out
 
 
 def test_replay_of_an_older_run_directory_names_the_defaulted_params(
