@@ -181,8 +181,13 @@ def markdown(rows: list[dict[str, object]], hazards: list[str], info: dict[str, 
         "robot's variables in the same runs: an exact estimator's M-run average is above the "
         "95 % two-sided bound at 2.5 % of steps on average, and steps are correlated, so one "
         "seed's rate scatters around that (the yardstick for reading `>UB %`). "
-        "`max info err` = max |Λ_ddf − Λ_cent| over steps (exact modes, run 0). "
-        "`s/step` = wall time of one fleet step (all robots, all replicas) from the "
+        "`max info err` = max |Λ_ddf − Λ_cent| over steps and runs (augmented HS-CF "
+        "modes). `hs_cf_augmented` runs one exchange round per step: exact only where every "
+        "robot neighbours every other (2T_2A); on the 5T_3A chain the exact mode is "
+        "`hs_cf_augmented_diameter` (diameter rounds per step). "
+        "`s/step` = wall time of one step's exchange (every robot's messages prepared and "
+        "fused, CFs updated; not prediction, measurements or the centralized estimator), "
+        "for a batch of 10 runs held as replicas in one state (100T_5A: one run), from the "
         "benchmark's timer.\n",
         "## Summary per scenario and mode\n",
         *summary(rows),
@@ -220,8 +225,8 @@ def bench(runs: int, quick: bool, json_path: Path | None) -> int:
     runs = min(runs, 2) if quick else runs
     info = machine()
     rows, hazards = run(runs, quick)
-    RESULTS.mkdir(parents=True, exist_ok=True)
     out = json_path or RESULTS / "fusion_accuracy.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps({"machine": info, "hazards": hazards, "rows": rows}, indent=1))
     md = out.with_suffix(".md")
     md.write_text(markdown(rows, hazards, info))

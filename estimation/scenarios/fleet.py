@@ -33,7 +33,7 @@ shared set: provably consistent, see :mod:`estimation.fusion.hs_ci`) and
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -368,10 +368,17 @@ class Fleet:
         self.messages = delivered
         return delivered
 
-    def step(self, truth: Truth, rng: np.random.Generator) -> None:
-        """One full step k (predict if k ≥ 1, measure, exchange), then k += 1."""
+    def step(
+        self, truth: Truth, rng: np.random.Generator, timer: Callable[[], float] | None = None
+    ) -> float:
+        """One full step k (predict if k ≥ 1, measure, exchange), then k += 1. Returns
+        the seconds the exchange took by ``timer`` (the fusion: every robot's messages
+        prepared and fused, CFs updated), 0.0 without one (this module reads no clock)."""
         if self.k > 0 and self.scenario.dynamic:
             self.predict()
         self.measure(truth, rng)
+        start = timer() if timer else 0.0
         self.exchange(rng)
+        took = (timer() - start) if timer else 0.0
         self.k += 1
+        return took

@@ -121,9 +121,7 @@ def run_monte_carlo(
         offsets = np.cumsum([0] + [d for _, d in batch.team_blocks])
         where = {n: np.arange(offsets[i], offsets[i + 1]) for i, n in enumerate(team)}
         for k in range(steps):
-            t0 = timer() if timer else 0.0
-            fleet.step(truth, rng)
-            fusion_time += (timer() - t0) if timer else 0.0
+            fusion_time += fleet.step(truth, rng, timer)
             c_mean, c_cov = _central_moments(fleet, team, offsets, copies)
             for spec, base in zip(batch.robots, scenario.robots, strict=True):
                 _record(res, fleet, spec, base, truth, k, first, copies, c_mean, c_cov, where)
@@ -213,8 +211,8 @@ def _record(
     rows = slice(first, first + copies)
     res.nees_robot[base.name][rows, k] = nees(mu - x, lam)
     res.nees_central[base.name][rows, k] = nees(cmu - x, np.linalg.inv(cP))
-    if first == 0 and res.mode in EXACT_AUGMENTED_MODES:
-        err = float(np.max(np.abs(lam[0] - np.linalg.inv(cP[0]))))
+    if res.mode in EXACT_AUGMENTED_MODES:  # every run of the batch
+        err = float(np.max(np.abs(lam - np.linalg.inv(cP))))
         res.max_info_error = max(res.max_info_error, err)
     off = 0
     for name, d in base.blocks:

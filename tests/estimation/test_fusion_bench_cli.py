@@ -14,7 +14,7 @@ KEYS = {
 
 
 def test_bench_fusion_quick_json(tmp_path: Path) -> None:
-    out = tmp_path / "fusion.json"
+    out = tmp_path / "not-yet" / "fusion.json"  # the directory is made
     field = Path(sys.executable).parent / "field"
     subprocess.run([str(field), "bench", "fusion", "--quick", "--json", str(out)], check=True,
                    timeout=240, capture_output=True)
@@ -24,6 +24,7 @@ def test_bench_fusion_quick_json(tmp_path: Path) -> None:
     assert {r["scenario"] for r in rows} == {"2T_2A", "5T_3A", "cycle3", "100T_5A"}
     for row in rows:
         assert set(row) >= KEYS
+        assert 0.0 < row["time_per_fusion_step_s"] < 60.0  # the exchange, timed
     # exact in one round per step only where the diameter is 1 (2T_2A; 5T_3A lags a step);
     # with ``diameter`` rounds per step exact on every tree
     exact = [r for r in rows if (r["mode"] == "hs_cf_augmented" and r["scenario"] == "2T_2A")
