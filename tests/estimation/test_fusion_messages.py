@@ -56,10 +56,13 @@ def corrupt(msg, **changes):
 def test_malformed_cf_messages_are_rejected_and_state_untouched(change, error) -> None:
     joint, cf, msg = setup()
     before_joint, before_cf = joint.information.copy(), cf.state.information.copy()
+    before_eta, before_cf_eta = joint.information_vector.copy(), cf.state.information_vector.copy()
     with pytest.raises(error):
         fuse_cf_message(joint, corrupt(msg, **change), cf, receiver="r0")
     assert np.array_equal(joint.information, before_joint)
     assert np.array_equal(cf.state.information, before_cf)
+    assert np.array_equal(joint.information_vector, before_eta)
+    assert np.array_equal(cf.state.information_vector, before_cf_eta)
     assert issubclass(error, (MalformedMessageError, MessageRoutingError))
 
 
