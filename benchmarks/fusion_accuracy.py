@@ -101,8 +101,12 @@ def run(runs: int, quick: bool) -> tuple[list[dict[str, object]], list[str]]:
                         hazards.append(f"{sc.name}/{mode}: skipped, state too large")
                         continue
                     m, k = (1, 3) if quick else (runs, min(steps, 50))
+                # the augmented state grows every step: N = 20, and one run per state
+                # (10 replicas in one state cost 5-7x as much: Schur complements grow
+                # with the cube of the state)
                 if mode in AUGMENTED_MODES:
-                    m, k = max(1, min(runs, 5)), min(steps, 20)
+                    k = min(steps, 20)
+                one_run = sc.name.startswith("100T") or mode in AUGMENTED_MODES
                 t0 = time.perf_counter()
                 res = run_monte_carlo(
                     sc,
@@ -110,7 +114,7 @@ def run(runs: int, quick: bool) -> tuple[list[dict[str, object]], list[str]]:
                     runs=m,
                     steps=k,
                     seed=0,
-                    replicas=1 if sc.name.startswith("100T") else 10,
+                    replicas=1 if one_run else 10,
                     timer=time.perf_counter,
                 )
                 rows.extend(rows_for(sc, res))
@@ -187,8 +191,8 @@ def markdown(rows: list[dict[str, object]], hazards: list[str], info: dict[str, 
         "`hs_cf_augmented_diameter` (diameter rounds per step). "
         "`s/step` = wall time of one step's exchange (every robot's messages prepared and "
         "fused, CFs updated; not prediction, measurements or the centralized estimator), "
-        "for a batch of 10 runs held as replicas in one state (100T_5A: one run), from the "
-        "benchmark's timer.\n",
+        "for a batch of 10 runs held as replicas in one state (100T_5A and the augmented "
+        "modes: one run), from the benchmark's timer.\n",
         "## Summary per scenario and mode\n",
         *summary(rows),
         "\n## Per robot and variable\n",
