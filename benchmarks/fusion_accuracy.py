@@ -3,8 +3,9 @@
 Runs 2T_2A, 5T_3A (chain), the 3-robot cycle and the 100-target team for every fusion
 mode against the centralized estimator, and writes a JSON list of rows plus a markdown
 table with a machine description under benchmarks/results/. Invalid pairs (HS-CF on a
-cycle) are skipped and listed as hazards; the augmented mode runs a shorter horizon
-(its state grows by 4 dims per common target per step).
+cycle) are skipped and listed as hazards; the augmented modes run N = 20 steps, one run
+per state (their state grows by 4 dims per common target per step), the 100-target team
+N = 50.
 
     .venv/bin/python benchmarks/fusion_accuracy.py [--runs M] [--quick] [--json PATH]
 """
@@ -97,15 +98,12 @@ def run(runs: int, quick: bool) -> tuple[list[dict[str, object]], list[str]]:
                     continue
                 m, k = runs, steps
                 if sc.name.startswith("100T"):
-                    if mode in AUGMENTED_MODES:
-                        hazards.append(f"{sc.name}/{mode}: skipped, state too large")
-                        continue
                     m, k = (1, 3) if quick else (runs, min(steps, 50))
                 # the augmented state grows every step: N = 20, and one run per state
                 # (10 replicas in one state cost 5-7x as much: Schur complements grow
                 # with the cube of the state)
                 if mode in AUGMENTED_MODES:
-                    k = min(steps, 20)
+                    k = min(k, 20)
                 one_run = sc.name.startswith("100T") or mode in AUGMENTED_MODES
                 t0 = time.perf_counter()
                 res = run_monte_carlo(

@@ -29,7 +29,7 @@ def test_bench_fusion_quick_json(tmp_path: Path) -> None:
     # with ``diameter`` rounds per step exact on every tree
     exact = [r for r in rows if (r["mode"] == "hs_cf_augmented" and r["scenario"] == "2T_2A")
              or r["mode"] == "hs_cf_augmented_diameter"]
-    assert {r["scenario"] for r in exact} == {"2T_2A", "5T_3A"}
+    assert {r["scenario"] for r in exact} == {"2T_2A", "5T_3A", "100T_5A"}
     assert max(r["max_info_error_vs_centralized"] for r in exact) <= 1e-9
     # the yardstick's own NEES is reported per robot: an exact mode's equals it
     assert max(abs(r["robot_nees_mean"] - r["centralized_nees_mean"]) for r in exact) < 1e-6
