@@ -41,11 +41,12 @@ and the end point ω = 1 (ignore the message) is compared explicitly.
 f'(1) = n_L + n_C − tr((Λ̄_C^i)⁻¹ Λ̄_C^j), so ω* < 1 exactly when
 tr((Λ̄_C^i)⁻¹ Λ̄_C^j) > n = n_L + n_C: the neighbour must hold much more information
 about C than the receiver does. Robots with comparable sensors never pass this test:
-on the anchor, 3-robot cycle, 5T_3A and 2T_2A scenarios ω* = 1 at every exchange
-(seed 0, 100 steps), so this rule reduces to each robot's own filter there: consistent
-(NEES ≈ n, the 2.5 % per-step chance excursions of an exact filter included) but with
-no fusion gain (benchmarks/results/ci_consistency.md). Any other ω ∈ (0, 1] is as
-consistent; ω = 1 is just what the determinant criterion prefers.
+on the anchor, 3-robot cycle, 5T_3A and 2T_2A scenarios (seed 0, 100 steps) and the
+100-target team (50 steps) ω* = 1 at every exchange, so this rule reduces to each
+robot's own filter there: consistent (NEES ≈ n, the 2.5 % per-step chance excursions of
+an exact filter included) but with no fusion gain (benchmarks/results/ci_consistency.md).
+Any other ω ∈ (0, 1] is as consistent; ω = 1 is just what the determinant criterion
+prefers.
 """
 
 from __future__ import annotations

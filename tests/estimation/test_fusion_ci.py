@@ -10,6 +10,7 @@ from estimation.scenarios.definitions import (
     anchor,
     cycle3,
     five_targets_chain,
+    team,
     two_targets_two_robots,
 )
 from estimation.scenarios.fleet import Fleet
@@ -127,7 +128,7 @@ def test_ci_full_monte_carlo_not_overconfident(scenario) -> None:
     most 5 % of steps above the bound.
 
     0 % is reached on the anchor only here: ω* = 1 at every exchange on these scenarios
-    (test_ci_full_weight_is_one_at_every_exchange_on_the_four_scenarios), so the robots
+    (test_ci_full_weight_is_one_at_every_exchange_on_the_five_scenarios), so the robots
     run their own exact filters and show the chance excursions of an exact filter (cycle
     r1: k = 7, 52, 53). The share of steps above is a noisy statistic: the static bias
     errors tie a run's steps together, and an exact filter reaches 11 % (2T_2A r1, seed
@@ -165,19 +166,21 @@ def test_check13_dropouts_hs_ci_nees_under_upper_bound(delivery) -> None:
         assert res.nees_summary(r)[1] == 0.0
 
 
-@pytest.mark.parametrize("scenario", [anchor, cycle3, two_targets_two_robots,
-                                      five_targets_chain])
-def test_ci_full_weight_is_one_at_every_exchange_on_the_four_scenarios(scenario) -> None:
+@pytest.mark.parametrize(("scenario", "steps"), [
+    (anchor, 100), (cycle3, 100), (two_targets_two_robots, 100), (five_targets_chain, 100),
+    (team, 50),  # the 100-target team, over the benchmark's N
+])
+def test_ci_full_weight_is_one_at_every_exchange_on_the_five_scenarios(scenario, steps) -> None:
     """ω* = 1 at every exchange (robots with comparable sensors never pass the trace test
     of estimation/fusion/ci_full.py), so ci_full is each robot's own filter here: exactly
     consistent, with no fusion gain. Information matrices do not depend on the data, so
     one run decides it for every Monte Carlo run."""
     sc = scenario()
     rng = np.random.default_rng(0)
-    truth = generate_truth(sc, 100, rng)
+    truth = generate_truth(sc, steps, rng)
     fleet = Fleet(sc, "ci_full")
-    for _ in range(100):
+    for _ in range(steps):
         fleet.step(truth, rng)
     for node in fleet.nodes.values():
-        assert len(node.omegas) == 100 * len(sc.neighbours(node.spec.name))
+        assert len(node.omegas) == steps * len(sc.neighbours(node.spec.name))
         assert set(node.omegas) == {1.0}
