@@ -146,6 +146,7 @@ def start_robot(config: RobotConfig, run_dir: Path, *, clock_timeout: float = 10
                     f"and reachable at {z.connect}?"
                 )
         epoch = int(time.time() * 1000) & 0xFFFFFFFF  # grows across restarts (ms, wraps ~49 d)
+        code = code_identity()  # reads the sources (~50 ms): before any device is open
         slam = make_slam_engine(config.slam, bridge=config.bridge, robot_id=config.id)
         runner = slam.job_runner()
         if runner is not None:  # ready before any device is open: no data waits on it
@@ -159,7 +160,7 @@ def start_robot(config: RobotConfig, run_dir: Path, *, clock_timeout: float = 10
             bridges.attach_base(drivers["base"])
         start = clock.now()
         recorder.metadata("run", {"robot": config.id, "start": repr(start), "epoch": epoch})
-        recorder.metadata("code", code_identity())
+        recorder.metadata("code", code)
         estimator = RobotEstimator(estimator_spec(config, start, epoch), slam)
         node = RobotNode(
             config, estimator, clock, session, drivers, outputs, epoch=epoch, jobs=jobs
