@@ -100,7 +100,7 @@ def run(runs: int, quick: bool) -> tuple[list[dict[str, object]], list[str]]:
                 if sc.name.startswith("100T"):
                     m, k = (1, 3) if quick else (runs, min(steps, 50))
                 # the augmented state grows every step: N = 20, and one run per state
-                # (10 replicas in one state cost 5-7x as much: Schur complements grow
+                # (10 replicas in one state cost 3-7x as much: Schur complements grow
                 # with the cube of the state)
                 if mode in AUGMENTED_MODES:
                     k = min(k, 20)
@@ -190,10 +190,9 @@ def markdown(rows: list[dict[str, object]], hazards: list[str], info: dict[str, 
         "Conservative modes (deflated or CI-weighted below the exact filter): "
         "`hs_cf_conservative`, `hs_cf_split`, `hs_cf_window`, `hs_ci`. `ci_full` and "
         "`hs_ci_augmented` are provably consistent (E[NEES] ≤ n) but where they are "
-        "near-exact their `>UB %` is an exact filter's chance excursion, at the steps where "
-        "the centralized estimator's is: `ci_full` is each robot's own filter here (ω = 1 at "
-        "every exchange, estimation/fusion/ci_full.py), `hs_ci_augmented` on the 100-target "
-        "team has trace ratio 1.05 (r0 above at k = 6, as the centralized estimator is). "
+        "near-exact their `>UB %` is an exact filter's chance excursion, read it against "
+        "the centralized estimator's in the same runs (`ci_full` is each robot's own filter "
+        "on these scenarios: ω = 1 at every exchange, tests/estimation/test_fusion_ci.py). "
         "`s/step` = wall time of one step's exchange (every robot's messages prepared and "
         "fused, CFs updated; not prediction, measurements or the centralized estimator), "
         "for a batch of 10 runs held as replicas in one state (100T_5A and the augmented "

@@ -7,7 +7,7 @@ No channel filter: the message j→i is the plain marginal (Λ̄_C^j, η̄_C^j).
    ``scipy.optimize.minimize_scalar(method="bounded", options={"xatol": 1e-4})``,
    and takes ω = ½ instead when ½ is within 0.1 % of the optimum in geometric-mean
    variance (:func:`ci_weight`: the determinant's flat zone, where it would otherwise
-   keep or discard a marginal whole on a difference of 1e-5 nats);
+   keep or discard a marginal whole on a difference of 1e-4-1e-5 nats);
 3. sets Λ_i ← Λ_i + E_C(ωΛ̄_C^i + (1−ω)Λ̄_C^j − Λ̄_C^i)E_Cᵀ (η likewise).
 
 So p_f = p^i(χ_L | χ_C) · p_CI(χ_C): the local conditional is kept (Λ_LL and Λ_LC do not
@@ -155,7 +155,7 @@ def ci_weight(lam_i: FloatArray, lam_j: FloatArray) -> float:
 
     Why: when the two inputs carry nearly the same information (robots with comparable
     sensors), f is nearly constant and the determinant picks an end point on a
-    difference of 1e-5 nats (the 5T_3A chain's end robots at every exchange; the
+    difference of 1e-4-1e-5 nats (the 5T_3A chain's robots from k = 1 on; the
     3-robot cycle, where f is exactly constant). The robot then gains nothing: its
     marginal is its own or its neighbour's. Every ω is as consistent (CI), and ½ costs
     at most a factor e^(δ/n) in geometric-mean variance, but the means differ: with
