@@ -481,8 +481,9 @@ def markdown(report: dict[str, Any]) -> str:
         "",
         "| speed | detector latency (ms) | estimator | robot | queue p50 / p99 (ms) "
         "| hold p50 / p99 (ms) | total p50 / p99 / max (ms) "
-        "| releasing event wall / CPU / off-CPU p99 (ms) | longest events: kind p99 (ms) |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| releasing event wall / CPU / off-CPU p99 (ms) "
+        "| off-CPU: run queue / blocked p99 (ms) | longest events: kind p99 (ms) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in report["runs"]:
         for robot, row in r["robots"].items():
@@ -504,6 +505,7 @@ def markdown(report: dict[str, Any]) -> str:
                 f"| {_ms(nl, 'total', 'p50_ms')} / {_ms(nl, 'total')} / "
                 f"{_ms(nl, 'total', 'max_ms')} "
                 f"| {_ms(nl, 'event_wall')} / {_ms(nl, 'event_cpu')} / {_ms(nl, 'event_offcpu')} "
+                f"| {_ms(nl, 'event_runq')} / {_ms(nl, 'event_blocked')} "
                 f"| {', '.join(f'{k} {v:.1f}' for k, v in services)} |"
             )
     lines += [
@@ -613,6 +615,9 @@ DEFINITIONS = (
     "that published the detection's estimate, from its start to the publication, in "
     "wall time, in the estimator thread's CPU time, and their difference per detection "
     "(time off a CPU: waiting for a CPU, the GIL, a lock or I/O; field/latency.py); "
+    "run queue / blocked: the off-CPU time split into the thread's kernel run delay "
+    "(runnable, waiting for a CPU: other processes and threads) and the rest (the GIL, a "
+    "lock, I/O: the process's own threads), '-' in runs before that was recorded; "
     "events: time the estimator thread spent on one "
     "event of that kind (a detection arriving meanwhile waits for it; `detections` is a "
     "burst processed as one batch, `slam_job` applying a keyframe registration from the "

@@ -20,7 +20,8 @@ and everything else (sim_hw, husky2, ``field sim``) on another, as on the fleet,
 every robot has its own computer (Linux CPU affinity; needs 2 CPUs); ``husky1 own core,
 realtime`` — that, with every estimator thread at ``SCHED_FIFO`` 10; ``…, camera`` — that,
 with the emulated detectors taking 50 ms (a camera detector's latency: SLAM has the
-robot's data for a detection's instant when it arrives). Each run's output
+robot's data for a detection's instant when it arrives); ``camera`` — the default run
+with those 50 ms detectors, normal scheduling, no pinning. Each run's output
 is in ``<run dir>/field-sim.out``.
 
 ``.venv/bin/python benchmarks/field_variants.py [--repeats N] [--duration S] [--speed X]
@@ -63,6 +64,7 @@ VARIANTS: dict[str, list[str]] = {
     "estimator realtime": [],
     "husky1 own core, realtime": [],
     "husky1 own core, realtime, camera": [],
+    "camera": [],
 }
 #: variant -> config sections every robot of the default fleet gets
 SECTIONS: dict[str, dict[str, dict[str, Any]]] = {
@@ -74,7 +76,7 @@ SECTIONS: dict[str, dict[str, dict[str, Any]]] = {
     "husky1 own core, realtime, camera": {"runtime": {"estimator_realtime": 10}},
 }
 #: variant -> the emulated detectors' latency (s; sim_hw/detector.py ``latency_s``)
-DETECTOR_LATENCY = {"husky1 own core, realtime, camera": 0.05}
+DETECTOR_LATENCY = {"husky1 own core, realtime, camera": 0.05, "camera": 0.05}
 #: variant -> the robot given CPU 1 to itself (with its child processes)
 OWN_CORE = {
     "husky1 own core": "husky1",
@@ -83,13 +85,17 @@ OWN_CORE = {
 }
 
 
+SERIES = ("total", "wait", "process", "event_wall", "event_cpu", "event_offcpu", "event_runq",
+          "event_blocked")  # fmt: skip
+
+
 def node_record(log: Path, robot: str) -> dict[str, float]:
     """Detection total / wait / process percentiles (the robot's last ``latency`` record)
     and the lidar scans it skipped (its last ``backlog`` record)."""
     out = {
         f"{series}/{stat}": value
         for series, stats in read_latency(log, robot).items()
-        if series in ("total", "wait", "process", "event_wall", "event_cpu", "event_offcpu")
+        if series in SERIES
         for stat, value in stats.items()
     }
     out["scans_skipped"] = 0
@@ -157,8 +163,9 @@ def markdown(report: dict[str, Any]) -> str:
         "",
         "| variant | robot | total p50 (ms, per run) | total p99 (ms, per run) "
         "| median of p99 (ms) | wait p50 / process p50 (ms, median) "
-        "| releasing event wall / CPU / off-CPU p99 (ms, median) | scans skipped (per run) |",
-        "|---|---|---|---|---|---|---|---|",
+        "| releasing event wall / CPU / off-CPU p99 (ms, median) "
+        "| off-CPU: run queue / blocked p99 (ms, median) | scans skipped (per run) |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for variant, runs in report["runs"].items():
         for robot in ROBOTS:
@@ -175,6 +182,7 @@ def markdown(report: dict[str, Any]) -> str:
                 f"| {med('total/p99_ms'):.0f} | {med('wait/p50_ms'):.1f} / "
                 f"{med('process/p50_ms'):.1f} | {med('event_wall/p99_ms'):.1f} / "
                 f"{med('event_cpu/p99_ms'):.1f} / {med('event_offcpu/p99_ms'):.1f} "
+                f"| {med('event_runq/p99_ms'):.1f} / {med('event_blocked/p99_ms'):.1f} "
                 f"| {col('scans_skipped')} |"
             )
     lines += [
@@ -183,7 +191,10 @@ def markdown(report: dict[str, Any]) -> str:
         "SLAM's horizon; process = the releasing event's work; releasing event wall / CPU "
         "/ off-CPU = that event from its start to the publication, in wall time, in the "
         "estimator thread's CPU time, and their difference per detection (off a CPU: "
-        "waiting for a CPU, the GIL, a lock or I/O; field/latency.py).",
+        "waiting for a CPU, the GIL, a lock or I/O; field/latency.py); run queue = the "
+        "part of it the thread was runnable, waiting for a CPU (the kernel's run delay: "
+        "other processes and threads), blocked = the rest (the GIL, a lock, I/O: this "
+        "process's own threads).",
         "",
     ]
     return "\n".join(lines)

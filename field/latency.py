@@ -20,8 +20,12 @@ SLAM marginal, the detection update and the publication). ``event_wall`` and
 time and in the estimator thread's CPU time (``time.thread_time``), and
 ``event_offcpu`` their difference per detection: time the thread spent off a CPU —
 waiting for a CPU, for the GIL (held by a reader thread or a Zenoh callback), for a
-lock (the recorder's, which reader threads take to log raw frames) or for I/O. The
-node also times
+lock (the recorder's, which reader threads take to log raw frames) or for I/O.
+``event_runq`` is the part of it the thread spent runnable, waiting for a CPU (the
+kernel's run delay, ``/proc/thread-self/schedstat``; absent where Linux has no
+schedstats): what other processes and threads cost it; ``event_blocked``, the rest
+of ``event_offcpu``, is the GIL, a lock or I/O, i.e. this process's own threads.
+The node also times
 every event it processes, per kind (``service``): a long event is what a detection
 that arrives during it waits for, and the garbage collector's pauses (``gc/gen<k>``:
 they stop every thread of the process). Nothing here changes an estimate;
@@ -39,6 +43,19 @@ import numpy as np
 
 #: samples kept per series (a sliding window: about a minute of detections)
 WINDOW = 2048
+
+
+#: the kernel's per-thread scheduler statistics (ns on a CPU, ns runnable waiting, slices)
+SCHEDSTAT = Path("/proc/thread-self/schedstat")
+
+
+def run_delay() -> float | None:
+    """Seconds the calling thread has spent runnable but waiting for a CPU, or ``None``
+    where the kernel does not report it (not Linux, or no schedstats)."""
+    try:
+        return int(SCHEDSTAT.read_bytes().split()[1]) * 1e-9
+    except (OSError, IndexError, ValueError):
+        return None
 
 
 def wall() -> float:
@@ -71,7 +88,10 @@ class LatencyProbe:
         self.event_wall: deque[float] = deque(maxlen=WINDOW)
         self.event_cpu: deque[float] = deque(maxlen=WINDOW)
         self.event_offcpu: deque[float] = deque(maxlen=WINDOW)
+        self.event_runq: deque[float] = deque(maxlen=WINDOW)
+        self.event_blocked: deque[float] = deque(maxlen=WINDOW)
         self._cpu_start = 0.0
+        self._runq_start: float | None = None
         self.service: defaultdict[str, deque[float]] = defaultdict(lambda: deque(maxlen=WINDOW))
         self._gc_start = 0.0
 
@@ -96,6 +116,7 @@ class LatencyProbe:
     def event_started(self) -> float:
         """The estimator thread starts an event: its wall time (and, kept, its CPU time)."""
         self._cpu_start = time.thread_time()
+        self._runq_start = run_delay()
         return wall()
 
     def received(
@@ -137,7 +158,12 @@ class LatencyProbe:
             cpu = time.thread_time() - self._cpu_start
             self.event_wall.append(t - event_start)
             self.event_cpu.append(cpu)
-            self.event_offcpu.append(max(0.0, t - event_start - cpu))
+            offcpu = max(0.0, t - event_start - cpu)
+            self.event_offcpu.append(offcpu)
+            runq = run_delay()
+            if runq is not None and self._runq_start is not None:
+                self.event_runq.append(runq - self._runq_start)
+                self.event_blocked.append(max(0.0, offcpu - (runq - self._runq_start)))
         if received is not None:
             self.total.append(t - received)
 
@@ -163,6 +189,8 @@ class LatencyProbe:
             "event_wall": _summary(self.event_wall),
             "event_cpu": _summary(self.event_cpu),
             "event_offcpu": _summary(self.event_offcpu),
+            "event_runq": _summary(self.event_runq),
+            "event_blocked": _summary(self.event_blocked),
         }
         for kind, samples in sorted(self.service.items()):
             out[f"service/{kind}"] = _summary(samples)
@@ -180,7 +208,8 @@ class LatencyProbe:
 def read_latency(log: str | Path, robot: str) -> dict[str, dict[str, float]]:
     """The last ``latency`` health record of ``robot`` in a run log, by series
     (``transit``, ``handoff``, ``queue``, ``hold``, ``total``, ``wait``, ``process``,
-    ``event_wall``, ``event_cpu``, ``event_offcpu``, ``service/<kind>``):
+    ``event_wall``, ``event_cpu``, ``event_offcpu``, ``event_runq``, ``event_blocked``,
+    ``service/<kind>``):
     ``n`` and p50/p99/max in ms (the inverse of ``LatencyProbe.flat``)."""
     from field.recorder import read_log
 

@@ -6,9 +6,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 from estimation.types import ImuSample, TargetDetection
 from field.events import EventQueue, MeasurementEvent
+from field.latency import run_delay
 from field.links import LinkEvent, LinkEventKind
 
 
@@ -125,3 +127,47 @@ def test_latency_probe_tells_computing_from_waiting() -> None:
     assert cpus[0] < 0.01 and cpus[1] >= 0.03
     assert off[0] >= 0.02  # the sleep was off-CPU; the busy loop's share depends on load
     assert off == [max(0.0, w - c) for w, c in zip(walls, cpus, strict=True)]
+
+
+@pytest.mark.skipif(run_delay() is None, reason="the kernel reports no run delay here")
+def test_latency_probe_tells_waiting_for_a_cpu_from_being_blocked() -> None:
+    """Off-CPU time splits into the run queue (a CPU-bound process on the same CPU took
+    it) and blocked (a sleep, as for the GIL): both measured, not guessed."""
+    import os
+    import subprocess
+    import sys
+    import time
+
+    from field.latency import LatencyProbe, wall
+
+    cpu = min(os.sched_getaffinity(0))
+    probe = LatencyProbe(dt=0.5)
+    hog = subprocess.Popen(
+        [sys.executable, "-c", "import time\nend = time.time() + 3\nwhile time.time() < end: pass"],
+        preexec_fn=lambda: os.sched_setaffinity(0, {cpu}),
+    )
+    before = os.sched_getaffinity(0)
+    try:
+        os.sched_setaffinity(0, {cpu})  # this thread shares the hog's CPU
+        time.sleep(0.3)  # the hog is running
+        for k, busy in enumerate((True, False)):
+            stamp = 1.0 + 0.5 * k
+            probe.received("t1", stamp, wall())
+            probe.dequeued("t1", stamp, wall())
+            start = probe.event_started()
+            if busy:
+                end = time.thread_time() + 0.1
+                while time.thread_time() < end:
+                    pass
+            else:
+                time.sleep(0.05)
+            probe.published("t1", stamp, wall(), start)
+    finally:
+        os.sched_setaffinity(0, before)
+        hog.kill()
+        hog.wait()
+    runq, blocked = list(probe.event_runq), list(probe.event_blocked)
+    assert runq[0] >= 0.02  # 100 ms of CPU beside a hog: the kernel shares the CPU
+    assert blocked[1] >= 0.04 and runq[1] < blocked[1]  # a sleep is not a run queue wait
+    off = list(probe.event_offcpu)
+    assert blocked == [max(0.0, o - r) for o, r in zip(off, runq, strict=True)]
