@@ -18,6 +18,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "run": ("field.commands.run", "run one robot from its launch config"),
     "replay": ("field.commands.replay", "re-run a robot's estimator from its run log, exactly"),
     "sim": ("field.commands.sim", "emulated fleet run: sim_hw plus one process per robot"),
+    "router": ("field.commands.router", "a Zenoh router the robots can reach each other through"),
     "soak": ("field.commands.soak", "long emulated run, judged: memory, keeping up, links"),
     "inspect": ("field.commands.inspect", "summarize a capture (pcap, .tlog, candump log)"),
     "review": ("field.commands.review", "HTML report of a run directory (RUN/report.html)"),

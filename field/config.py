@@ -3,8 +3,9 @@
 A config says who the robot is, where its devices are (driver URLs), which SLAM
 engine it runs, how it tracks, whom it fuses with and by which rule, on which
 clock it stamps, what it logs and which bridges it starts. Unknown keys are
-errors; ``load_robot_config`` / ``load_fleet_config`` turn every problem into a
-``ConfigError`` naming the file, the key, the problem and the fix. The effective
+errors; ``load_robot_config`` (``field.fleet_config.load_fleet_config``: a fleet)
+turns every problem into a ``ConfigError`` naming the file, the key, the problem
+and the fix. The effective
 config (defaults filled in) is written into every run directory (``dump``).
 """
 
@@ -19,8 +20,6 @@ from typing import Annotated, Any, TypeVar
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, StrictInt, ValidationError, model_validator
 
-from field.topology import edges_on_cycles
-
 Identifier = Annotated[str, Field(pattern=r"^[A-Za-z][A-Za-z0-9_]*$")]
 Positive = Annotated[float, Field(gt=0.0)]
 
@@ -33,7 +32,7 @@ class ConfigError(ValueError):
         super().__init__(f"{file}: key '{key}': {problem}. Fix: {fix}")
 
 
-class _Section(BaseModel):
+class Section(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, use_enum_values=False)
 
 
@@ -62,7 +61,7 @@ class FusionRule(StrEnum):
     HS_CI = "hs_ci"  # covariance intersection: any topology
 
 
-class Devices(_Section):
+class Devices(Section):
     """Driver URLs. ``auto`` (emulation only) takes the URL sim_hw prints at start."""
 
     base: str | None = None
@@ -71,7 +70,7 @@ class Devices(_Section):
     detections: str | None = None
 
 
-class Datum(_Section):
+class Datum(Section):
     """WGS-84 origin of the fleet's shared ENU world frame (every robot must use the same)."""
 
     latitude_deg: Annotated[float, Field(ge=-90.0, le=90.0)]
@@ -79,7 +78,7 @@ class Datum(_Section):
     altitude_m: float = 0.0
 
 
-class SlamConfig(_Section):
+class SlamConfig(Section):
     engine: SlamEngineName
     #: the shared world frame; needed by every engine that uses GPS
     datum: Datum | None = None
@@ -89,12 +88,12 @@ class SlamConfig(_Section):
     params: dict[str, Any] = {}
 
 
-class TargetPrior(_Section):
+class TargetPrior(Section):
     mean: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
     variance: Positive = 100.0
 
 
-class TrackingConfig(_Section):
+class TrackingConfig(Section):
     mode: TrackingMode = TrackingMode.CONSERVATIVE
     targets: Annotated[list[Identifier], Field(min_length=1)]
     dt_s: Positive = 0.1
@@ -102,21 +101,39 @@ class TrackingConfig(_Section):
     prior: TargetPrior = TargetPrior()
 
 
-class ZenohLinkConfig(_Section):
+class ZenohLinkConfig(Section):
+    """The robot's Zenoh session. ``peer`` (the default): it listens and connects to its
+    neighbours directly. ``client``: it connects to a Zenoh router (``field router``),
+    which routes between the robots, for a fleet too large for a full mesh; a client
+    neither listens nor reaches anyone but its router (scouting is off)."""
+
     mode: str = Field(default="peer", pattern="^(peer|client)$")
     listen: list[str] = []
     connect: list[str] = []
     lease_ms: Annotated[int, Field(ge=100)] = 1000
 
+    @model_validator(mode="after")
+    def _client_has_a_router(self) -> ZenohLinkConfig:
+        if self.mode == "client" and not self.connect:
+            raise ValueError(
+                "a client session needs its router; fix: set zenoh.connect to the "
+                "router's endpoint, e.g. ['tcp/192.168.131.1:7447'] (field router)"
+            )
+        if self.mode == "client" and self.listen:
+            raise ValueError(
+                "a client session does not listen; fix: remove zenoh.listen or use mode: peer"
+            )
+        return self
 
-class Neighbour(_Section):
+
+class Neighbour(Section):
     id: Identifier
     rule: FusionRule = FusionRule.HS_CI
     #: Common targets; when omitted, the intersection of both robots' target lists.
     common_targets: list[Identifier] | None = None
 
 
-class FusionSchedule(_Section):
+class FusionSchedule(Section):
     """When rounds happen and how long one waits for a live neighbour.
 
     A round closes when every live neighbour's message was fused (and, on an HS-CF
@@ -142,14 +159,14 @@ class FusionSchedule(_Section):
         return self.ack_timeout_s if rules else 0.0
 
 
-class LoggingConfig(_Section):
+class LoggingConfig(Section):
     run_dir: str = "runs"
     record_raw: bool = True
     #: build the centralized reference's input while running (field/reference_feed.py)
     reference_inputs: bool = False
 
 
-class RuntimeConfig(_Section):
+class RuntimeConfig(Section):
     """The robot process's interpreter settings.
 
     ``gil_switch_interval_s`` is ``sys.setswitchinterval``: how long a thread may hold
@@ -186,7 +203,7 @@ class RuntimeConfig(_Section):
         return self
 
 
-class BridgeConfig(_Section):
+class BridgeConfig(Section):
     ros2: bool = False
     ros2_namespace: str | None = None
     ros1: bool = False
@@ -195,7 +212,7 @@ class BridgeConfig(_Section):
     ros1_namespace: str | None = None
 
 
-class DriveSegment(_Section):
+class DriveSegment(Section):
     """From sim time (or seconds since start) ``t`` on, command (v, omega) to the base."""
 
     t: Annotated[float, Field(ge=0.0)]
@@ -203,7 +220,7 @@ class DriveSegment(_Section):
     omega: Annotated[float, Field(ge=-3.0, le=3.0)]
 
 
-class RobotConfig(_Section):
+class RobotConfig(Section):
     id: Identifier
     clock: ClockSource = ClockSource.SYSTEM
     devices: Devices = Devices()
@@ -257,50 +274,6 @@ class RobotConfig(_Section):
                     f"URLs, or set clock: sim for emulation"
                 )
         return self
-
-
-class FleetConfig(_Section):
-    """An emulated fleet: a sim_hw scenario plus one robot config per robot."""
-
-    scenario: str | None = None
-    speed: Annotated[float, Field(ge=0.0)] | None = None
-    duration_s: Positive | None = None
-    robots: Annotated[list[RobotConfig], Field(min_length=1)]
-
-    @model_validator(mode="after")
-    def _links_are_mutual(self) -> FleetConfig:
-        by_id = {r.id: r for r in self.robots}
-        for r in self.robots:
-            for n in r.neighbours:
-                if n.id not in by_id:
-                    raise ValueError(
-                        f"robot '{r.id}' names unknown neighbour '{n.id}'; "
-                        f"fix: use one of {sorted(by_id)}"
-                    )
-                back = {m.id: m for m in by_id[n.id].neighbours}
-                if r.id not in back:
-                    raise ValueError(
-                        f"link {r.id}->{n.id} is one-way; fix: add '{r.id}' to the "
-                        f"neighbours of '{n.id}'"
-                    )
-                if back[r.id].rule != n.rule:
-                    raise ValueError(
-                        f"link {r.id}<->{n.id} uses different rules at its two ends; "
-                        f"fix: use the same rule on both"
-                    )
-        cyclic = edges_on_cycles(self.links())
-        for r in self.robots:
-            for n in r.neighbours:
-                if n.rule is FusionRule.HS_CF and tuple(sorted((r.id, n.id))) in cyclic:
-                    raise ValueError(
-                        f"link {r.id}<->{n.id} uses hs_cf but lies on a cycle of the fleet's "
-                        f"links, where a channel filter double counts; fix: use rule: hs_ci"
-                    )
-        return self
-
-    def links(self) -> set[tuple[str, str]]:
-        """Undirected links, each as a sorted (a, b) pair."""
-        return {(min(r.id, n.id), max(r.id, n.id)) for r in self.robots for n in r.neighbours}
 
 
 # ---------------------------------------------------------------------------- loading
@@ -383,14 +356,14 @@ def _read_yaml(path: Path) -> Any:
         raise ConfigError(path, where, "not valid YAML", "fix the YAML syntax") from None
 
 
+def load(model: type[M], path: str | Path) -> M:
+    """Read the YAML file at ``path`` and validate it as ``model`` (``ConfigError``)."""
+    return _parse(model, _read_yaml(Path(path)), Path(path))
+
+
 def load_robot_config(path: str | Path) -> RobotConfig:
     """Read and validate one robot's launch config."""
-    return _parse(RobotConfig, _read_yaml(Path(path)), Path(path))
-
-
-def load_fleet_config(path: str | Path) -> FleetConfig:
-    """Read and validate an emulated fleet config (scenario + robots)."""
-    return _parse(FleetConfig, _read_yaml(Path(path)), Path(path))
+    return load(RobotConfig, path)
 
 
 def dump(config: BaseModel, path: str | Path) -> None:

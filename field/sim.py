@@ -8,8 +8,10 @@
    (``benchmarks/field_variants.py`` compares);
 2. each robot's launch config gets the printed URLs for its ``auto`` devices, the
    scenario's datum and start pose, and Zenoh endpoints (every robot listens on a
-   port of its own, connects to sim_hw and to its neighbours); each robot runs as
-   ``field run`` in its own process, writing ``<run>/<robot>/``;
+   port of its own, connects to sim_hw and to its neighbours; with ``router: true``
+   in the fleet config, a ``field router`` process connects to sim_hw and every
+   robot is a Zenoh client of it instead); each robot runs as ``field run`` in its
+   own process, writing ``<run>/<robot>/``;
 3. once every robot's liveliness token is up, sim_hw releases the clock; at the
    end of the scenario the robots are stopped with SIGTERM (graceful shutdown);
 4. the fleet log ``<run>/run.mcap`` (truth plus every robot's estimates, link
@@ -33,7 +35,8 @@ from typing import IO, Any
 
 import yaml
 
-from field.config import ConfigError, FleetConfig, RobotConfig, dump, load_fleet_config
+from field.config import ConfigError, RobotConfig, dump
+from field.fleet_config import FleetConfig, load_fleet_config
 from field.reference_feed import can_build
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -59,18 +62,25 @@ class SimProcesses:
     sim: subprocess.Popen[str]
     robots: dict[str, subprocess.Popen[str]]
     logs: list[IO[str]]
+    router: subprocess.Popen[str] | None = None
 
     def terminate(
         self, timeout: float = 20.0, robots_timeout: float | None = None
     ) -> dict[str, int]:
-        """SIGTERM every robot, wait for them, then sim_hw; returns exit codes.
+        """SIGTERM every robot, wait for them, then the router, then sim_hw; returns
+        exit codes.
 
         A process that does not stop within ``timeout`` (robots: ``robots_timeout`` if
         given) is killed (its code is then -9).
         """
         codes = {}
         robots = list(self.robots.items())
-        groups = [(robots, robots_timeout or timeout), ([("sim_hw", self.sim)], timeout)]
+        router = [("router", self.router)] if self.router is not None else []
+        groups = [
+            (robots, robots_timeout or timeout),
+            (router, timeout),
+            ([("sim_hw", self.sim)], timeout),
+        ]
         for group, limit in groups:
             for _, proc in group:
                 if proc.poll() is None:
@@ -105,12 +115,13 @@ def robot_configs(
     scenario: dict[str, Any],
     *,
     reference: bool = False,
+    router: str | None = None,
 ) -> dict[str, RobotConfig]:
-    """Each robot's effective config: ``auto`` devices, datum, start pose, Zenoh endpoints;
-    with ``reference``, it builds the centralized reference's input while it runs
-    (``logging.reference_inputs``; not for ``lio_sam``, which the reference cannot run)."""
-    clock_url = endpoints[("*", "clock")]
-    sim_endpoint = clock_url.split("connect=", 1)[1]
+    """Each robot's effective config: ``auto`` devices, datum, start pose, Zenoh endpoints
+    (with ``router``, the router's endpoint: a client of it); with ``reference``, it
+    builds the centralized reference's input while it runs (``logging.reference_inputs``;
+    not for ``lio_sam``, which the reference cannot run)."""
+    sim_endpoint = _sim_endpoint(endpoints)
     ports = {r.id: free_port() for r in fleet.robots}
     starts = {r["id"]: r["start"] for r in scenario["robots"]}
     datum = scenario.get("datum") or {}
@@ -143,14 +154,43 @@ def robot_configs(
             slam=slam,
             logging={**data["logging"], "reference_inputs": tap},
             zenoh={
-                "mode": "peer",
-                "listen": [f"tcp/127.0.0.1:{ports[robot.id]}"],
-                "connect": connect,
+                "mode": "peer" if router is None else "client",
+                "listen": [f"tcp/127.0.0.1:{ports[robot.id]}"] if router is None else [],
+                "connect": connect if router is None else [router],
                 "lease_ms": robot.zenoh.lease_ms,
             },
         )
         out[robot.id] = RobotConfig.model_validate(data)
     return out
+
+
+def _sim_endpoint(endpoints: dict[tuple[str, str], str]) -> str:
+    """sim_hw's Zenoh endpoint (where its clock is published)."""
+    return endpoints[("*", "clock")].split("connect=", 1)[1]
+
+
+def _start_router(
+    listen: str, sim_endpoint: str, run_dir: Path, logs: list[IO[str]]
+) -> subprocess.Popen[str]:
+    """``field router`` on ``listen``, connected to sim_hw; returns once it listens
+    (its output: ``<run>/router.log``)."""
+    log_path = run_dir / "router.log"
+    log = log_path.open("w")
+    logs.append(log)
+    cmd = [sys.executable, "-m", "field.cli", "router", "--listen", listen,
+           "--connect", sim_endpoint]  # fmt: skip
+    proc = subprocess.Popen(
+        cmd, stdout=log, stderr=subprocess.STDOUT, text=True, cwd=ROOT,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"}, start_new_session=True,
+    )  # fmt: skip
+    deadline = time.monotonic() + 30.0
+    while "listening on" not in log_path.read_text():
+        if proc.poll() is not None or time.monotonic() > deadline:
+            proc.kill()
+            proc.wait()
+            raise SimError(f"field router did not start: {log_path.read_text()[-500:]}")
+        time.sleep(0.05)
+    return proc
 
 
 def _device_name(kind: str) -> str:
@@ -217,7 +257,11 @@ def launch(
     procs = SimProcesses(sim, {}, logs)
     try:
         endpoints = _read_endpoints(sim, 60.0)
-        configs = robot_configs(fleet, endpoints, scenario, reference=reference)
+        router = None
+        if fleet.router:
+            router = f"tcp/127.0.0.1:{free_port()}"
+            procs.router = _start_router(router, _sim_endpoint(endpoints), run_dir, logs)
+        configs = robot_configs(fleet, endpoints, scenario, reference=reference, router=router)
         for robot_id, config in configs.items():
             robot_dir = run_dir / robot_id
             robot_dir.mkdir(exist_ok=True)

@@ -22,8 +22,9 @@ import numpy as np
 from bridges_sim import one_robot_runner
 
 from field.bridges import BridgeError
-from field.config import FleetConfig, RobotConfig
+from field.config import RobotConfig
 from field.engines import make_slam_engine
+from field.fleet_config import FleetConfig
 from field.run import start_robot
 from field.sim import robot_configs
 

@@ -17,7 +17,8 @@ from pathlib import Path
 
 from bridges_sim import one_robot_runner
 
-from field.config import FleetConfig, RobotConfig
+from field.config import RobotConfig
+from field.fleet_config import FleetConfig
 from field.run import start_robot
 from field.sim import robot_configs
 

@@ -9,14 +9,13 @@ import yaml
 
 from field.config import (
     ConfigError,
-    FleetConfig,
     FusionRule,
     FusionSchedule,
     RobotConfig,
     dump,
-    load_fleet_config,
     load_robot_config,
 )
+from field.fleet_config import FleetConfig, load_fleet_config
 from field.topology import edges_on_cycles, is_tree
 
 CONFIGS = Path(__file__).resolve().parents[2] / "launch_configs"
@@ -84,6 +83,14 @@ def _good() -> dict:
             lambda d: (d.update(clock="system"), d["devices"].update(base="auto")),
             "<top level>",
             "clock: sim",
+        ),
+        (lambda d: d.update(zenoh={"mode": "client"}), "zenoh", "router's endpoint"),
+        (
+            lambda d: d.update(
+                zenoh={"mode": "client", "listen": ["tcp/0.0.0.0:7447"], "connect": ["tcp/r:7447"]}
+            ),
+            "zenoh",
+            "remove zenoh.listen",
         ),
     ],
 )

@@ -1,9 +1,16 @@
-"""Zenoh links between two robots on loopback: delivery, acks, rejection, liveliness."""
+"""Zenoh links between two robots on loopback: delivery, acks, rejection, liveliness.
+
+Every link test runs twice: the robots as peers connected to each other, and as
+clients of a Zenoh router (``field router``'s topology: the router session here is
+in-process; ``test_field_router_*`` runs the command itself)."""
 
 from __future__ import annotations
 
 import queue
+import signal
 import socket
+import subprocess
+import sys
 import time
 
 import numpy as np
@@ -42,11 +49,17 @@ def _next(events: queue.Queue[LinkEvent], kind: LinkEventKind, timeout: float = 
     raise AssertionError(f"no {kind} event within {timeout} s")
 
 
-@pytest.fixture
-def pair():
+@pytest.fixture(params=["peers", "router"])
+def pair(request):
     port = _free_port()
-    a = zenoh.open(zenoh_config(listen=[f"tcp/127.0.0.1:{port}"]))
-    b = zenoh.open(zenoh_config(connect=[f"tcp/127.0.0.1:{port}"]))
+    router = None
+    if request.param == "router":
+        router = zenoh.open(zenoh_config(listen=[f"tcp/127.0.0.1:{port}"], mode="router"))
+        a = zenoh.open(zenoh_config(connect=[f"tcp/127.0.0.1:{port}"], mode="client"))
+        b = zenoh.open(zenoh_config(connect=[f"tcp/127.0.0.1:{port}"], mode="client"))
+    else:
+        a = zenoh.open(zenoh_config(listen=[f"tcp/127.0.0.1:{port}"]))
+        b = zenoh.open(zenoh_config(connect=[f"tcp/127.0.0.1:{port}"]))
     ev_a: queue.Queue[LinkEvent] = queue.Queue()
     ev_b: queue.Queue[LinkEvent] = queue.Queue()
     tokens = {
@@ -66,6 +79,8 @@ def pair():
             token.undeclare()
         b.close()
         a.close()
+        if router is not None:
+            router.close()
 
 
 def _deliver(link: ZenohLink, frame, events: queue.Queue[LinkEvent], kind: LinkEventKind):
@@ -116,3 +131,57 @@ def test_peer_loss_is_reported(pair) -> None:
     *_, ev_a, _, tokens = pair
     tokens.pop("h2").undeclare()
     _next(ev_a, LinkEventKind.PEER_LOST)
+
+
+def _field(*args: str) -> subprocess.Popen[str]:
+    return subprocess.Popen(
+        [sys.executable, "-m", "field.cli", *args],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+
+
+def test_field_router_forwards_between_clients_and_stops_on_sigterm() -> None:
+    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    router = _field("router", "--listen", endpoint)
+    try:
+        assert router.stdout is not None
+        assert "listening on" in router.stdout.readline()
+        a = zenoh.open(zenoh_config(connect=[endpoint], mode="client"))
+        b = zenoh.open(zenoh_config(connect=[endpoint], mode="client"))
+        ev_a: queue.Queue[LinkEvent] = queue.Queue()
+        ev_b: queue.Queue[LinkEvent] = queue.Queue()
+        token_b = b.liveliness().declare_token(alive_key("h2"))
+        link_a = ZenohLink(a, "h1", "h2", epoch=1, events=ev_a)
+        link_b = ZenohLink(b, "h2", "h1", epoch=1, events=ev_b)
+        try:
+            _next(ev_a, LinkEventKind.PEER_ALIVE)  # b's token, seen through the router
+            msg = _message("h1", "h2", seq=link_a.next_seq(), epoch=1)
+            _deliver(link_a, msg, ev_b, LinkEventKind.MESSAGE)
+            link_b.send(Ack("h2", "h1", seq=msg.seq, epoch=1))
+            assert _next(ev_a, LinkEventKind.ACK).frame == Ack("h2", "h1", msg.seq, 1)
+            token_b.undeclare()
+            _next(ev_a, LinkEventKind.PEER_LOST)
+        finally:
+            link_a.close()
+            link_b.close()
+            b.close()
+            a.close()
+        router.send_signal(signal.SIGTERM)
+        out, _ = router.communicate(timeout=10)
+        assert router.returncode == 0 and "stopped" in out
+    finally:
+        if router.poll() is None:
+            router.kill()
+            router.wait()
+
+
+def test_field_router_says_why_it_cannot_start() -> None:
+    bad = _field("router", "--listen", "127.0.0.1:7447")  # no protocol
+    out, _ = bad.communicate(timeout=30)
+    assert bad.returncode == 2 and "bad zenoh endpoint" in out
+    with socket.socket() as held:
+        held.bind(("127.0.0.1", 0))
+        held.listen()
+        busy = _field("router", "--listen", f"tcp/127.0.0.1:{held.getsockname()[1]}")
+        out, _ = busy.communicate(timeout=30)
+    assert busy.returncode == 3 and "choose a free port" in out

@@ -19,6 +19,7 @@ from field.run import SHUTDOWN_REPORT_S
 
 ROOT = Path(__file__).resolve().parents[2]
 UNIT = ROOT / "deploy" / "systemd" / "fieldstack@.service"
+ROUTER_UNIT = ROOT / "deploy" / "systemd" / "fieldstack-router.service"
 
 
 def _config(tmp_path: Path, **over: object) -> Path:
@@ -78,14 +79,27 @@ def test_the_unit_restarts_what_a_restart_can_mend_and_stops_gracefully() -> Non
     assert float(service["TimeoutStopSec"]) > SHUTDOWN_REPORT_S  # the stack dump comes first
 
 
+def test_the_router_unit_runs_field_router_and_restarts_it_unless_misconfigured() -> None:
+    unit = configparser.ConfigParser(strict=False, interpolation=None)
+    unit.read(ROUTER_UNIT)
+    service = unit["Service"]
+    command_line = service["ExecStart"].split()
+    assert command_line[0].endswith("/.venv/bin/field") and command_line[1] == "router"
+    assert service["Restart"] == "on-failure"
+    assert service["RestartPreventExitStatus"].split() == ["2"]  # a bad endpoint
+
+
 @pytest.mark.skipif(shutil.which("systemd-analyze") is None, reason="no systemd-analyze")
-def test_systemd_accepts_the_unit(tmp_path: Path) -> None:
-    """``systemd-analyze verify`` on an instance of the unit, with this checkout and this
+@pytest.mark.parametrize(("unit", "instance_name"), [
+    (UNIT, "fieldstack@husky1.service"), (ROUTER_UNIT, "fieldstack-router.service"),
+])  # fmt: skip
+def test_systemd_accepts_the_unit(tmp_path: Path, unit: Path, instance_name: str) -> None:
+    """``systemd-analyze verify`` on (an instance of) the unit, with this checkout and this
     interpreter's ``field`` in place of /opt/fieldstack (it checks the command exists)."""
-    text = UNIT.read_text().replace("/opt/fieldstack/.venv/bin", str(Path(sys.executable).parent))
+    text = unit.read_text().replace("/opt/fieldstack/.venv/bin", str(Path(sys.executable).parent))
     text = text.replace("/opt/fieldstack", str(ROOT))
     text = text.replace("User=fieldstack", "User=root").replace("Group=fieldstack", "Group=root")
-    instance = tmp_path / "fieldstack@husky1.service"
+    instance = tmp_path / instance_name
     instance.write_text(text)
     done = subprocess.run(
         ["systemd-analyze", "verify", "--man=no", str(instance)],

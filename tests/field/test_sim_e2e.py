@@ -2,7 +2,10 @@
 (python-can-remote CAN, MAVLink over TCP, VLP-16 over UDP, Zenoh), the robots fuse
 their common targets, the summary and report are written, and `field replay`
 reproduces each robot's recorded estimates exactly from its raw device bytes, also
-where the SLAM graph slides (the wheel-GPS robot runs a 3 s window here)."""
+where the SLAM graph slides (the wheel-GPS robot runs a 3 s window here). The robots
+reach each other and sim_hw through a Zenoh router here (``router: true``: ``field
+router``, the robots its clients); tests/field/test_restart_e2e.py runs the default
+peer mesh."""
 
 from __future__ import annotations
 
@@ -34,6 +37,7 @@ def run_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     for robot in fleet["robots"]:
         if robot["slam"]["engine"] == "wheel_gps":
             robot["slam"]["params"] = dict(WINDOW)
+    fleet["router"] = True
     (out / "fleet.yaml").write_text(yaml.safe_dump(fleet))
     code = main(["sim", str(out / "fleet.yaml"), "--duration", "12", "--run-dir",
                  str(out / "run"), "--reference", "--json", str(out / "summary.json")])  # fmt: skip
@@ -93,6 +97,16 @@ def test_links_exchange_only_the_common_targets(run_dir: Path) -> None:
         assert link["rejected"] == 0
         assert link["bytes"] < 0.5 * link["bytes_homogeneous"], (name, link)
     assert set(summary["links"]) == {"husky1->husky2", "husky2->husky1"}
+
+
+def test_the_robots_were_clients_of_the_router(run_dir: Path) -> None:
+    run = run_dir / "run"
+    log = (run / "router.log").read_text()
+    assert "listening on tcp/127.0.0.1:" in log and "stopped" in log, log
+    endpoint = log.split("listening on ", 1)[1].split()[0]
+    for robot in ("husky1", "husky2"):
+        zenoh = load_robot_config(run / robot / "launch.yaml").zenoh
+        assert (zenoh.mode, zenoh.listen, zenoh.connect) == ("client", [], [endpoint])
 
 
 def test_run_directory_holds_logs_truth_and_report(run_dir: Path) -> None:
