@@ -1,6 +1,6 @@
 """Scheduling priority of one thread: the robot node's estimator (``runtime`` config).
 
-A detection needs about 8 ms of CPU (benchmarks/field_compute.py) but, on a shared
+A detection needs 5-10 ms of CPU (benchmarks/field_compute.py) but, on a shared
 2-core machine, waits behind the other processes (the SLAM worker's registrations,
 the emulated hardware, another robot) for several times that. Linux schedules
 threads, not processes, so the estimator thread alone can be favoured:
