@@ -35,6 +35,8 @@ they stop every thread of the process). Nothing here changes an estimate;
 from __future__ import annotations
 
 import gc
+import os
+import threading
 import time
 from collections import defaultdict, deque
 from pathlib import Path
@@ -56,6 +58,38 @@ def run_delay() -> float | None:
         return int(SCHEDSTAT.read_bytes().split()[1]) * 1e-9
     except (OSError, IndexError, ValueError):
         return None
+
+
+class ThreadRunDelay:
+    """``run_delay()`` of the calling thread through a file kept open: one ``pread`` per
+    call (about 1 µs, against 10 µs to open the file each time: the estimator thread asks
+    twice per event, a thousand events a second). A call from another thread reopens it
+    for that thread; ``None`` where the kernel does not report it."""
+
+    def __init__(self) -> None:
+        self._fd: int | None = None
+        self._tid: int | None = None
+
+    def __call__(self) -> float | None:
+        tid = threading.get_native_id()
+        if tid != self._tid:
+            self.close()
+            self._tid = tid
+            try:
+                self._fd = os.open(SCHEDSTAT, os.O_RDONLY)
+            except OSError:
+                return None
+        if self._fd is None:
+            return None
+        try:
+            return int(os.pread(self._fd, 64, 0).split()[1]) * 1e-9
+        except (OSError, IndexError, ValueError):
+            return None
+
+    def close(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
 
 
 def wall() -> float:
@@ -92,6 +126,7 @@ class LatencyProbe:
         self.event_blocked: deque[float] = deque(maxlen=WINDOW)
         self._cpu_start = 0.0
         self._runq_start: float | None = None
+        self._run_delay = ThreadRunDelay()
         self.service: defaultdict[str, deque[float]] = defaultdict(lambda: deque(maxlen=WINDOW))
         self._gc_start = 0.0
 
@@ -101,6 +136,7 @@ class LatencyProbe:
             gc.callbacks.append(self._on_gc)
 
     def close(self) -> None:
+        self._run_delay.close()
         if self._on_gc in gc.callbacks:
             gc.callbacks.remove(self._on_gc)
 
@@ -116,7 +152,7 @@ class LatencyProbe:
     def event_started(self) -> float:
         """The estimator thread starts an event: its wall time (and, kept, its CPU time)."""
         self._cpu_start = time.thread_time()
-        self._runq_start = run_delay()
+        self._runq_start = self._run_delay()
         return wall()
 
     def received(
@@ -160,7 +196,7 @@ class LatencyProbe:
             self.event_cpu.append(cpu)
             offcpu = max(0.0, t - event_start - cpu)
             self.event_offcpu.append(offcpu)
-            runq = run_delay()
+            runq = self._run_delay()
             if runq is not None and self._runq_start is not None:
                 self.event_runq.append(runq - self._runq_start)
                 self.event_blocked.append(max(0.0, offcpu - (runq - self._runq_start)))

@@ -149,9 +149,9 @@ class RobotNode:
         the failures are kept in ``shutdown_problems`` and reported in the last health.
         """
         self._stop.set()
-        self.latency.close()
         for thread in self._threads:
             thread.join(timeout)
+        self.latency.close()  # after the estimator thread: it reads the probe's file
         closers: list[tuple[str, Callable[[], None]]] = [
             (f"link {peer}", link.close) for peer, link in self._links.items()
         ]

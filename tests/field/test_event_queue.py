@@ -171,3 +171,29 @@ def test_latency_probe_tells_waiting_for_a_cpu_from_being_blocked() -> None:
     assert blocked[1] >= 0.04 and runq[1] < blocked[1]  # a sleep is not a run queue wait
     off = list(probe.event_offcpu)
     assert blocked == [max(0.0, o - r) for o, r in zip(off, runq, strict=True)]
+
+
+@pytest.mark.skipif(run_delay() is None, reason="the kernel reports no run delay here")
+def test_thread_run_delay_reads_the_calling_threads_statistics() -> None:
+    """The kept-open file follows the thread that asks (a fresh thread has waited far
+    less than this test process's main thread)."""
+    import threading
+
+    from field.latency import ThreadRunDelay
+
+    probe, results = ThreadRunDelay(), []
+
+    def check() -> None:
+        before = run_delay()
+        mine = probe()
+        after = run_delay()
+        results.append(mine is not None and before is not None and after is not None
+                       and before <= mine <= after)  # fmt: skip
+
+    check()
+    other = threading.Thread(target=check)
+    other.start()
+    other.join()
+    check()
+    probe.close()
+    assert results == [True, True, True]
