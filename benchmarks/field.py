@@ -141,17 +141,16 @@ class Sampler:
         self._thread.join(10)
 
     def run_phase(self) -> tuple[float, float, float, float]:
-        """(wall start, wall end, sim start, sim end) of the phase where sim time moved."""
-        moving = [
-            (w, s)
-            for (w, s), (_, s_next) in zip(self.clock_samples, self.clock_samples[1:], strict=False)
-            if s_next > s
-        ]
-        if not moving:
+        """(wall start, wall end, sim start, sim end) of the phase where sim time moved:
+        the first and the last clock sample strictly inside it. The samples just outside
+        (sim time still 0, or already at its end) are up to one sampling period (0.25 s)
+        away from the start and end, which made a run paced at 1x read as 0.99x."""
+        first, last = self.clock_samples[0][1], max(s for _, s in self.clock_samples)
+        inside = [(w, s) for w, s in self.clock_samples if first < s < last]
+        if len(inside) < 2:
             raise RuntimeError("sim time never moved on sim/clock (sampler saw no clock)")
-        last = max(s for _, s in self.clock_samples)
-        end = next(w for w, s in self.clock_samples if s >= last)
-        return moving[0][0], end, moving[0][1], last
+        (w0, s0), (w1, s1) = inside[0], inside[-1]
+        return w0, w1, s0, s1
 
     def cpu_share(self, name: str, t0: float, t1: float) -> float:
         rows = [(w, c) for w, c in self.cpu.get(name, []) if t0 <= w <= t1]
@@ -574,7 +573,8 @@ DEFINITIONS = (
     "(Linux CPU affinity); in the SCHED_FIFO rows this benchmark's own threads (its "
     "Zenoh subscribers) run at SCHED_FIFO 5, so that its own scheduling adds as little "
     "as it can to what it measures. "
-    "RTF: sim seconds / wall seconds while sim time moved (sampled on `sim/clock`). "
+    "RTF: sim seconds / wall seconds while sim time moved (sampled on `sim/clock` every "
+    "0.25 s, between the first and the last sample inside the run). "
     "CPU: utime+stime of the process (a robot's: with its SLAM worker process) over the "
     "run phase, in cores (1.0 = one core). "
     "queue/lag: the node's `backlog` health record each node second (event queue size; "

@@ -29,3 +29,25 @@ def test_an_unknown_benchmark_is_refused_with_the_names(capsys: pytest.CaptureFi
     assert main(["bench", "nope"]) == 2
     err = capsys.readouterr().err
     assert "no benchmark 'nope'" in err and "soak" in err and "fusion" in err
+
+
+def test_the_field_benchmark_times_the_run_inside_its_clock_samples(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """A run paced at exactly 1x reads as 1.0x: the samples before sim time moved and
+    after it stopped (up to a sampling period away from the start and end) are left out."""
+    import importlib.util
+
+    monkeypatch.syspath_prepend(str(BENCHMARKS))  # its helpers (_paths, _fleet, ...)
+    # by path: the name ``field`` is the project's package
+    spec = importlib.util.spec_from_file_location("field_benchmark", BENCHMARKS / "field.py")
+    assert spec is not None and spec.loader is not None
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    sampler = bench.Sampler.__new__(bench.Sampler)
+    # held at 0 until wall 10.1, then 1 sim s per wall s until sim 5.0, sampled every 0.25 s
+    walls = [10.0 + 0.25 * k for k in range(30)]
+    sampler.clock_samples = [(w, min(5.0, max(0.0, w - 10.1))) for w in walls]
+    w0, w1, s0, s1 = sampler.run_phase()
+    assert (s1 - s0) / (w1 - w0) == pytest.approx(1.0)
+    assert s0 > 0.0 and s1 < 5.0
