@@ -19,6 +19,7 @@ are fed in journal order like any device's; the engine sends nothing, no ROS is 
 from __future__ import annotations
 
 from collections import defaultdict
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -169,7 +170,16 @@ def _run_job(runner: Any, jobs: dict[int, Any], job_id: int, fingerprint: bytes,
     return outcome
 
 
-def replay(run_dir: str | Path) -> ReplayResult:
+#: journal entries between two calls of ``replay``'s ``progress``
+PROGRESS_EVERY = 2000
+
+
+def replay(
+    run_dir: str | Path, progress: Callable[[int, int], None] | None = None
+) -> ReplayResult:
+    """Re-run the robot of ``run_dir`` from its log (module docstring); ``progress``:
+    called with (journal entries done, entries in all) every ``PROGRESS_EVERY`` entries
+    and at the end."""
     run_dir = Path(run_dir)
     log = run_dir / "run.mcap"
     if not log.exists():
@@ -199,8 +209,11 @@ def replay(run_dir: str | Path) -> ReplayResult:
         )
     runner = estimator.slam.job_runner()
     jobs: dict[int, Any] = {}  # made by SLAM, not yet applied
+    total = len(recorded.journal)
     for entry in recorded.journal:
         result.events += 1
+        if progress is not None and result.events % PROGRESS_EVERY == 0:
+            progress(result.events, total)
         if entry.kind == MEASUREMENT:
             value = device_of(devices, entry.source, log).get(int(entry.index))
             if len(entry.data) and bytes(entry.data) != digest(value):
@@ -228,4 +241,6 @@ def replay(run_dir: str | Path) -> ReplayResult:
             estimator.open_round()
         jobs.update((job.job_id, job) for job in estimator.take_jobs())
     result.slam_health = dict(estimator.slam.health())
+    if progress is not None:
+        progress(result.events, total)
     return result

@@ -45,6 +45,19 @@ SCENARIOS = ROOT / "sim_hw" / "scenarios"
 #: niceness of the sim_hw process (module docstring; 0: none)
 SIM_HW_NICE = 5
 ENDPOINT = re.compile(r"^sim_hw: (\S+)\s+(\S+)\s+(\S+)$")
+#: sim_hw's first line: its scenario and how many sim seconds it runs
+SCENARIO_LINE = re.compile(r"^sim_hw: scenario .*, (\S+) s at ")
+#: sim_hw's ``--progress`` lines
+SIM_TIME = re.compile(r"^sim_hw: sim time (\S+) s$")
+#: ``field sim``'s own progress (field/progress.py; a plain line off a terminal)
+PROGRESS_LABEL = "field sim: sim time"
+_PROGRESS_LINE = re.compile(re.escape(PROGRESS_LABEL) + r" (\S+) / ")
+
+
+def progress_sim_time(output: str) -> float | None:
+    """The last sim time a ``field sim``'s plain progress lines in ``output`` gave."""
+    found = _PROGRESS_LINE.findall(output)
+    return float(found[-1]) if found else None
 
 
 class SimError(RuntimeError):
@@ -63,6 +76,8 @@ class SimProcesses:
     robots: dict[str, subprocess.Popen[str]]
     logs: list[IO[str]]
     router: subprocess.Popen[str] | None = None
+    #: sim seconds sim_hw runs (its first line; ``nan`` if it did not say)
+    duration_s: float = float("nan")
 
     def terminate(
         self, timeout: float = 20.0, robots_timeout: float | None = None
@@ -197,7 +212,11 @@ def _device_name(kind: str) -> str:
     return {"detections": "detector"}.get(kind, kind)
 
 
-def _read_endpoints(proc: subprocess.Popen[str], timeout: float) -> dict[tuple[str, str], str]:
+def _read_endpoints(
+    proc: subprocess.Popen[str], timeout: float, procs: SimProcesses
+) -> dict[tuple[str, str], str]:
+    """sim_hw's device URLs, read from its output until it holds (or runs); its
+    duration goes into ``procs``."""
     endpoints: dict[tuple[str, str], str] = {}
     deadline = time.monotonic() + timeout
     assert proc.stdout is not None
@@ -208,6 +227,9 @@ def _read_endpoints(proc: subprocess.Popen[str], timeout: float) -> dict[tuple[s
         line = line.rstrip()
         if line.endswith(": holding") or line.endswith(": running"):
             return endpoints
+        if scenario := SCENARIO_LINE.match(line):
+            procs.duration_s = float(scenario.group(1))
+            continue
         m = ENDPOINT.match(line)
         if m:
             endpoints[(m.group(1), m.group(2))] = m.group(3)
@@ -239,6 +261,7 @@ def launch(
         str(scenario_file),
         "--hold",
         "--linger",
+        "--progress",
         "--truth",
         str(run_dir / "truth.jsonl"),
     ]
@@ -256,7 +279,7 @@ def launch(
     )
     procs = SimProcesses(sim, {}, logs)
     try:
-        endpoints = _read_endpoints(sim, 60.0)
+        endpoints = _read_endpoints(sim, 60.0, procs)
         router = None
         if fleet.router:
             router = f"tcp/127.0.0.1:{free_port()}"

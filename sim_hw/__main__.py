@@ -30,6 +30,11 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--truth", help="write ground truth as JSON lines to this file")
     parser.add_argument(
+        "--progress",
+        action="store_true",
+        help="while sim time moves, print 'sim_hw: sim time T s' about once a second",
+    )
+    parser.add_argument(
         "--linger",
         action="store_true",
         help="at the end keep the devices up (time stopped) until SIGTERM, so "
@@ -63,8 +68,12 @@ def main(argv: list[str] | None = None) -> int:
         for e in endpoints:
             print(f"sim_hw: {e.robot:<8} {e.device:<10} {e.url}", flush=True)
         print("sim_hw: holding" if args.hold else "sim_hw: running", flush=True)
+        shown, polls = 0.0, 0
         while not runner.wait(0.2):
-            pass
+            polls += 1
+            if args.progress and polls % PROGRESS_POLLS == 0 and runner.world.now() != shown:
+                shown = runner.world.now()
+                print(f"sim_hw: sim time {shown:.3f} s", flush=True)
         if args.linger and not signalled.is_set() and runner.error is None:
             print(
                 f"sim_hw: finished at sim time {runner.world.now():.3f} s{_pace(runner)}; "
@@ -83,6 +92,9 @@ def main(argv: list[str] | None = None) -> int:
     )
     return 0
 
+
+#: ``--progress`` prints every this many 0.2 s polls (about once a wall second)
+PROGRESS_POLLS = 5
 
 #: below this share of the speed asked for, the finish line says the machine was short
 SLOW_SHARE = 0.9

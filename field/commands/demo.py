@@ -42,6 +42,7 @@ def _demo(args: argparse.Namespace) -> int:
     from estimation.scenarios.definitions import five_targets_chain
     from estimation.scenarios.fleet import AUGMENTED_MODES, MODES
     from estimation.scenarios.montecarlo import run_monte_carlo
+    from field.progress import progress
     runs = args.runs or (QUICK_RUNS if args.quick else DEFAULT_RUNS)
     steps = args.steps or (QUICK_STEPS if args.quick else DEFAULT_STEPS)
     sc = five_targets_chain()
@@ -62,8 +63,9 @@ def _demo(args: argparse.Namespace) -> int:
     ):
         table.add_column(col, justify="right", no_wrap=True)
     hom = homogeneous_bytes(sc.team_blocks)
-    with threadpool_limits(1):
-        for mode in MODES:
+    with threadpool_limits(1), progress("field demo", len(MODES), "modes") as update:
+        for done, mode in enumerate(MODES):
+            update(done, mode)
             n = min(steps, AUGMENTED_STEPS) if mode in AUGMENTED_MODES else steps
             res = run_monte_carlo(sc, mode, runs=runs, steps=n, seed=0)
             for spec in sc.robots:
@@ -87,6 +89,7 @@ def _demo(args: argparse.Namespace) -> int:
                     f"{100 * (1 - res.bytes_per_message / hom):.1f}%",
                 )
             table.add_section()
+        update(len(MODES))
     console.print(table)
     console.print(
         "RMSE/cent, RMSE/truth: mean over the robot's variables; trP/trPc (T): trace ratio of "

@@ -16,18 +16,30 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from collections.abc import Callable
+from contextlib import ExitStack
 from pathlib import Path
 
 
 def run(args: argparse.Namespace) -> int:
     # imported here, not at module level: `field --help` loads every subcommand
     from field.config import ConfigError
+    from field.progress import progress
     from field.replay import ReplayError, replay
-    try:
-        result = replay(args.run)
-    except (ReplayError, ConfigError, OSError) as err:
-        print(f"field replay: {err}", file=sys.stderr)
-        return 2
+
+    with ExitStack() as bar:
+        updates: list[Callable[..., None]] = []
+
+        def on_progress(done: int, total: int) -> None:  # the bar opens once the log is read
+            if not updates:
+                updates.append(bar.enter_context(progress("field replay", total, "events")))
+            updates[0](done)
+
+        try:
+            result = replay(args.run, on_progress)
+        except (ReplayError, ConfigError, OSError) as err:
+            print(f"field replay: {err}", file=sys.stderr)
+            return 2
     diff = result.max_difference()
     report = {
         "run": str(args.run),

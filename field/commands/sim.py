@@ -24,7 +24,15 @@ from typing import Any
 
 from field.config import ConfigError
 from field.reference_feed import DRAIN_S, input_source
-from field.sim import DEFAULT_FLEET, SIM_HW_NICE, SimError, launch
+from field.sim import (
+    DEFAULT_FLEET,
+    PROGRESS_LABEL,
+    SIM_HW_NICE,
+    SIM_TIME,
+    SimError,
+    SimProcesses,
+    launch,
+)
 from field.summary import robot_records, summarize, write_fleet_log
 
 #: seconds the robots have to stop: they may finish the reference's input first
@@ -94,6 +102,27 @@ def solve_reference(
     return reference, round(time.monotonic() - started, 3), error
 
 
+def follow(procs: SimProcesses) -> None:
+    """Echo sim_hw's output until the scenario ended; its sim time as a progress bar
+    (field/progress.py: a plain line every 10 s when stderr is not a terminal)."""
+    from field.progress import progress
+
+    started: tuple[float, float] | None = None  # (wall, sim) when sim time first moved
+    with progress(PROGRESS_LABEL, procs.duration_s, "s") as update:
+        for line in procs.sim.stdout or ():
+            if tick := SIM_TIME.match(line):
+                sim_s, now = float(tick.group(1)), time.monotonic()
+                started = started or (now, sim_s)
+                rate = (sim_s - started[1]) / (now - started[0]) if now > started[0] else 0.0
+                update(sim_s, f"({rate:.2f}x)" if rate else "")
+                continue
+            if "devices stay up until SIGTERM" in line:
+                update(procs.duration_s)  # the end (its last tick line came before)
+                print(line.rstrip(), flush=True)
+                break  # robots stop first (graceful), then sim_hw
+            print(line.rstrip(), flush=True)  # sim_hw reports until the scenario ends
+
+
 def run(args: argparse.Namespace) -> int:
     fleet_path = Path(args.fleet) if args.fleet else DEFAULT_FLEET
     run_dir = Path(args.run_dir or f"runs/sim-{time.strftime('%Y%m%d-%H%M%S')}").resolve()
@@ -109,10 +138,7 @@ def run(args: argparse.Namespace) -> int:
         return 2
     print(f"field sim: {len(procs.robots)} robots, run directory {run_dir}", flush=True)
     try:
-        for line in procs.sim.stdout or ():
-            print(line.rstrip(), flush=True)  # sim_hw reports until the scenario ends
-            if "devices stay up until SIGTERM" in line:
-                break  # robots stop first (graceful), then sim_hw
+        follow(procs)
     finally:
         codes = procs.terminate(robots_timeout=STOP_S if live_inputs else None)
     wall = time.monotonic() - t0

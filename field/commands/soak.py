@@ -24,7 +24,8 @@ import sys
 import time
 from pathlib import Path
 
-from field.sim import DEFAULT_FLEET, ROOT
+from field.progress import progress
+from field.sim import DEFAULT_FLEET, ROOT, progress_sim_time
 from field.soak import Criteria, ProcessSampler, growth, judge, markdown, node_backlog, report
 
 
@@ -44,7 +45,7 @@ def run(args: argparse.Namespace) -> int:
         proc = subprocess.Popen(cmd, cwd=ROOT, stdout=out, stderr=subprocess.STDOUT)
         sampler = ProcessSampler(proc.pid, args.every)
         try:
-            code = proc.wait()
+            code = _wait(proc, run_dir / "sim.log", args.duration)
         except KeyboardInterrupt:
             proc.terminate()  # field sim stops its robots and sim_hw gracefully
             code = proc.wait()
@@ -66,6 +67,21 @@ def run(args: argparse.Namespace) -> int:
     (run_dir / "soak.md").write_text(text)
     print(text)
     return 0 if verdict.passed else 1
+
+
+def _wait(proc: subprocess.Popen[bytes], log: Path, duration: float) -> int:
+    """Wait for ``field sim``; its sim time (its log's progress lines) as a progress bar
+    (a plain line a minute when stderr is not a terminal)."""
+    with progress("field soak: sim time", duration, "s", plain_every_s=60.0) as update:
+        while True:
+            code = proc.poll()
+            if code is None:
+                time.sleep(2.0)
+            sim_s = progress_sim_time(log.read_text(errors="replace"))
+            if sim_s is not None:
+                update(sim_s)
+            if code is not None:  # read once more after it ended: where it got to
+                return code
 
 
 def register(parser: argparse.ArgumentParser) -> None:

@@ -11,6 +11,7 @@ from typing import Any
 import pytest
 
 from field.cli import main
+from field.sim import progress_sim_time
 from field.soak import MIN_SAMPLES, Criteria, growth, judge
 
 
@@ -111,9 +112,12 @@ def test_a_missing_fleet_config_is_refused(tmp_path: Path, capsys: pytest.Captur
     assert "no fleet config" in capsys.readouterr().err
 
 
-def test_a_short_soak_of_the_default_fleet_samples_judges_and_reports(tmp_path: Path) -> None:
+def test_a_short_soak_of_the_default_fleet_samples_judges_and_reports(
+    tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
     """12 sim s: memory still grows from start-up then, so the growth bound is opened
-    here; lag, links, NEES and exit codes keep their default bounds."""
+    here; lag, links, NEES and exit codes keep their default bounds. Off a terminal,
+    field sim's progress is a plain line in its log, which the soak follows."""
     run_dir = tmp_path / "soak"
     code = main(["soak", "--duration", "12", "--every", "0.25", "--run-dir", str(run_dir),
                  "--max-growth-mb-per-h", "1e6"])  # fmt: skip
@@ -134,3 +138,5 @@ def test_a_short_soak_of_the_default_fleet_samples_judges_and_reports(tmp_path: 
         assert b["links"] and all(link["degraded_at"] is None for link in b["links"].values())
     assert (run_dir / "summary.json").is_file()  # field sim's own outputs are there too
     assert "passed" in (run_dir / "soak.md").read_text()
+    assert progress_sim_time((run_dir / "sim.log").read_text()) == 12.0
+    assert "field soak: sim time 12.0 / 12 s" in capsys.readouterr().err

@@ -177,6 +177,16 @@ def test_the_finish_line_says_how_fast_sim_time_ran(tmp_path: Path) -> None:
     assert "stopped at sim time 0.600 s" in out
 
 
+def test_progress_lines_follow_sim_time(tmp_path: Path) -> None:
+    proc, _ = _start(_scenario(tmp_path, lidar=False), "--speed", "2", "--duration", "7",
+                     "--progress")  # fmt: skip (3.5 s of wall time: a line about every second)
+    out = proc.communicate(timeout=60)[0] if proc.wait(60) == 0 else _stop(proc)
+    times = [float(t) for t in re.findall(r"^sim_hw: sim time ([0-9.]+) s$", out, re.M)]
+    assert len(times) >= 2 and times == sorted(set(times)) and 0.0 < times[-1] <= 7.0, out
+    quiet, _ = _start(_scenario(tmp_path, lidar=False), "--speed", "2", "--duration", "2")
+    assert "sim time" not in _stop(quiet).replace("stopped at sim time", "")  # opt-in
+
+
 def test_a_pace_well_below_the_one_asked_is_called_out() -> None:
     from types import SimpleNamespace
 
