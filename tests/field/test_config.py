@@ -26,6 +26,7 @@ def test_robot_configs_validate(name: str) -> None:
     config = load_robot_config(CONFIGS / name)
     assert isinstance(config, RobotConfig)
     assert config.devices.base == "socketcan:can0"
+    assert config.runtime.estimator_realtime == 10  # the deployed latency (README)
 
 
 @pytest.mark.parametrize("name", ["sim_default.yaml", "sim_cycle3.yaml"])

@@ -25,7 +25,9 @@ ROUTER_UNIT = ROOT / "deploy" / "systemd" / "fieldstack-router.service"
 def _config(tmp_path: Path, **over: object) -> Path:
     config = yaml.safe_load((ROOT / "launch_configs" / "husky2.yaml").read_text())
     config.update(zenoh={"mode": "peer", "listen": ["tcp/127.0.0.1:0"], "connect": []})
-    config.update({"bridge": {}, "logging": {"run_dir": str(tmp_path / "logs")}, **over})
+    # the robot's SCHED_FIFO (runtime) needs a privilege a test run may lack
+    config.update({"bridge": {}, "runtime": {}, "logging": {"run_dir": str(tmp_path / "logs")}})
+    config.update(over)
     path = tmp_path / "robot.yaml"
     path.write_text(yaml.safe_dump(config))
     return path
