@@ -21,7 +21,9 @@ every robot has its own computer (Linux CPU affinity; needs 2 CPUs); ``husky1 ow
 realtime`` — that, with every estimator thread at ``SCHED_FIFO`` 10; ``…, camera`` — that,
 with the emulated detectors taking 50 ms (a camera detector's latency: SLAM has the
 robot's data for a detection's instant when it arrives); ``camera`` — the default run
-with those 50 ms detectors, normal scheduling, no pinning. Each run's output
+with those 50 ms detectors, normal scheduling, no pinning; ``realtime, camera`` — that
+with every estimator thread at ``SCHED_FIFO`` 10 (as the robot configs run it). Each
+run's output
 is in ``<run dir>/field-sim.out``.
 
 ``.venv/bin/python benchmarks/field_variants.py [--repeats N] [--duration S] [--speed X]
@@ -65,6 +67,7 @@ VARIANTS: dict[str, list[str]] = {
     "husky1 own core, realtime": [],
     "husky1 own core, realtime, camera": [],
     "camera": [],
+    "realtime, camera": [],
 }
 #: variant -> config sections every robot of the default fleet gets
 SECTIONS: dict[str, dict[str, dict[str, Any]]] = {
@@ -74,9 +77,14 @@ SECTIONS: dict[str, dict[str, dict[str, Any]]] = {
     "estimator realtime": {"runtime": {"estimator_realtime": 10}},
     "husky1 own core, realtime": {"runtime": {"estimator_realtime": 10}},
     "husky1 own core, realtime, camera": {"runtime": {"estimator_realtime": 10}},
+    "realtime, camera": {"runtime": {"estimator_realtime": 10}},
 }
 #: variant -> the emulated detectors' latency (s; sim_hw/detector.py ``latency_s``)
-DETECTOR_LATENCY = {"husky1 own core, realtime, camera": 0.05, "camera": 0.05}
+DETECTOR_LATENCY = {
+    "husky1 own core, realtime, camera": 0.05,
+    "camera": 0.05,
+    "realtime, camera": 0.05,
+}
 #: variant -> the robot given CPU 1 to itself (with its child processes)
 OWN_CORE = {
     "husky1 own core": "husky1",
