@@ -94,7 +94,7 @@ OWN_CORE = {
 
 
 SERIES = ("total", "wait", "process", "event_wall", "event_cpu", "event_offcpu", "event_runq",
-          "event_blocked")  # fmt: skip
+          "event_blocked", "handoff")  # fmt: skip
 
 
 def node_record(log: Path, robot: str) -> dict[str, float]:
@@ -172,8 +172,9 @@ def markdown(report: dict[str, Any]) -> str:
         "| variant | robot | total p50 (ms, per run) | total p99 (ms, per run) "
         "| median of p99 (ms) | wait p50 / process p50 (ms, median) "
         "| releasing event wall / CPU / off-CPU p99 (ms, median) "
-        "| off-CPU: run queue / blocked p99 (ms, median) | scans skipped (per run) |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| off-CPU: run queue / blocked p99 (ms, median) | handoff p99 (ms, median) "
+        "| scans skipped (per run) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for variant, runs in report["runs"].items():
         for robot in ROBOTS:
@@ -191,7 +192,7 @@ def markdown(report: dict[str, Any]) -> str:
                 f"{med('process/p50_ms'):.1f} | {med('event_wall/p99_ms'):.1f} / "
                 f"{med('event_cpu/p99_ms'):.1f} / {med('event_offcpu/p99_ms'):.1f} "
                 f"| {med('event_runq/p99_ms'):.1f} / {med('event_blocked/p99_ms'):.1f} "
-                f"| {col('scans_skipped')} |"
+                f"| {med('handoff/p99_ms'):.1f} | {col('scans_skipped')} |"
             )
     lines += [
         "",
@@ -202,7 +203,8 @@ def markdown(report: dict[str, Any]) -> str:
         "waiting for a CPU, the GIL, a lock or I/O; field/latency.py); run queue = the "
         "part of it the thread was runnable, waiting for a CPU (the kernel's run delay: "
         "other processes and threads), blocked = the rest (the GIL, a lock, I/O: this "
-        "process's own threads).",
+        "process's own threads); handoff = the detection's Zenoh callback to its reader "
+        "thread's put (before total starts).",
         "",
     ]
     return "\n".join(lines)

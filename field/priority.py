@@ -1,9 +1,12 @@
-"""Scheduling priority of one thread: the robot node's estimator (``runtime`` config).
+"""Scheduling priority of the robot node's detection path (``runtime`` config): its
+estimator thread and the reader thread of its ``detections`` device.
 
 A detection needs 5-10 ms of CPU (benchmarks/field_compute.py) but, on a shared
 2-core machine, waits behind the other processes (the SLAM worker's registrations,
 the emulated hardware, another robot) for several times that. Linux schedules
-threads, not processes, so the estimator thread alone can be favoured:
+threads, not processes, so the estimator thread alone can be favoured, and with it the
+thread that queues detections for it (without it, a detection waited for that normal
+thread to get a CPU from under the favoured estimator):
 
 - ``estimator_nice``: its niceness (−20 … 19, per thread on Linux: ``setpriority`` on
   its thread id); a negative value weighs it above every niceness-0 thread;
