@@ -27,8 +27,11 @@ run's output
 is in ``<run dir>/field-sim.out``.
 
 ``.venv/bin/python benchmarks/field_variants.py [--repeats N] [--duration S] [--speed X]
-[--variants NAME ...]``
-writes benchmarks/results/field_variants.{json,md}.
+[--variants NAME ...] [--results NAME]``
+writes benchmarks/results/field_variants.{json,md} (or ``NAME.{json,md}``):
+``field_variants`` holds the run of every variant (session 12),
+``field_variants_detection_path`` the detection path's priority (``camera`` against
+``realtime, camera``, with the detections reader at the estimator's priority).
 """
 
 from __future__ import annotations
@@ -217,6 +220,10 @@ def main() -> int:
     parser.add_argument("--speed", type=float, default=1.0)
     parser.add_argument("--work", default="/tmp/field-variants")
     parser.add_argument(
+        "--results", default="field_variants",
+        help="results name: benchmarks/results/<NAME>.{json,md} (keep earlier comparisons)",
+    )  # fmt: skip
+    parser.add_argument(
         "--variants", nargs="+", choices=list(VARIANTS), default=list(VARIANTS),
         help="which variants to alternate (default: all)",
     )  # fmt: skip
@@ -244,7 +251,7 @@ def main() -> int:
             run_dir = work / f"{variant.replace(' ', '')}-{k}"
             report["runs"][variant].append(run(variant, args.speed, args.duration, run_dir))
             print(f"{variant} run {k}: done", flush=True)
-    publish("field_variants", report, markdown(report))
+    publish(args.results, report, markdown(report))
     return 0
 
 
