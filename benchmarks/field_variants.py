@@ -28,10 +28,8 @@ is in ``<run dir>/field-sim.out``.
 
 ``.venv/bin/python benchmarks/field_variants.py [--repeats N] [--duration S] [--speed X]
 [--variants NAME ...] [--results NAME]``
-writes benchmarks/results/field_variants.{json,md} (or ``NAME.{json,md}``):
-``field_variants`` holds the run of every variant (session 12),
-``field_variants_detection_path`` the detection path's priority (``camera`` against
-``realtime, camera``, with the detections reader at the estimator's priority).
+writes benchmarks/results/field_variants.{json,md} (or ``NAME.{json,md}``, to keep
+an earlier comparison; the committed ``field_variants`` holds a run of every variant).
 """
 
 from __future__ import annotations

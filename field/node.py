@@ -55,9 +55,6 @@ from field.slam_worker import SlamJobWorker
 
 MEASUREMENTS = (WheelOdometry, ImuSample, GpsFix, LidarScan, TargetDetection)
 
-#: the device whose reader thread gets the estimator thread's priority (``runtime``)
-DETECTIONS = "detections"
-
 #: node-clock seconds between periodic health records (backlog and link state)
 HEALTH_PERIOD_S = 1.0
 
@@ -196,8 +193,6 @@ class RobotNode:
         return index
 
     def _read(self, name: str, driver: Driver) -> None:
-        if name == DETECTIONS:  # on the detection path too: queued without waiting behind
-            favour_this_thread(self.config.runtime)  # the estimator (a PriorityError stops)
         prepare_device(name, driver, self._stop.is_set)
         index = 0
         while not self._stop.is_set():

@@ -1,12 +1,9 @@
-"""Scheduling priority of the robot node's detection path (``runtime`` config): its
-estimator thread and the reader thread of its ``detections`` device.
+"""Scheduling priority of one thread: the robot node's estimator (``runtime`` config).
 
 A detection needs 5-10 ms of CPU (benchmarks/field_compute.py) but, on a shared
 2-core machine, waits behind the other processes (the SLAM worker's registrations,
 the emulated hardware, another robot) for several times that. Linux schedules
-threads, not processes, so the estimator thread alone can be favoured, and with it the
-thread that queues detections for it (without it, a detection waited for that normal
-thread to get a CPU from under the favoured estimator):
+threads, not processes, so the estimator thread alone can be favoured:
 
 - ``estimator_nice``: its niceness (−20 … 19, per thread on Linux: ``setpriority`` on
   its thread id); a negative value weighs it above every niceness-0 thread;
@@ -18,6 +15,13 @@ thread to get a CPU from under the favoured estimator):
   kernel's real-time throttling (``sched_rt_runtime_us``, 95 % of each second by
   default). It does not shorten its waits for the GIL: a reader thread or Zenoh
   callback holding it keeps it up to ``gil_switch_interval_s``.
+
+Only the estimator thread: giving the ``detections`` reader thread the same SCHED_FIFO
+(tried ad hoc, default fleet, a camera's 50 ms latency) cut the in-node p99 from
+15-20 / 12-13 ms to 7-11 / 10-13 ms over three runs each, but the detection-to-estimate
+p99 seen by a subscriber rose from 20-38 to 40-44 ms (benchmarks/field.py): the
+estimator then started on a burst's first detection and starved the normal Zenoh
+thread delivering the rest of the burst.
 
 A negative niceness needs ``CAP_SYS_NICE`` or a ``RLIMIT_NICE`` allowing it
 (``LimitNICE=`` in a systemd unit), a real-time priority ``CAP_SYS_NICE`` or

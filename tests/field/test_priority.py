@@ -148,27 +148,3 @@ def test_bad_runtime_values_are_refused(values: dict[str, object]) -> None:
     with pytest.raises(ValueError):
         RuntimeConfig(**values)
 
-
-@pytest.mark.parametrize(("device", "favoured"), [("detections", True), ("base", False)])
-def test_the_node_favours_the_detection_reader_like_its_estimator(
-    device: str, favoured: bool
-) -> None:
-    """The thread that queues detections runs at the estimator's priority (else a
-    detection waits for it under a favoured estimator); other readers do not."""
-    from field.node import RobotNode
-
-    before = os.getpriority(os.PRIO_PROCESS, threading.get_native_id())
-    if before > 16:
-        pytest.skip(f"the test process already runs at niceness {before}")
-    seen: list[int] = []
-
-    class OneShot:  # a driver whose first receive ends the reader's loop
-        def recv(self, timeout: float) -> None:
-            seen.append(os.getpriority(os.PRIO_PROCESS, threading.get_native_id()))
-            node._stop.set()
-
-    node = RobotNode.__new__(RobotNode)  # only what the reader loop touches
-    node.config = argparse.Namespace(runtime=RuntimeConfig(estimator_nice=before + 2))
-    node._stop = threading.Event()
-    _in_thread(lambda: node._read(device, OneShot()))  # type: ignore[arg-type]
-    assert seen == [before + 2 if favoured else before]
