@@ -25,8 +25,9 @@ logging: {run_dir: /var/log/fieldstack, record_raw: true}
 bridge: {ros2: true, ros2_namespace: /husky1}
 # The estimator thread at SCHED_FIFO 10 (field/priority.py): in the emulated fleet with
 # a camera's 50 ms detector latency, detection to estimate p99 inside the node was
-# 10-16 ms against 22-24 ms at normal scheduling on a quiet 2-core host, and 15-17
-# against 97-165 ms on a busy one (benchmarks/results/field.md, README). It needs
+# 10-20 ms against 17-24 ms at normal scheduling on a quiet 2-core host, and 25-37
+# against 97-165 ms on a busy one; seen by a subscriber it is slower (README,
+# benchmarks/results/field.md). It needs
 # CAP_SYS_NICE, which deploy/systemd/fieldstack@.service gives (AmbientCapabilities);
 # without it field run refuses to start, saying so (remove this line to run without).
 runtime: {estimator_realtime: 10}
