@@ -29,7 +29,8 @@ is in ``<run dir>/field-sim.out``.
 ``.venv/bin/python benchmarks/field_variants.py [--repeats N] [--duration S] [--speed X]
 [--variants NAME ...] [--results NAME]``
 writes benchmarks/results/field_variants.{json,md} (or ``NAME.{json,md}``, to keep
-an earlier comparison; the committed ``field_variants`` holds a run of every variant).
+an earlier comparison; the committed ``field_variants`` holds a run of every variant,
+``field_variants_detection_path`` one of ``camera`` against ``realtime, camera``).
 """
 
 from __future__ import annotations
