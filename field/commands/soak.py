@@ -24,7 +24,6 @@ import sys
 import time
 from pathlib import Path
 
-from field.progress import progress
 from field.sim import DEFAULT_FLEET, ROOT, progress_sim_time
 from field.soak import Criteria, ProcessSampler, growth, judge, markdown, node_backlog, report
 
@@ -72,6 +71,8 @@ def run(args: argparse.Namespace) -> int:
 def _wait(proc: subprocess.Popen[bytes], log: Path, duration: float) -> int:
     """Wait for ``field sim``; its sim time (its log's progress lines) as a progress bar
     (a plain line a minute when stderr is not a terminal)."""
+    from field.progress import progress  # rich: loaded when used, not by `field --help`
+
     with progress("field soak: sim time", duration, "s", plain_every_s=60.0) as update:
         while True:
             code = proc.poll()

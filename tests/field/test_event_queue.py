@@ -4,6 +4,8 @@ events overtake waiting device measurements; each class stays first in, first ou
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 import pytest
@@ -103,25 +105,35 @@ def test_latency_summary_percentiles_and_max() -> None:
     assert abs(s["max_ms"] - 100.0) < 1e-9
 
 
+def _compute(cpu_s: float) -> None:
+    """Keep this thread's CPU busy for ``cpu_s`` seconds of its own CPU time."""
+    import time
+
+    end = time.thread_time() + cpu_s
+    while time.thread_time() < end:
+        pass
+
+
+def _release(probe: Any, stamp: float, work: Callable[[], None]) -> None:
+    """One detection through ``probe``: queued, taken, released by an event doing ``work``."""
+    from field.latency import wall
+
+    probe.received("t1", stamp, wall())
+    probe.dequeued("t1", stamp, wall())
+    start = probe.event_started()
+    work()
+    probe.published("t1", stamp, wall(), start)
+
+
 def test_latency_probe_tells_computing_from_waiting() -> None:
     """A releasing event that sleeps shows wall time without CPU; one that computes both."""
     import time
 
-    from field.latency import LatencyProbe, wall
+    from field.latency import LatencyProbe
 
     probe = LatencyProbe(dt=0.5)
-    for k, busy in enumerate((False, True)):
-        stamp = 1.0 + 0.5 * k
-        probe.received("t1", stamp, wall())
-        probe.dequeued("t1", stamp, wall())
-        start = probe.event_started()
-        if busy:
-            end = time.thread_time() + 0.03
-            while time.thread_time() < end:
-                pass
-        else:
-            time.sleep(0.03)  # the thread not running: as when it waits for the GIL
-        probe.published("t1", stamp, wall(), start)
+    _release(probe, 1.0, lambda: time.sleep(0.03))  # off a CPU: as when waiting for the GIL
+    _release(probe, 1.5, lambda: _compute(0.03))
     walls, cpus, off = list(probe.event_wall), list(probe.event_cpu), list(probe.event_offcpu)
     assert all(w >= 0.03 for w in walls)
     assert cpus[0] < 0.01 and cpus[1] >= 0.03
@@ -138,7 +150,7 @@ def test_latency_probe_tells_waiting_for_a_cpu_from_being_blocked() -> None:
     import sys
     import time
 
-    from field.latency import LatencyProbe, wall
+    from field.latency import LatencyProbe
 
     cpu = min(os.sched_getaffinity(0))
     probe = LatencyProbe(dt=0.5)
@@ -150,18 +162,8 @@ def test_latency_probe_tells_waiting_for_a_cpu_from_being_blocked() -> None:
     try:
         os.sched_setaffinity(0, {cpu})  # this thread shares the hog's CPU
         time.sleep(0.3)  # the hog is running
-        for k, busy in enumerate((True, False)):
-            stamp = 1.0 + 0.5 * k
-            probe.received("t1", stamp, wall())
-            probe.dequeued("t1", stamp, wall())
-            start = probe.event_started()
-            if busy:
-                end = time.thread_time() + 0.1
-                while time.thread_time() < end:
-                    pass
-            else:
-                time.sleep(0.05)
-            probe.published("t1", stamp, wall(), start)
+        _release(probe, 1.0, lambda: _compute(0.1))
+        _release(probe, 1.5, lambda: time.sleep(0.05))
     finally:
         os.sched_setaffinity(0, before)
         hog.kill()
