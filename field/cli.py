@@ -1,9 +1,11 @@
 """The ``field`` command line: one entry point, one module per subcommand.
 
 Each subcommand lives in ``field/commands/<name>.py`` and exposes
-``register(subparsers)``. ``build_parser`` imports every one of them; each keeps its
-heavy imports (GTSAM, Zenoh, ROS) inside its run function, so ``field --help`` stays
-fast and a broken optional dependency only breaks its own subcommand.
+``register(subparsers)``; its module docstring is what its ``--help`` explains after
+the options (what it does, its outputs, its exit statuses). ``build_parser`` imports
+every one of them; each keeps its heavy imports (GTSAM, Zenoh, ROS) inside its run
+function, so ``field --help`` stays fast and a broken optional dependency only breaks
+its own subcommand.
 """
 
 from __future__ import annotations
@@ -38,8 +40,25 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (module_name, help_text) in COMMANDS.items():
         module = importlib.import_module(module_name)
-        module.register(sub.add_parser(name, help=help_text, description=help_text))
+        module.register(
+            sub.add_parser(
+                name,
+                help=help_text,
+                description=help_text,
+                epilog=_explanation(module.__doc__),
+                formatter_class=argparse.RawDescriptionHelpFormatter,
+            )
+        )
     return parser
+
+
+def _explanation(doc: str | None) -> str | None:
+    """A subcommand's ``--help`` text after its options: its module docstring without
+    the first line (the usage, which argparse prints itself), RST quotes dropped."""
+    if not doc:
+        return None
+    body = doc.split("\n", 1)[1] if "\n" in doc else ""
+    return body.strip().replace("``", "`") or None
 
 
 def main(argv: Sequence[str] | None = None) -> int:
