@@ -5,8 +5,8 @@ engine it runs, how it tracks, whom it fuses with and by which rule, on which
 clock it stamps, what it logs and which bridges it starts. Unknown keys are
 errors; ``load_robot_config`` (``field.fleet_config.load_fleet_config``: a fleet)
 turns every problem into a ``ConfigError`` naming the file, the key, the problem
-and the fix. The effective
-config (defaults filled in) is written into every run directory (``dump``).
+and the fix. The effective config (defaults filled in) is written into every run
+directory (``dump``).
 """
 
 from __future__ import annotations

@@ -137,7 +137,7 @@ def robot_configs(
     builds the centralized reference's input while it runs (``logging.reference_inputs``;
     not for ``lio_sam``, which the reference cannot run)."""
     sim_endpoint = _sim_endpoint(endpoints)
-    ports = {r.id: free_port() for r in fleet.robots}
+    ports = {r.id: free_port() for r in fleet.robots} if router is None else {}
     starts = {r["id"]: r["start"] for r in scenario["robots"]}
     datum = scenario.get("datum") or {}
     out = {}
@@ -149,9 +149,6 @@ def robot_configs(
                 if found is None:
                     raise SimError(f"{robot.id}: the scenario gives it no {kind} device")
                 devices[kind] = found
-        connect = [sim_endpoint] + [
-            f"tcp/127.0.0.1:{ports[n.id]}" for n in robot.neighbours if n.id < robot.id
-        ]
         start = starts.get(robot.id, {})
         slam = robot.slam.model_dump()
         slam.setdefault("datum", None)
@@ -168,15 +165,24 @@ def robot_configs(
             devices=devices,
             slam=slam,
             logging={**data["logging"], "reference_inputs": tap},
-            zenoh={
-                "mode": "peer" if router is None else "client",
-                "listen": [f"tcp/127.0.0.1:{ports[robot.id]}"] if router is None else [],
-                "connect": connect if router is None else [router],
-                "lease_ms": robot.zenoh.lease_ms,
-            },
+            zenoh=_zenoh_section(robot, sim_endpoint, ports, router),
         )
         out[robot.id] = RobotConfig.model_validate(data)
     return out
+
+
+def _zenoh_section(
+    robot: RobotConfig, sim_endpoint: str, ports: dict[str, int], router: str | None
+) -> dict[str, Any]:
+    """A robot's Zenoh session in the emulation: a client of ``router``; else a peer
+    listening on its own port and connecting to sim_hw and to its neighbours of smaller
+    id (each link is made once)."""
+    if router is not None:
+        return {"mode": "client", "listen": [], "connect": [router],
+                "lease_ms": robot.zenoh.lease_ms}  # fmt: skip
+    neighbours = [f"tcp/127.0.0.1:{ports[n.id]}" for n in robot.neighbours if n.id < robot.id]
+    return {"mode": "peer", "listen": [f"tcp/127.0.0.1:{ports[robot.id]}"],
+            "connect": [sim_endpoint, *neighbours], "lease_ms": robot.zenoh.lease_ms}  # fmt: skip
 
 
 def _sim_endpoint(endpoints: dict[tuple[str, str], str]) -> str:

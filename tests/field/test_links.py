@@ -185,3 +185,34 @@ def test_field_router_says_why_it_cannot_start() -> None:
         busy = _field("router", "--listen", f"tcp/127.0.0.1:{held.getsockname()[1]}")
         out, _ = busy.communicate(timeout=30)
     assert busy.returncode == 3 and "choose a free port" in out
+
+
+def test_two_routers_joined_by_connect_carry_a_link_between_their_clients() -> None:
+    """Routers on two networks joined with ``--connect`` (here: in-process router
+    sessions): a client of each reaches the other through both."""
+    port_a, port_b = _free_port(), _free_port()
+    router_a = zenoh.open(zenoh_config(listen=[f"tcp/127.0.0.1:{port_a}"], mode="router"))
+    router_b = zenoh.open(
+        zenoh_config(
+            listen=[f"tcp/127.0.0.1:{port_b}"], connect=[f"tcp/127.0.0.1:{port_a}"], mode="router"
+        )
+    )
+    a = zenoh.open(zenoh_config(connect=[f"tcp/127.0.0.1:{port_a}"], mode="client"))
+    b = zenoh.open(zenoh_config(connect=[f"tcp/127.0.0.1:{port_b}"], mode="client"))
+    ev_a: queue.Queue[LinkEvent] = queue.Queue()
+    ev_b: queue.Queue[LinkEvent] = queue.Queue()
+    token_b = b.liveliness().declare_token(alive_key("h2"))
+    link_a = ZenohLink(a, "h1", "h2", epoch=1, events=ev_a)
+    link_b = ZenohLink(b, "h2", "h1", epoch=1, events=ev_b)
+    try:
+        _next(ev_a, LinkEventKind.PEER_ALIVE)
+        msg = _message("h1", "h2", seq=link_a.next_seq(), epoch=1)
+        _deliver(link_a, msg, ev_b, LinkEventKind.MESSAGE)
+        link_b.send(Ack("h2", "h1", seq=msg.seq, epoch=1))
+        assert _next(ev_a, LinkEventKind.ACK).frame == Ack("h2", "h1", msg.seq, 1)
+    finally:
+        link_a.close()
+        link_b.close()
+        token_b.undeclare()
+        for session in (b, a, router_b, router_a):
+            session.close()
