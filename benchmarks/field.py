@@ -581,7 +581,7 @@ DEFINITIONS = (
     "node time minus the SLAM watermark). keeps up: no lidar scan skipped, lag < 0.5 s "
     "(one fusion period) and the queue not growing (last quarter vs first, > 50 events). "
     "scans skipped: lidar scans dropped by the reader (at most 4 pending, "
-    "`RobotNode.max_pending_scans`; 10 Hz input). "
+    "`NodeInputs.max_pending_scans`; 10 Hz input). "
     "det→fused (the latency goal, p99 <= 20 ms): wall time from a detection's receive to "
     "the publication of the first estimate that includes it, i.e. the first "
     "`fleet/<robot>/estimate/targets_fast` message (published by the node right after a "

@@ -19,6 +19,13 @@ delivered.
 or add ``listen=`` as needed). Its emulated twin is ``sim_hw.detector``; the twin
 does not model perception failures such as false positives or wrong associations.
 
+Announcing arrivals: a consumer that sets ``on_arrival`` (a callable taking nothing)
+has it called on Zenoh's callback thread right after each payload is queued, so it can
+wake a thread of its own and drain the bus with ``recv(0)`` instead of keeping a thread
+blocked in ``recv`` (the robot node does: ``field.inputs``). It must not block and must
+not call Zenoh; an exception it raises is counted and kept in ``health()``
+(``arrival_callback_errors``, ``last_arrival_error``); the payload is queued already.
+
 Raw tap and replay (``drivers.raw``): each payload is stamped with ``clock`` when it
 arrives and handed to ``raw_sink("detections", stamp, payload)`` on the caller's thread
 in ``recv``, just before it is decoded (never on Zenoh's callback thread). Payloads
@@ -212,6 +219,9 @@ class DetectionBus:
         self.last_arrival: Arrival | None = None
         self._closed = False
         self.at_end = False
+        #: called after each payload is queued, on Zenoh's thread (module docstring)
+        self.on_arrival: Callable[[], None] | None = None
+        self.last_arrival_error = ""
         self._session = None  # a replay has no Zenoh session
 
     def _on_sample(self, sample: Any) -> None:
@@ -224,13 +234,21 @@ class DetectionBus:
             while True:
                 try:
                     self._queue.put_nowait((stamp, data, arrival))
-                    return
+                    break
                 except queue.Full:
                     try:
                         self._queue.get_nowait()
                         self.counts["dropped_overflow"] += 1
                     except queue.Empty:
                         pass
+        announce = self.on_arrival
+        if announce is not None:
+            try:
+                announce()
+            except Exception as exc:  # Zenoh would print and swallow it: keep it in health
+                with self._lock:
+                    self.counts["arrival_callback_errors"] += 1
+                    self.last_arrival_error = repr(exc)
 
     def recv(self, timeout: float | None = None) -> TargetDetection | None:
         """Next valid detection, or ``None`` when ``timeout`` (s) passes without a message.
@@ -285,10 +303,17 @@ class DetectionBus:
         return {
             "url": self.url,
             **{k: counts.get(k, 0) for k in ("received", "delivered", "dropped_overflow")},
+            **self._arrival_errors(counts),
             "rejected": dict(rejected),
             "queued": self._queue.qsize(),
             "last_delivery": self.last_delivery,
         }
+
+    def _arrival_errors(self, counts: dict[str, int]) -> dict[str, Any]:
+        n = counts.get("arrival_callback_errors", 0)
+        if not n:
+            return {}
+        return {"arrival_callback_errors": n, "last_arrival_error": self.last_arrival_error}
 
     def close(self) -> None:
         if self._closed:

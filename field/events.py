@@ -2,8 +2,9 @@
 
 A ``MeasurementEvent`` is one device measurement as a reader delivered it; link
 events (frames, liveliness) come from ``field.links``; a ``JobOutcomeEvent`` is a
-SLAM job's outcome from the worker process. The queue is first in, first
-out, except that detections, link events and job outcomes go ahead of waiting
+SLAM job's outcome from the worker process; a ``DeviceReady`` says a driver without a
+reader thread has a detection to pull. The queue is first in, first out, except that
+detections, link events, job outcomes and ``DeviceReady`` go ahead of waiting
 measurements.
 """
 
@@ -33,7 +34,15 @@ class JobOutcomeEvent:
     outcome: Any
 
 
-Event = MeasurementEvent | LinkEvent | JobOutcomeEvent
+@dataclass(frozen=True)
+class DeviceReady:
+    """A driver that announces its arrivals (``field.inputs``) has a measurement waiting;
+    the estimator thread drains it (one per arrival, so some find it drained already)."""
+
+    device: str
+
+
+Event = MeasurementEvent | LinkEvent | JobOutcomeEvent | DeviceReady
 
 
 def is_detection(event: object) -> bool:

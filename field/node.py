@@ -2,14 +2,12 @@
 
 Threads (all stopped by ``stop()``; the node closes what it opened):
 
-- one reader per device: ``recv`` → the event queue. Backpressure policy: IMU, CAN
-  and GPS values are never dropped (the queue is unbounded for them; a backlog shows
-  in ``health()['queue']``); a lidar scan is skipped, and counted, when
-  ``max_pending_scans`` (4 = 0.4 s at 10 Hz, more than the estimator's bursts of work)
-  scans are already waiting. Detections, link frames and SLAM job outcomes overtake
-  the device measurements waiting (``field.events``); a burst of detections is taken
-  at once, as one batch. Measurements keep their order among themselves (deprioritising
-  scans starved them when the queue was busy);
+- one reader per device, except the detections driver, which the estimator thread
+  drains when its Zenoh callback says a detection arrived (``field.inputs``: the
+  backpressure policy, why detections have no reader). Detections, link frames and
+  SLAM job outcomes overtake the device measurements waiting (``field.events``); a
+  burst of detections is taken at once, as one batch. Measurements keep their order
+  among themselves (deprioritising scans starved them when the queue was busy);
 - Zenoh's callback threads put link events (frames, liveliness) in the same queue;
 - SLAM's deferred jobs (keyframe registration) run in a worker process
   (``field.slam_worker``, given ready); their outcomes come back as events;
@@ -39,21 +37,20 @@ import zenoh
 
 from estimation.fusion.messages import FusionMessage
 from estimation.fusion.wire import Ack, encode
-from estimation.types import GpsFix, ImuSample, LidarScan, TargetDetection, WheelOdometry
+from estimation.types import LidarScan, TargetDetection
 from field.clock import Clock
 from field.config import RobotConfig
-from field.devices import Driver, prepare_device
+from field.devices import Driver
 from field.drive import stream_drive
 from field.estimator import RobotEstimator
-from field.events import EventQueue, JobOutcomeEvent, MeasurementEvent, is_detection
+from field.events import DeviceReady, EventQueue, JobOutcomeEvent, MeasurementEvent, is_detection
+from field.inputs import NodeInputs
 from field.journal import Journal, belief_digest, digest
 from field.latency import LatencyProbe, wall
 from field.links import LinkEvent, LinkEventKind, ZenohLink, alive_key
 from field.outputs import Outputs, link_components
 from field.priority import favour_this_thread
 from field.slam_worker import SlamJobWorker
-
-MEASUREMENTS = (WheelOdometry, ImuSample, GpsFix, LidarScan, TargetDetection)
 
 #: node-clock seconds between periodic health records (backlog and link state)
 HEALTH_PERIOD_S = 1.0
@@ -82,15 +79,15 @@ class RobotNode:
         self.drivers = drivers
         self.outputs = outputs
         self.epoch = epoch
-        self.max_pending_scans = max_pending_scans
         self.events = EventQueue()
         self.journal = Journal(outputs.record_journal)
         self.latency = LatencyProbe(estimator.spec.dt)
         self.counts: Counter[str] = Counter()
-        self._pending_scans = 0
-        self._injected: Counter[str] = Counter()  # per-device index of inject()
-        self._lock = threading.Lock()
         self._stop = threading.Event()
+        self.inputs = NodeInputs(
+            drivers, self.events, outputs, self.latency, self.counts, self._stop,
+            max_pending_scans,
+        )
         self._threads: list[threading.Thread] = []
         self._links: dict[str, ZenohLink] = {}
         self._token: Any = None
@@ -111,8 +108,8 @@ class RobotNode:
             self._links[n.id] = ZenohLink(self.session, me, n.id, epoch, self.events)
         if self._jobs is not None:
             self._jobs.attach(lambda outcome: self.events.put(JobOutcomeEvent(outcome)), self._fail)
-        for name, driver in self.drivers.items():
-            self._spawn(f"{name}-reader", functools.partial(self._read, name, driver))
+        for name, reader in self.inputs.start():
+            self._spawn(name, reader)
         self.estimator.on_released = self._after_detections
         self.latency.watch_gc()
         self._spawn("estimator", self._estimate)
@@ -181,42 +178,8 @@ class RobotNode:
 
     # ------------------------------------------------------------------ readers
     def inject(self, device: str, value: Any) -> int:
-        """Queue ``value`` as the next measurement of a bridge-fed ``device`` (any thread;
-        e.g. ``ros2_detections``, ``field.bridge_inputs``), journalled like a driver's
-        (``field replay`` needs ``device``'s raw recording); its index."""
-        if device in self.drivers:
-            raise ValueError(f"{device!r} is a driver of this node; inject another name")
-        with self._lock:
-            index = self._injected[device]
-            self._injected[device] += 1
-        self._put(MeasurementEvent(device, index, value))
-        return index
-
-    def _read(self, name: str, driver: Driver) -> None:
-        prepare_device(name, driver, self._stop.is_set)
-        index = 0
-        while not self._stop.is_set():
-            value = driver.recv(0.2)
-            if value is None:
-                continue
-            if not isinstance(value, MEASUREMENTS):
-                self.outputs.device_status(name, value)
-                continue
-            if isinstance(value, LidarScan):
-                with self._lock:
-                    if self._pending_scans >= self.max_pending_scans:
-                        self.counts["scans_skipped"] += 1
-                        index += 1
-                        continue
-                    self._pending_scans += 1
-            self._put(MeasurementEvent(name, index, value))
-            index += 1
-
-    def _put(self, event: MeasurementEvent) -> None:
-        if isinstance(event.value, TargetDetection):
-            arrival = getattr(self.drivers.get(event.device), "last_arrival", None)
-            self.latency.received(event.value.target_id, event.value.stamp, wall(), arrival)
-        self.events.put(event)
+        """Queue a bridge-fed ``device``'s next measurement (``NodeInputs.inject``)."""
+        return self.inputs.inject(device, value)
 
     # ------------------------------------------------------------------ estimator
     def _estimate(self) -> None:
@@ -236,6 +199,12 @@ class RobotNode:
 
     def _dispatch(self, event: Any) -> str:
         """Hand one event to the estimator; its kind, for the service-time statistics."""
+        if isinstance(event, DeviceReady):
+            pulled = self.inputs.pull(event.device)
+            if not pulled:
+                return "device_ready_drained"  # an earlier pull took it
+            self._detections([*pulled, *self.events.take_detections()])
+            return "detections"
         if is_detection(event):
             self._detections([event, *self.events.take_detections()])
             return "detections"
@@ -278,8 +247,7 @@ class RobotNode:
 
     def _measurement(self, event: MeasurementEvent, *, release: bool = True) -> None:
         if isinstance(event.value, LidarScan):
-            with self._lock:
-                self._pending_scans -= 1
+            self.inputs.scan_taken()
         elif isinstance(event.value, TargetDetection):
             self.latency.dequeued(event.value.target_id, event.value.stamp, wall())
         self.journal.measurement(event.value.stamp, event.device, event.index, digest(event.value))
@@ -361,8 +329,7 @@ class RobotNode:
         if recorder is None:
             return
         est = self.estimator
-        with self._lock:
-            pending_scans = self._pending_scans
+        pending_scans = self.inputs.pending_scans
         stamp = self.clock.now()
         held = est.health()["held_detections"]
         backlog: dict[str, Any] = {

@@ -35,6 +35,7 @@ from field.config import RobotConfig, SlamEngineName, load_robot_config
 from field.devices import Driver, replay_device
 from field.engines import make_slam_engine, unrecorded_params
 from field.estimator import RobotEstimator
+from field.inputs import MEASUREMENTS
 from field.journal import (
     CLOSE_ROUND,
     FRAME,
@@ -45,7 +46,6 @@ from field.journal import (
     belief_digest,
     digest,
 )
-from field.node import MEASUREMENTS
 from field.outputs import Outputs
 from field.recorder import read_log, read_metadata, read_topics
 from field.run import estimator_spec
