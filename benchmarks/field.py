@@ -10,7 +10,8 @@ after-detection estimates seen on Zenoh by this process; raw-tap arrival stamps,
 ``DEFINITIONS`` below says exactly what each number is; it is printed with the table.
 Rows: speeds 1-3x; at 1x also a 50 ms detector latency (a camera detector's), the
 estimator threads at SCHED_FIFO (``runtime.estimator_realtime``; skipped when this
-process may not give it), and that with husky1 on a CPU of its own (CPU affinity).
+process may not give it), that with the robots' Zenoh threads at SCHED_FIFO above them
+(``runtime.zenoh_realtime``), and with husky1 on a CPU of its own (CPU affinity).
 
 ``.venv/bin/python benchmarks/field.py [--quick]`` writes benchmarks/results/field.{json,md}.
 """
@@ -53,6 +54,9 @@ ROOT = Path(__file__).resolve().parents[1]
 ROBOTS = ("husky1", "husky2")
 #: SCHED_FIFO priority of the estimator threads in the real-time rows (field/priority.py)
 REALTIME = 10
+#: the SCHED_FIFO priority of the robots' Zenoh threads in the row that raises them
+#: (``runtime.zenoh_realtime``): above the estimators, so a sample is received at once
+ZENOH_REALTIME = 11
 #: the benchmark's own threads in those rows: below the nodes, above everything else
 OBSERVER_REALTIME = 5
 EPS = 1e-9
@@ -318,16 +322,22 @@ def run_once(
     latency_s: float = 0.0,
     realtime: int | None = None,
     own_core: bool = False,
+    zenoh_realtime: int | None = None,
 ) -> dict[str, Any]:
     """One ``field sim`` run; ``own_core``: husky1 (with its SLAM worker) pinned to one
-    CPU and everything else to the other, as when each robot has its own computer."""
+    CPU and everything else to the other, as when each robot has its own computer;
+    ``realtime`` / ``zenoh_realtime``: the robots' ``runtime.estimator_realtime`` /
+    ``zenoh_realtime``."""
     name = f"speed{speed:g}" + (f"-lat{latency_s:g}" if latency_s else "")
     name += (f"-rt{realtime}" if realtime else "") + ("-owncore" if own_core else "")
+    name += f"-zrt{zenoh_realtime}" if zenoh_realtime else ""
     run_dir = work / name
     shutil.rmtree(run_dir, ignore_errors=True)  # the sampler waits for a fresh launch.yaml
     cmd = [sys.executable, "-m", "field.cli", "sim", "--speed", str(speed)]
-    if latency_s or realtime:
-        sections = {"runtime": {"estimator_realtime": realtime}} if realtime else None
+    runtime = {"estimator_realtime": realtime, "zenoh_realtime": zenoh_realtime}
+    runtime = {k: v for k, v in runtime.items() if v}
+    if latency_s or runtime:
+        sections = {"runtime": runtime} if runtime else None
         fleet = fleet_copy(work / f"fleet-{name}.yaml", robot_sections=sections,
                            detector_latency_s=latency_s)  # fmt: skip
         cmd.append(str(fleet))
@@ -355,6 +365,7 @@ def run_once(
         "speed": speed,
         "detector_latency_s": latency_s,
         "estimator_realtime": realtime,
+        "zenoh_realtime": zenoh_realtime,
         "own_core": own_core,
         "duration": duration,
         "sim_s": sim_s,
@@ -404,10 +415,11 @@ def run_once(
 
 
 def _row_key(run: dict[str, Any]) -> tuple[Any, ...]:
-    """A run's plan entry: (speed, sim s, detector latency, SCHED_FIFO, own core)."""
+    """A run's plan entry: (speed, sim s, detector latency, SCHED_FIFO, own core, the
+    Zenoh threads' SCHED_FIFO)."""
     duration = run.get("duration", float(round(run["sim_s"])))  # files from before the key
-    return (run["speed"], duration, run["detector_latency_s"],
-            run.get("estimator_realtime"), run.get("own_core", False))  # fmt: skip
+    return (run["speed"], duration, run["detector_latency_s"], run.get("estimator_realtime"),
+            run.get("own_core", False), run.get("zenoh_realtime"))  # fmt: skip
 
 
 def realtime_permitted() -> bool:
@@ -430,6 +442,8 @@ def keeps_up(b: dict[str, Any]) -> bool:
 def _sched(run: dict[str, Any]) -> str:
     realtime = run.get("estimator_realtime")
     text = f"SCHED_FIFO {realtime}" if realtime else "normal"
+    if run.get("zenoh_realtime"):
+        text += f", Zenoh threads SCHED_FIFO {run['zenoh_realtime']}"
     return text + (f", {ROBOTS[0]} own core" if run.get("own_core") else "")
 
 
@@ -567,7 +581,9 @@ DEFINITIONS = (
     "ms, so 50 ms is the realistic case where SLAM has the data when a detection arrives). "
     "estimator: the nodes' estimator threads at normal scheduling or at SCHED_FIFO "
     "(`runtime.estimator_realtime`, field/priority.py: as a robot deployment with "
-    "CAP_SYS_NICE would run them; both robots' threads, on the same 2 cores); 'husky1 "
+    "CAP_SYS_NICE would run them; both robots' threads, on the same 2 cores); 'Zenoh "
+    "threads SCHED_FIFO 11': also each robot process's Zenoh runtime threads "
+    "(`runtime.zenoh_realtime`: rx, tx, net, acc, app), above the estimators; 'husky1 "
     "own core': husky1's node and SLAM worker pinned to one CPU and everything else "
     "(husky2, sim_hw, field sim) to the other, as when every robot has its own computer "
     "(Linux CPU affinity); in the SCHED_FIFO rows this benchmark's own threads (its "
@@ -639,13 +655,16 @@ def main() -> int:
         saved = json.loads((RESULTS / "field.json").read_text())
         (RESULTS / "field.md").write_text(markdown({**saved, "definitions": DEFINITIONS}))
         return 0
-    plan = (  # (speed, sim s, detector latency, estimator SCHED_FIFO, husky1 own core)
-        [(1.0, 15.0, 0.0, None, False), (1.0, 15.0, 0.05, None, False)]
+    plan = (  # (speed, sim s, detector latency, estimator SCHED_FIFO, husky1 own core,
+        #      Zenoh threads SCHED_FIFO)
+        [(1.0, 15.0, 0.0, None, False, None), (1.0, 15.0, 0.05, None, False, None)]
         if args.quick
-        else [(1.0, 60.0, 0.0, None, False), (1.5, 40.0, 0.0, None, False),
-              (2.0, 40.0, 0.0, None, False), (3.0, 40.0, 0.0, None, False),
-              (1.0, 60.0, 0.05, None, False), (1.0, 60.0, 0.0, REALTIME, False),
-              (1.0, 60.0, 0.05, REALTIME, False), (1.0, 60.0, 0.05, REALTIME, True)]
+        else [(1.0, 60.0, 0.0, None, False, None), (1.5, 40.0, 0.0, None, False, None),
+              (2.0, 40.0, 0.0, None, False, None), (3.0, 40.0, 0.0, None, False, None),
+              (1.0, 60.0, 0.05, None, False, None), (1.0, 60.0, 0.0, REALTIME, False, None),
+              (1.0, 60.0, 0.05, REALTIME, False, None),
+              (1.0, 60.0, 0.05, REALTIME, False, ZENOH_REALTIME),
+              (1.0, 60.0, 0.05, REALTIME, True, None)]
     )  # fmt: skip
     work = Path(args.work)
     work.mkdir(parents=True, exist_ok=True)
@@ -655,19 +674,20 @@ def main() -> int:
         saved = json.loads((work / "field.json").read_text())
         report["machine"] = saved["machine"]  # the machine as the first run found it
         done = {_row_key(r): r for r in saved["runs"]}
-    if any(row[3] for row in plan) and not realtime_permitted():
-        plan = [row for row in plan if not row[3]]
+    if any(row[3] or row[5] for row in plan) and not realtime_permitted():
+        plan = [row for row in plan if not (row[3] or row[5])]
     if any(row[4] for row in plan):
         two_cpus()  # refuse before any run, not half-way
-    for speed, duration, latency_s, realtime, own_core in plan:
-        kept = done.get((speed, duration, latency_s, realtime, own_core))
+    for speed, duration, latency_s, realtime, own_core, zenoh_rt in plan:
+        kept = done.get((speed, duration, latency_s, realtime, own_core, zenoh_rt))
         if kept is not None:
             report["runs"].append(kept)
             continue
         print(f"field sim at speed {speed:g} for {duration:g} s, detector latency "
-              f"{latency_s:g} s, estimator SCHED_FIFO {realtime}, own core {own_core} ...",
-              flush=True)  # fmt: skip
-        report["runs"].append(run_once(speed, duration, work, latency_s, realtime, own_core))
+              f"{latency_s:g} s, estimator SCHED_FIFO {realtime}, own core {own_core}, "
+              f"Zenoh threads SCHED_FIFO {zenoh_rt} ...", flush=True)  # fmt: skip
+        run = run_once(speed, duration, work, latency_s, realtime, own_core, zenoh_rt)
+        report["runs"].append(run)
         (work / "field.json").write_text(json.dumps(report, indent=2))  # kept if a later run fails
     publish("field", report, markdown(report))
     return 0

@@ -192,6 +192,8 @@ class RuntimeConfig(Section):
     estimator_nice: Annotated[StrictInt, Field(ge=-20, le=19)] | None = None
     #: SCHED_FIFO priority of the estimator thread (field/priority.py; CAP_SYS_NICE)
     estimator_realtime: Annotated[StrictInt, Field(ge=1, le=99)] | None = None
+    #: SCHED_FIFO priority of Zenoh's runtime threads (field/priority.py; CAP_SYS_NICE)
+    zenoh_realtime: Annotated[StrictInt, Field(ge=1, le=99)] | None = None
 
     @model_validator(mode="after")
     def _one_priority(self) -> RuntimeConfig:

@@ -1,4 +1,5 @@
-"""Scheduling priority of one thread: the robot node's estimator (``runtime`` config).
+"""Scheduling priority of the robot node's estimator thread and of Zenoh's threads
+(``runtime`` config).
 
 A detection needs 5-10 ms of CPU (benchmarks/field_compute.py) but, on a shared
 2-core machine, waits behind the other processes (the SLAM worker's registrations,
@@ -16,12 +17,24 @@ threads, not processes, so the estimator thread alone can be favoured:
   default). It does not shorten its waits for the GIL: a reader thread or Zenoh
   callback holding it keeps it up to ``gil_switch_interval_s``.
 
-Only the estimator thread: giving the ``detections`` reader thread the same SCHED_FIFO
-(tried ad hoc, default fleet, a camera's 50 ms latency) cut the in-node p99 from
-15-20 / 12-13 ms to 7-11 / 10-13 ms over three runs each, but the detection-to-estimate
-p99 seen by a subscriber rose from 20-38 to 40-44 ms (benchmarks/field.py): the
-estimator then started on a burst's first detection and starved the normal Zenoh
-thread delivering the rest of the burst.
+Not the device reader threads: when detections still had one (they are pulled by the
+estimator thread now, field/inputs.py), giving it the same SCHED_FIFO (tried ad hoc,
+default fleet, a camera's 50 ms latency) cut the in-node p99 from 15-20 / 12-13 ms to
+7-11 / 10-13 ms over three runs each, but the detection-to-estimate p99 seen by a
+subscriber rose from 20-38 to 40-44 ms (benchmarks/field.py): the estimator then
+started on a burst's first detection and starved the normal Zenoh thread delivering
+the rest of the burst.
+
+``zenoh_realtime``: ``SCHED_FIFO`` at that priority for Zenoh's runtime threads in the
+process (named ``rx-N``, ``tx-N``, ``net-N``, ``acc-N``, ``app-N``: the Rust runtime
+that receives and sends every sample and runs the subscribers' callbacks). With only
+the estimators at SCHED_FIFO, a detection waited for its Zenoh receive thread behind
+both robots' estimators (transit p99 13-64 ms on 2 shared cores, benchmarks/field.py);
+above the estimator's priority the receive thread preempts it. The callbacks still
+take the GIL, for at most ``gil_switch_interval_s`` behind the estimator. The runtime
+starts its pools lazily (the receive threads with the first connection), so
+``ZenohThreadFavour.update`` is called again and again (``field run`` does every
+second) and gives each Zenoh thread it has not seen yet the priority.
 
 A negative niceness needs ``CAP_SYS_NICE`` or a ``RLIMIT_NICE`` allowing it
 (``LimitNICE=`` in a systemd unit), a real-time priority ``CAP_SYS_NICE`` or
@@ -34,7 +47,9 @@ anything) with a :class:`PriorityError` naming what failed and the fix.
 from __future__ import annotations
 
 import os
+import re
 import threading
+from pathlib import Path
 
 from field.config import RuntimeConfig
 
@@ -46,8 +61,56 @@ _FIX = (
 )
 
 
+#: the names (``comm``) of Zenoh's runtime threads (zenoh 1.x: ZRuntime's pools)
+ZENOH_THREAD = re.compile(r"(rx|tx|net|acc|app)-\d+")
+TASKS = Path("/proc/self/task")
+
+
 class PriorityError(RuntimeError):
     """The thread's priority could not be set; the message says which and the fix."""
+
+
+def _realtime(tid: int, priority: int, what: str, key: str) -> None:
+    policy = os.SCHED_FIFO | os.SCHED_RESET_ON_FORK
+    try:
+        os.sched_setscheduler(tid, policy, os.sched_param(priority))
+    except PermissionError as exc:
+        raise PriorityError(
+            f"cannot give {what} SCHED_FIFO priority {priority}: {exc.strerror}; "
+            + _FIX.format(key=key)
+        ) from exc
+
+
+def zenoh_threads() -> dict[int, str]:
+    """Zenoh's runtime threads in this process now: thread id -> name."""
+    found = {}
+    for task in TASKS.iterdir():
+        try:
+            name = (task / "comm").read_text().strip()
+        except OSError:  # the thread ended meanwhile
+            continue
+        if ZENOH_THREAD.fullmatch(name):
+            found[int(task.name)] = name
+    return found
+
+
+class ZenohThreadFavour:
+    """Gives Zenoh's runtime threads ``runtime.zenoh_realtime`` (``None``: does nothing)
+    as they appear; ``favoured``: every thread it set so far (id -> name)."""
+
+    def __init__(self, runtime: RuntimeConfig) -> None:
+        self.priority = runtime.zenoh_realtime
+        self.favoured: dict[int, str] = {}
+
+    def update(self) -> dict[int, str]:
+        """Favour the Zenoh threads not seen before; those (``PriorityError`` if refused)."""
+        if self.priority is None:
+            return {}
+        new = {t: n for t, n in zenoh_threads().items() if self.favoured.get(t) != n}
+        for tid, name in new.items():
+            _realtime(tid, self.priority, f"Zenoh's thread {name}", "zenoh_realtime")
+            self.favoured[tid] = name
+        return new
 
 
 def favour_this_thread(runtime: RuntimeConfig) -> None:
@@ -63,27 +126,24 @@ def favour_this_thread(runtime: RuntimeConfig) -> None:
                 f"{exc.strerror}; " + _FIX.format(key="estimator_nice")
             ) from exc
     if runtime.estimator_realtime is not None:
-        policy = os.SCHED_FIFO | os.SCHED_RESET_ON_FORK
-        try:
-            os.sched_setscheduler(tid, policy, os.sched_param(runtime.estimator_realtime))
-        except PermissionError as exc:
-            raise PriorityError(
-                f"cannot give the estimator thread SCHED_FIFO priority "
-                f"{runtime.estimator_realtime}: {exc.strerror}; "
-                + _FIX.format(key="estimator_realtime")
-            ) from exc
+        _realtime(tid, runtime.estimator_realtime, "the estimator thread", "estimator_realtime")
 
 
 def check_priority(runtime: RuntimeConfig) -> None:
-    """Raise :class:`PriorityError` now if ``favour_this_thread(runtime)`` would: the
-    settings are tried in a throwaway thread (the caller's own thread is untouched)."""
-    if runtime.estimator_nice is None and runtime.estimator_realtime is None:
+    """Raise :class:`PriorityError` now if ``favour_this_thread(runtime)`` or
+    ``ZenohThreadFavour.update`` would: the settings are tried in a throwaway thread (the
+    caller's own thread is untouched)."""
+    wanted = (runtime.estimator_nice, runtime.estimator_realtime, runtime.zenoh_realtime)
+    if all(value is None for value in wanted):
         return
     errors: list[PriorityError] = []
 
     def attempt() -> None:
         try:
             favour_this_thread(runtime)
+            if runtime.zenoh_realtime is not None:
+                tid = threading.get_native_id()
+                _realtime(tid, runtime.zenoh_realtime, "Zenoh's threads", "zenoh_realtime")
         except PriorityError as exc:
             errors.append(exc)
 

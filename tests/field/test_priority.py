@@ -73,7 +73,16 @@ def test_realtime_priority_is_set_where_the_capability_allows_it() -> None:
     assert os.sched_getscheduler(0) == before  # the test's own thread is unchanged
 
 
-def test_an_unprivileged_process_gets_a_priority_error_naming_the_fix() -> None:
+@pytest.mark.parametrize(
+    ("setting", "refused"),
+    [
+        ("estimator_nice=-5", "niceness to -5"),
+        ("zenoh_realtime=11", "Zenoh's threads SCHED_FIFO priority 11"),
+    ],
+)
+def test_an_unprivileged_process_gets_a_priority_error_naming_the_fix(
+    setting: str, refused: str
+) -> None:
     # a child without the capability or a niceness limit (root drops to 'nobody')
     code = (
         "import os, resource, sys\n"
@@ -86,7 +95,7 @@ def test_an_unprivileged_process_gets_a_priority_error_naming_the_fix() -> None:
         "    except OSError:\n"
         "        sys.exit(4)\n"
         "try:\n"
-        "    check_priority(RuntimeConfig(estimator_nice=-5))\n"
+        f"    check_priority(RuntimeConfig({setting}))\n"
         "except PriorityError as exc:\n"
         "    print(exc); sys.exit(3)\n"
     )
@@ -96,8 +105,51 @@ def test_an_unprivileged_process_gets_a_priority_error_naming_the_fix() -> None:
     if done.returncode == 4:
         pytest.skip("cannot drop to an unprivileged user here")
     assert done.returncode == 3, done.stderr
-    assert "niceness to -5" in done.stdout and "CAP_SYS_NICE" in done.stdout
-    assert "runtime.estimator_nice" in done.stdout
+    assert refused in done.stdout and "CAP_SYS_NICE" in done.stdout
+    assert f"runtime.{setting.split('=')[0]}" in done.stdout
+
+
+def test_zenoh_threads_get_realtime_priority_as_they_appear() -> None:
+    """The receive threads start with the first connection: a later ``update`` gives
+    them the priority too (where the capability allows it; else a PriorityError)."""
+    import zenoh
+
+    from drivers.zenoh_config import zenoh_config
+    from field.priority import ZenohThreadFavour, zenoh_threads
+    from sim_hw.runner import free_port
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    favour = ZenohThreadFavour(RuntimeConfig(zenoh_realtime=11))
+    assert ZenohThreadFavour(RuntimeConfig()).update() == {}  # not asked: nothing touched
+    with zenoh.open(zenoh_config(listen=[endpoint])) as listener:
+        if not _has_cap_sys_nice():
+            with pytest.raises(PriorityError, match=r"runtime\.zenoh_realtime"):
+                favour.update()
+            return
+        try:
+            first = favour.update()
+            assert threading.get_native_id() not in first  # Python's threads are not Zenoh's
+            with zenoh.open(zenoh_config(connect=[endpoint])) as peer:
+                pub = peer.declare_publisher("test/favour")
+                got = threading.Event()
+                sub = listener.declare_subscriber("test/favour", lambda _: got.set())
+                for _ in range(200):  # up to 10 s for the connection
+                    pub.put(b"x")
+                    if got.wait(0.05):
+                        break
+                assert got.is_set(), "the two sessions never connected"
+                later = favour.update()
+                assert any(name.startswith("rx-") for name in zenoh_threads().values())
+                assert favour.favoured == zenoh_threads() == {**first, **later}
+                assert favour.update() == {}  # each thread once
+                for tid in favour.favoured:
+                    assert os.sched_getscheduler(tid) & ~os.SCHED_RESET_ON_FORK == os.SCHED_FIFO
+                    assert os.sched_getparam(tid).sched_priority == 11
+                sub.undeclare()
+                pub.undeclare()
+        finally:  # the runtime outlives the sessions: back to normal for the other tests
+            for tid in zenoh_threads():
+                os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
 
 
 def test_field_run_refuses_before_opening_anything(monkeypatch, tmp_path, capsys) -> None:
@@ -140,6 +192,7 @@ def test_no_setting_checks_nothing(monkeypatch) -> None:
         {"estimator_nice": -21},
         {"estimator_realtime": 0},
         {"estimator_realtime": True},  # not a priority: StrictInt
+        {"zenoh_realtime": 100},
         {"estimator_nice": 5, "estimator_realtime": 10},  # nice means nothing under FIFO
         {"gil_switch_interval_s": 0},
     ],
