@@ -525,7 +525,9 @@ def markdown(report: dict[str, Any]) -> str:
         "",
         "Detection to fused estimate, end to end (Zenoh timestamps, real time, one host): "
         "the detector's put → the robot's Zenoh callback (transit in) → queued for the "
-        "estimator (handoff) → published (in-node total, from the queueing) → this "
+        "estimator (handoff: 0, as the callback itself queues it for the estimator "
+        "thread, field/inputs.py; a reader thread's hop in results before that) → "
+        "published (in-node total, from the queueing) → this "
         "benchmark's callback (transit out); e2e: the detector's put to the estimate's "
         "arrival here, the latency a consumer of the estimate sees.",
         "",
@@ -624,7 +626,8 @@ DEFINITIONS = (
     "acks: fusion messages sent and acks sent on the link; rule at end / degraded at: "
     "the link's `link/<peer>` health (an HS-CF link that missed a round or an ack runs "
     "HS-CI for the rest of the run). "
-    "Inside the node: queue = reader's put to the estimator thread taking the detection "
+    "Inside the node: queue = the detection queued (at its Zenoh callback; by a reader "
+    "thread in results before field/inputs.py) to the estimator thread taking it "
     "(waiting behind the event in progress and other urgent events), hold = taken to its "
     "fast estimate published (waiting for SLAM's horizon, SLAM marginal, update, "
     "publication), total = their sum; releasing event wall / CPU / off-CPU: the event "

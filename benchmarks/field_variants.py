@@ -22,7 +22,9 @@ realtime`` — that, with every estimator thread at ``SCHED_FIFO`` 10; ``…, ca
 with the emulated detectors taking 50 ms (a camera detector's latency: SLAM has the
 robot's data for a detection's instant when it arrives); ``camera`` — the default run
 with those 50 ms detectors, normal scheduling, no pinning; ``realtime, camera`` — that
-with every estimator thread at ``SCHED_FIFO`` 10 (as the robot configs run it). Each
+with every estimator thread at ``SCHED_FIFO`` 10 (as the robot configs run it); ``realtime,
+zenoh realtime, camera`` — that with each robot's Zenoh threads at ``SCHED_FIFO`` 11
+(``runtime.zenoh_realtime``). Each
 run's output
 is in ``<run dir>/field-sim.out``.
 
@@ -70,6 +72,7 @@ VARIANTS: dict[str, list[str]] = {
     "husky1 own core, realtime, camera": [],
     "camera": [],
     "realtime, camera": [],
+    "realtime, zenoh realtime, camera": [],
 }
 #: variant -> config sections every robot of the default fleet gets
 SECTIONS: dict[str, dict[str, dict[str, Any]]] = {
@@ -80,12 +83,16 @@ SECTIONS: dict[str, dict[str, dict[str, Any]]] = {
     "husky1 own core, realtime": {"runtime": {"estimator_realtime": 10}},
     "husky1 own core, realtime, camera": {"runtime": {"estimator_realtime": 10}},
     "realtime, camera": {"runtime": {"estimator_realtime": 10}},
+    "realtime, zenoh realtime, camera": {
+        "runtime": {"estimator_realtime": 10, "zenoh_realtime": 11}
+    },
 }
 #: variant -> the emulated detectors' latency (s; sim_hw/detector.py ``latency_s``)
 DETECTOR_LATENCY = {
     "husky1 own core, realtime, camera": 0.05,
     "camera": 0.05,
     "realtime, camera": 0.05,
+    "realtime, zenoh realtime, camera": 0.05,
 }
 #: variant -> the robot given CPU 1 to itself (with its child processes)
 OWN_CORE = {
@@ -198,7 +205,9 @@ def markdown(report: dict[str, Any]) -> str:
             )
     lines += [
         "",
-        "total = a detection's reader put to its fast estimate published; wait = for "
+        "total = a detection queued for the estimator (at its Zenoh callback since "
+        "detections have no reader thread, field/inputs.py; at its reader's put before) "
+        "to its fast estimate published; wait = for "
         "SLAM's horizon; process = the releasing event's work; releasing event wall / CPU "
         "/ off-CPU = that event from its start to the publication, in wall time, in the "
         "estimator thread's CPU time, and their difference per detection (off a CPU: "
@@ -206,7 +215,7 @@ def markdown(report: dict[str, Any]) -> str:
         "part of it the thread was runnable, waiting for a CPU (the kernel's run delay: "
         "other processes and threads), blocked = the rest (the GIL, a lock, I/O: this "
         "process's own threads); handoff = the detection's Zenoh callback to its reader "
-        "thread's put (before total starts).",
+        "thread's put (before total starts; 0 since there is no reader thread).",
         "",
     ]
     return "\n".join(lines)

@@ -3,6 +3,8 @@ one by name with its own options, refuses an unknown name."""
 
 from __future__ import annotations
 
+from typing import Any
+
 import pytest
 
 from field.cli import main
@@ -31,19 +33,24 @@ def test_an_unknown_benchmark_is_refused_with_the_names(capsys: pytest.CaptureFi
     assert "no benchmark 'nope'" in err and "soak" in err and "fusion" in err
 
 
+def _field_benchmark(monkeypatch: pytest.MonkeyPatch) -> Any:
+    """benchmarks/field.py as a module (by path: the name ``field`` is the project's)."""
+    import importlib.util
+
+    monkeypatch.syspath_prepend(str(BENCHMARKS))  # its helpers (_paths, _fleet, ...)
+    spec = importlib.util.spec_from_file_location("field_benchmark", BENCHMARKS / "field.py")
+    assert spec is not None and spec.loader is not None
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    return bench
+
+
 def test_the_field_benchmark_times_the_run_inside_its_clock_samples(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     """A run paced at exactly 1x reads as 1.0x: the samples before sim time moved and
     after it stopped (up to a sampling period away from the start and end) are left out."""
-    import importlib.util
-
-    monkeypatch.syspath_prepend(str(BENCHMARKS))  # its helpers (_paths, _fleet, ...)
-    # by path: the name ``field`` is the project's package
-    spec = importlib.util.spec_from_file_location("field_benchmark", BENCHMARKS / "field.py")
-    assert spec is not None and spec.loader is not None
-    bench = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(bench)
+    bench = _field_benchmark(monkeypatch)
     sampler = bench.Sampler.__new__(bench.Sampler)
     # held at 0 until wall 10.1, then 1 sim s per wall s until sim 5.0, sampled every 0.25 s
     walls = [10.0 + 0.25 * k for k in range(30)]
@@ -51,3 +58,18 @@ def test_the_field_benchmark_times_the_run_inside_its_clock_samples(
     w0, w1, s0, s1 = sampler.run_phase()
     assert (s1 - s0) / (w1 - w0) == pytest.approx(1.0)
     assert s0 > 0.0 and s1 < 5.0
+
+
+def test_the_field_benchmark_keys_and_names_the_zenoh_threads_priority(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """``--resume`` matches runs by their plan entry, the Zenoh threads' SCHED_FIFO
+    included (a run saved before that key is the row without it); the row says it."""
+    bench = _field_benchmark(monkeypatch)
+    old = {"speed": 1.0, "duration": 60.0, "sim_s": 60.0, "detector_latency_s": 0.05,
+           "estimator_realtime": 10, "own_core": False}  # fmt: skip
+    new = {**old, "zenoh_realtime": 11}
+    assert bench._row_key(old) == (1.0, 60.0, 0.05, 10, False, None)
+    assert bench._row_key(new) == (1.0, 60.0, 0.05, 10, False, 11)
+    assert bench._sched(old) == "SCHED_FIFO 10"
+    assert bench._sched(new) == "SCHED_FIFO 10, Zenoh threads SCHED_FIFO 11"
