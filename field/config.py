@@ -184,7 +184,7 @@ class RuntimeConfig(Section):
     in 20 ms, well within a socket buffer.
     ``estimator_nice`` / ``estimator_realtime`` favour the estimator thread with the
     scheduler (field/priority.py; set at most one): SCHED_FIFO is what measurably cut
-    the latency.
+    the latency; ``zenoh_realtime`` (above the estimator's) cut it further in-node.
     """
 
     gil_switch_interval_s: Annotated[float, Field(gt=0.0, le=0.1)] = 0.005

@@ -16,8 +16,9 @@ measurements get there one of two ways:
   the node's queue; the estimator thread, on that event, drains the driver with
   ``recv(0)`` (``pull``) and processes what it got as one batch. A detection thus
   reaches the estimator with one thread wake-up fewer than through a reader thread
-  (issue 5: the ``handoff`` of benchmarks/field.py, p99 7-19 ms on 2 shared cores). The
-  driver decodes and records the raw bytes on the estimator thread, as a reader would.
+  (issue 5: that hop was the ``handoff`` of benchmarks/field.py, p99 2-21 ms on 2
+  shared cores). The driver decodes and records the raw bytes on the estimator
+  thread, as a reader would.
 
 Bridges (``field.bridge_inputs``) ``inject`` their measurements from their own threads.
 The latency probe (``field.latency``) notes each detection as it is queued; a pulled

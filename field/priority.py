@@ -28,13 +28,17 @@ the rest of the burst.
 ``zenoh_realtime``: ``SCHED_FIFO`` at that priority for Zenoh's runtime threads in the
 process (named ``rx-N``, ``tx-N``, ``net-N``, ``acc-N``, ``app-N``: the Rust runtime
 that receives and sends every sample and runs the subscribers' callbacks). With only
-the estimators at SCHED_FIFO, a detection waited for its Zenoh receive thread behind
-both robots' estimators (transit p99 13-64 ms on 2 shared cores, benchmarks/field.py);
-above the estimator's priority the receive thread preempts it. The callbacks still
-take the GIL, for at most ``gil_switch_interval_s`` behind the estimator. The runtime
-starts its pools lazily (the receive threads with the first connection), so
-``ZenohThreadFavour.update`` is called again and again (``field run`` does every
-second) and gives each Zenoh thread it has not seen yet the priority.
+the estimator at SCHED_FIFO, these normal threads wait behind it (and the other
+robot's) for a CPU; above its priority they preempt it, so the detections' wake-up,
+link frames and acks reach the queue while it works. On a busy 2-core host (the
+emulated fleet, a camera's latency; benchmarks/field.py and three ad hoc alternating
+runs) it cut the lidar robot's in-node p99 in four runs of four (to 35-49 from 48-88
+ms). It does not shorten the hop before the robot: the sender's threads (the emulated
+detector's process, at normal priority) still wait behind the favoured threads. The
+callbacks still take the GIL, for at most ``gil_switch_interval_s`` behind the
+estimator. The runtime starts its pools lazily (the receive threads with the first
+connection), so ``ZenohThreadFavour.update`` is called again and again (``field run``
+does every 0.2 s) and gives each Zenoh thread it has not seen yet the priority.
 
 A negative niceness needs ``CAP_SYS_NICE`` or a ``RLIMIT_NICE`` allowing it
 (``LimitNICE=`` in a systemd unit), a real-time priority ``CAP_SYS_NICE`` or

@@ -23,11 +23,13 @@ neighbours:
 fusion: {period_s: 0.5, ack_timeout_s: 0.5, cf_timeout_s: 2.0}
 logging: {run_dir: /var/log/fieldstack, record_raw: true}
 bridge: {ros2: true, ros2_namespace: /husky1}
-# The estimator thread at SCHED_FIFO 10 (field/priority.py): in the emulated fleet with
-# a camera's 50 ms detector latency, detection to estimate p99 inside the node was
-# 10-20 ms against 17-24 ms at normal scheduling on a quiet 2-core host, and 25-37
-# against 97-165 ms on a busy one; seen by a subscriber it is slower (README,
-# benchmarks/results/field.md). It needs
-# CAP_SYS_NICE, which deploy/systemd/fieldstack@.service gives (AmbientCapabilities);
-# without it field run refuses to start, saying so (remove this line to run without).
-runtime: {estimator_realtime: 10}
+# The estimator thread at SCHED_FIFO 10 and Zenoh's threads at 11, above it, so a
+# detection is received while the estimator works (field/priority.py). In the emulated
+# fleet with a camera's 50 ms detector latency, on a busy 2-core host, detection to
+# estimate p99 inside the node was 35 / 22 ms (lidar / wheel-GPS robot) with both,
+# 58 / 33 with the estimator's alone and 186 / 108 at normal scheduling; seen by a
+# subscriber 79 / 55, 97 / 74 and 163 / 118 (README, benchmarks/results/field.md). It
+# needs CAP_SYS_NICE, which deploy/systemd/fieldstack@.service gives
+# (AmbientCapabilities); without it field run refuses to start, saying so (remove
+# this line to run without).
+runtime: {estimator_realtime: 10, zenoh_realtime: 11}
