@@ -355,21 +355,20 @@ class RobotEstimator:
         self.agent.peer_restarted(peer, epoch)
 
     # ------------------------------------------------------------------ outputs
-    @property
-    def holding(self) -> bool:
-        """True while detections wait for SLAM: the next event may publish estimates."""
-        return bool(self._held)
-
     def take_released(self) -> list[TargetDetection]:
-        """The detections processed since the last call (grid-snapped), oldest first;
-        reading them changes no estimate (replay, which never calls this, stays exact)."""
+        """The detections processed since the last call (grid-snapped), oldest first.
+
+        Reading them changes no estimate: replay, which never calls this, stays exact.
+        """
         out = list(self._released)
         self._released.clear()
         return out
 
     def target_estimates(self, targets: Sequence[str] | None = None) -> list[TargetEstimate]:
-        """Mean and covariance of ``targets`` (default: all) at the tracking time; pure:
-        the belief is an immutable ``InfoGaussian``, nothing here touches SLAM."""
+        """Mean and covariance of ``targets`` (default: all) at the tracking time.
+
+        Pure: the belief is an immutable ``InfoGaussian``; nothing here touches SLAM.
+        """
         out = []
         for target in self.tracking.targets if targets is None else targets:
             mean, cov = self.tracking.target_estimate(target)

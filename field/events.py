@@ -49,11 +49,6 @@ def is_detection(event: object) -> bool:
     return isinstance(event, MeasurementEvent) and isinstance(event.value, TargetDetection)
 
 
-def brings_detections(event: object) -> bool:
-    """A detection, or a driver's announcement of some (``DeviceReady``)."""
-    return is_detection(event) or isinstance(event, DeviceReady)
-
-
 class EventQueue:
     """The node's event queue: first in, first out, except that detections, link events
     and job outcomes go ahead of waiting device measurements (the order the estimator

@@ -149,13 +149,10 @@ class LatencyProbe:
     def _key(self, target_id: str, stamp: float) -> tuple[str, int]:
         return target_id, round(stamp / self._dt)
 
-    def event_started(self, may_publish: bool = True) -> float:
-        """The estimator thread starts an event: its wall time (and, kept, its CPU time
-        and, if it ``may_publish`` a detection's estimate, its run delay). The run delay
-        is read only then: ``os.pread`` releases the GIL, and a reader thread that takes
-        it keeps the estimator waiting up to the switch interval, twice an event."""
+    def event_started(self) -> float:
+        """The estimator thread starts an event: its wall time (and, kept, its CPU time)."""
         self._cpu_start = time.thread_time()
-        self._runq_start = self._run_delay() if may_publish else None
+        self._runq_start = self._run_delay()
         return wall()
 
     def received(
@@ -199,7 +196,7 @@ class LatencyProbe:
             self.event_cpu.append(cpu)
             offcpu = max(0.0, t - event_start - cpu)
             self.event_offcpu.append(offcpu)
-            runq = None if self._runq_start is None else self._run_delay()
+            runq = self._run_delay()
             if runq is not None and self._runq_start is not None:
                 self.event_runq.append(runq - self._runq_start)
                 self.event_blocked.append(max(0.0, offcpu - (runq - self._runq_start)))

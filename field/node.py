@@ -43,14 +43,7 @@ from field.config import RobotConfig
 from field.devices import Driver
 from field.drive import stream_drive
 from field.estimator import RobotEstimator
-from field.events import (
-    DeviceReady,
-    EventQueue,
-    JobOutcomeEvent,
-    MeasurementEvent,
-    brings_detections,
-    is_detection,
-)
+from field.events import DeviceReady, EventQueue, JobOutcomeEvent, MeasurementEvent, is_detection
 from field.inputs import NodeInputs
 from field.journal import Journal, belief_digest, digest
 from field.latency import LatencyProbe, wall
@@ -193,12 +186,11 @@ class RobotNode:
         favour_this_thread(self.config.runtime)  # a PriorityError stops the node (_guard)
         while not self._stop.is_set():
             event = self.events.get(timeout=0.05)
-            may_publish = self.estimator.holding or brings_detections(event)
-            start = self._event_start = self.latency.event_started(may_publish)
+            start = self._event_start = self.latency.event_started()
             if event is not None:
                 self.latency.served(self._dispatch(event), wall() - start)
             self._submit_jobs()
-            start = self._event_start = self.latency.event_started(self.estimator.holding)
+            start = self._event_start = self.latency.event_started()
             if self._rounds():
                 self.latency.served("round", wall() - start)
             self._periodic_health()

@@ -141,25 +141,6 @@ def test_latency_probe_tells_computing_from_waiting() -> None:
     assert off == [max(0.0, w - c) for w, c in zip(walls, cpus, strict=True)]
 
 
-def test_an_event_that_cannot_publish_does_not_read_the_run_delay() -> None:
-    """Reading it releases the GIL (``os.pread``): only events that may publish a
-    detection's estimate read it, at their start and at the publication."""
-    from field.latency import LatencyProbe, wall
-
-    probe = LatencyProbe(dt=0.5)
-    reads: list[float] = []
-
-    def counted() -> float:
-        reads.append(wall())
-        return 0.0
-
-    probe._run_delay = counted  # type: ignore[assignment]
-    probe.event_started(may_publish=False)
-    assert reads == []
-    _release(probe, 1.0, lambda: None)  # may publish (the default): read at both ends
-    assert len(reads) == 2 and list(probe.event_runq) == [0.0]
-
-
 @pytest.mark.skipif(run_delay() is None, reason="the kernel reports no run delay here")
 def test_latency_probe_tells_waiting_for_a_cpu_from_being_blocked() -> None:
     """Off-CPU time splits into the run queue (a CPU-bound process on the same CPU took
