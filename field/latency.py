@@ -3,10 +3,12 @@
 For every detection the node notes three wall-clock instants (``time.perf_counter``:
 latency inside one process, independent of the sim clock's 5 ms ticks):
 
-- *received*: the reader thread (or a bridge) queued it — for a Zenoh detection
-  driver, after ``handoff`` = received - the Zenoh callback's arrival, which came
-  ``transit`` after the publisher's ``put`` (its HLC timestamp, real time: on one host
-  exact to the clock's resolution; drivers/zenoh_config.py ``published_at``);
+- *received*: it was queued for the estimator: by a bridge, a reader thread after
+  ``handoff`` = received - the Zenoh callback's arrival, or, for the Zenoh detections
+  driver the estimator pulls (``field.inputs``), at that callback (``handoff`` 0). The
+  callback came ``transit`` after the publisher's ``put`` (its HLC timestamp, real
+  time: on one host exact to the clock's resolution; drivers/zenoh_config.py
+  ``published_at``);
 - *dequeued*: the estimator thread took it off the event queue;
 - *published*: its target's fast estimate went out (``Outputs.after_detections``),
   during an event the estimator thread started at *event start*.
@@ -150,7 +152,11 @@ class LatencyProbe:
         return target_id, round(stamp / self._dt)
 
     def event_started(self) -> float:
-        """The estimator thread starts an event: its wall time (and, kept, its CPU time)."""
+        """The estimator thread starts an event: its wall time (and, kept, its CPU time
+        and run delay). The run delay's ``os.pread`` releases the GIL, twice an event
+        (py-spy: 18 % of the estimator thread's samples); reading it only in events
+        that may publish made the lidar robot's in-node p99 worse in three alternating
+        runs of three (62→67, 68→92, 44→50 ms, busy host), so every event reads it."""
         self._cpu_start = time.thread_time()
         self._runq_start = self._run_delay()
         return wall()
