@@ -74,7 +74,7 @@ class NodeInputs:
         self._stopped = stopped
         self._lock = threading.Lock()
         self._pending_scans = 0
-        self._index: Counter[str] = Counter()  # next index of a pulled or injected device
+        self._index: Counter[str] = Counter()  # each device's next measurement index
 
     def start(self) -> list[tuple[str, Callable[[], None]]]:
         """Hook up the announcing drivers; the reader threads to run, as (name, target)."""
@@ -130,7 +130,6 @@ class NodeInputs:
 
     def _read(self, name: str, driver: Driver) -> None:
         prepare_device(name, driver, self._stopped.is_set)
-        index = 0
         while not self._stopped.is_set():
             value = driver.recv(0.2)
             if value is None:
@@ -138,15 +137,14 @@ class NodeInputs:
             if not isinstance(value, MEASUREMENTS):
                 self.outputs.device_status(name, value)
                 continue
+            index = self._next_index(name)  # a skipped scan keeps its index (replay)
             if isinstance(value, LidarScan):
                 with self._lock:
                     if self._pending_scans >= self.max_pending_scans:
                         self.counts["scans_skipped"] += 1
-                        index += 1
                         continue
                     self._pending_scans += 1
             self._put(MeasurementEvent(name, index, value))
-            index += 1
 
     def _put(self, event: MeasurementEvent) -> None:
         self._note(event)

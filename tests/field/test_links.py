@@ -140,6 +140,34 @@ def _field(*args: str) -> subprocess.Popen[str]:
     )  # fmt: skip
 
 
+def _message_and_ack_between(
+    a: zenoh.Session, b: zenoh.Session, *, then_lose_b: bool = False
+) -> None:
+    """A link h1 (on ``a``) ↔ h2 (on ``b``): h2's liveliness reaches h1, h1's message
+    reaches h2 and h2's ack reaches h1; ``then_lose_b``: h2's token goes and h1 sees the
+    loss. The links and the token are closed; the sessions are the caller's."""
+    ev_a: queue.Queue[LinkEvent] = queue.Queue()
+    ev_b: queue.Queue[LinkEvent] = queue.Queue()
+    token_b = b.liveliness().declare_token(alive_key("h2"))
+    link_a = ZenohLink(a, "h1", "h2", epoch=1, events=ev_a)
+    link_b = ZenohLink(b, "h2", "h1", epoch=1, events=ev_b)
+    try:
+        _next(ev_a, LinkEventKind.PEER_ALIVE)  # b's token, seen through the router(s)
+        msg = _message("h1", "h2", seq=link_a.next_seq(), epoch=1)
+        _deliver(link_a, msg, ev_b, LinkEventKind.MESSAGE)
+        link_b.send(Ack("h2", "h1", seq=msg.seq, epoch=1))
+        assert _next(ev_a, LinkEventKind.ACK).frame == Ack("h2", "h1", msg.seq, 1)
+        if then_lose_b:
+            token_b.undeclare()
+            token_b = None
+            _next(ev_a, LinkEventKind.PEER_LOST)
+    finally:
+        link_a.close()
+        link_b.close()
+        if token_b is not None:
+            token_b.undeclare()
+
+
 def test_field_router_forwards_between_clients_and_stops_on_sigterm() -> None:
     endpoint = f"tcp/127.0.0.1:{_free_port()}"
     router = _field("router", "--listen", endpoint)
@@ -148,22 +176,9 @@ def test_field_router_forwards_between_clients_and_stops_on_sigterm() -> None:
         assert "listening on" in router.stdout.readline()
         a = zenoh.open(zenoh_config(connect=[endpoint], mode="client"))
         b = zenoh.open(zenoh_config(connect=[endpoint], mode="client"))
-        ev_a: queue.Queue[LinkEvent] = queue.Queue()
-        ev_b: queue.Queue[LinkEvent] = queue.Queue()
-        token_b = b.liveliness().declare_token(alive_key("h2"))
-        link_a = ZenohLink(a, "h1", "h2", epoch=1, events=ev_a)
-        link_b = ZenohLink(b, "h2", "h1", epoch=1, events=ev_b)
         try:
-            _next(ev_a, LinkEventKind.PEER_ALIVE)  # b's token, seen through the router
-            msg = _message("h1", "h2", seq=link_a.next_seq(), epoch=1)
-            _deliver(link_a, msg, ev_b, LinkEventKind.MESSAGE)
-            link_b.send(Ack("h2", "h1", seq=msg.seq, epoch=1))
-            assert _next(ev_a, LinkEventKind.ACK).frame == Ack("h2", "h1", msg.seq, 1)
-            token_b.undeclare()
-            _next(ev_a, LinkEventKind.PEER_LOST)
+            _message_and_ack_between(a, b, then_lose_b=True)
         finally:
-            link_a.close()
-            link_b.close()
             b.close()
             a.close()
         router.send_signal(signal.SIGTERM)
@@ -199,20 +214,8 @@ def test_two_routers_joined_by_connect_carry_a_link_between_their_clients() -> N
     )
     a = zenoh.open(zenoh_config(connect=[f"tcp/127.0.0.1:{port_a}"], mode="client"))
     b = zenoh.open(zenoh_config(connect=[f"tcp/127.0.0.1:{port_b}"], mode="client"))
-    ev_a: queue.Queue[LinkEvent] = queue.Queue()
-    ev_b: queue.Queue[LinkEvent] = queue.Queue()
-    token_b = b.liveliness().declare_token(alive_key("h2"))
-    link_a = ZenohLink(a, "h1", "h2", epoch=1, events=ev_a)
-    link_b = ZenohLink(b, "h2", "h1", epoch=1, events=ev_b)
     try:
-        _next(ev_a, LinkEventKind.PEER_ALIVE)
-        msg = _message("h1", "h2", seq=link_a.next_seq(), epoch=1)
-        _deliver(link_a, msg, ev_b, LinkEventKind.MESSAGE)
-        link_b.send(Ack("h2", "h1", seq=msg.seq, epoch=1))
-        assert _next(ev_a, LinkEventKind.ACK).frame == Ack("h2", "h1", msg.seq, 1)
+        _message_and_ack_between(a, b)
     finally:
-        link_a.close()
-        link_b.close()
-        token_b.undeclare()
         for session in (b, a, router_b, router_a):
             session.close()
