@@ -66,6 +66,7 @@ class SimClockFollower:
         self._changed = threading.Condition()
         self.received = 0
         self.rejected = 0
+        self._mirror: Any = None
         self._subscriber = session.declare_subscriber(key, self._on_sample)
 
     def _on_sample(self, sample: Any) -> None:
@@ -79,9 +80,18 @@ class SimClockFollower:
                 self.rejected += 1
                 return
             self._t = t
+            if self._mirror is not None:
+                self._mirror.value = t
             self.received += 1
             self._started.set()
             self._changed.notify_all()
+
+    def mirror_to(self, cell: Any) -> None:
+        """Also write every new time into ``cell.value`` (a shared double: the clock of
+        the device process, field/device_host.py)."""
+        with self._changed:
+            self._mirror = cell
+            cell.value = self._t
 
     def wait_started(self, timeout: float) -> bool:
         """Block until the first clock message arrived (wall-clock ``timeout`` seconds)."""

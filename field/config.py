@@ -18,7 +18,15 @@ from pathlib import Path
 from typing import Annotated, Any, TypeVar
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, StrictInt, ValidationError, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    StrictBool,
+    StrictInt,
+    ValidationError,
+    model_validator,
+)
 
 Identifier = Annotated[str, Field(pattern=r"^[A-Za-z][A-Za-z0-9_]*$")]
 Positive = Annotated[float, Field(gt=0.0)]
@@ -185,6 +193,8 @@ class RuntimeConfig(Section):
     ``estimator_nice`` / ``estimator_realtime`` favour the estimator thread with the
     scheduler (field/priority.py; set at most one): SCHED_FIFO is what measurably cut
     the latency; ``zenoh_realtime`` (above the estimator's) cut it further in-node.
+    ``device_process``: the base, autopilot and lidar drivers run in a child process
+    (field/device_host.py), so that their decoding does not hold the node's GIL.
     """
 
     gil_switch_interval_s: Annotated[float, Field(gt=0.0, le=0.1)] = 0.005
@@ -194,6 +204,8 @@ class RuntimeConfig(Section):
     estimator_realtime: Annotated[StrictInt, Field(ge=1, le=99)] | None = None
     #: SCHED_FIFO priority of Zenoh's runtime threads (field/priority.py; CAP_SYS_NICE)
     zenoh_realtime: Annotated[StrictInt, Field(ge=1, le=99)] | None = None
+    #: the hardware drivers in a process of their own (field/device_host.py)
+    device_process: StrictBool = True
 
     @model_validator(mode="after")
     def _one_priority(self) -> RuntimeConfig:

@@ -78,8 +78,8 @@ def prepare_device(kind: str, driver: Driver, stopped: Callable[[], bool]) -> No
     An autopilot is asked for ``AUTOPILOT_RATES`` once its heartbeat arrives (which
     under a held sim clock happens only when time runs); retried until it answers.
     """
-    if kind != "autopilot":
-        return
+    if kind != "autopilot" or getattr(driver, "prepares_itself", False):
+        return  # (a field.device_host.HostedDriver: its child prepares the driver)
     from drivers.autopilot_types import AutopilotTimeoutError
 
     while not stopped():

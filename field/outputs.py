@@ -32,7 +32,7 @@ from estimation.slam.base import SlamError
 from estimation.types import TargetDetection
 from field.journal import JournalEntry
 from field.log_types import typestore
-from field.recorder import RunRecorder, to_ros_time
+from field.recorder import RAW_FRAME, RunRecorder, to_ros_time
 
 if TYPE_CHECKING:
     from estimation.fusion.agent import FusionAgent
@@ -103,6 +103,19 @@ class Outputs:
 
         def sink(channel: str, stamp: float, data: bytes) -> None:
             recorder.raw(self.robot, f"{device}/{channel}", stamp, data)
+
+        return sink
+
+    def raw_cdr_sink(self, device: str) -> RawSink | None:
+        """``raw_sink`` for frames serialized already (``recorder.raw_frame_cdr``, in the
+        device process): ``(channel, stamp, cdr)`` to the same topics."""
+        if not self.record_raw:
+            return None
+        recorder = self.recorder
+        assert recorder is not None
+
+        def sink(channel: str, stamp: float, cdr: bytes) -> None:
+            recorder.write_cdr(f"/{self.robot}/raw/{device}/{channel}", RAW_FRAME, stamp, cdr)
 
         return sink
 

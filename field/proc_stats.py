@@ -10,6 +10,10 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+#: the names (``/proc/<pid>/comm``) the node's ``spawn`` children give themselves, and
+#: the role each is listed under (``child_role``)
+CHILD_NAMES = {"field-devices": "devices", "field-slam": "worker", "field-reference": "reference"}
+
 TICK = os.sysconf("SC_CLK_TCK")
 
 
@@ -62,14 +66,27 @@ def role(pid: int) -> str | None:
     return None
 
 
-def child_role(pid: int) -> str:
-    """A robot node's child process: ``worker`` (the SLAM job worker, a multiprocessing
-    ``spawn`` child), ``resource_tracker`` (multiprocessing's), else ``child<pid>``."""
+def name_process(name: str) -> None:
+    """Name this process ``name`` (``/proc/self/comm``: ps, top and ``child_role``)."""
+    Path("/proc/self/comm").write_text(name)
+
+
+def child_role(pid: int) -> str | None:
+    """A robot node's child process: its ``CHILD_NAMES`` role (field/device_host.py,
+    field/slam_worker.py, field/reference_feed.py name their processes so),
+    ``resource_tracker`` (multiprocessing's), ``child<pid>`` for another, or ``None``
+    for a ``spawn`` child still starting (not named yet: it cannot be told apart)."""
+    try:
+        comm = Path(f"/proc/{pid}/comm").read_text().strip()
+    except OSError:
+        return None  # gone meanwhile
+    if comm in CHILD_NAMES:
+        return CHILD_NAMES[comm]
     text = " ".join(_argv(pid) or [])
     if "resource_tracker" in text:
         return "resource_tracker"
     if "spawn_main" in text:
-        return "worker"
+        return None
     return f"child{pid}"
 
 
@@ -83,5 +100,6 @@ def robot_processes(parent: int) -> dict[str, int]:
             continue
         out[robot] = pid
         for child in children(pid):
-            out[f"{robot}/{child_role(child)}"] = child
+            if (name := child_role(child)) is not None:
+                out[f"{robot}/{name}"] = child
     return out

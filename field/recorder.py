@@ -55,6 +55,20 @@ LOGGED_TYPES = (
 )
 
 
+RAW_FRAME = "fieldstack_msgs/msg/RawFrame"
+
+
+def raw_frame_cdr(device: str, stamp: float, data: bytes) -> bytes:
+    """A raw frame of ``device`` (``<kind>/<channel>``) as its logged CDR bytes."""
+    msg = typestore().types[RAW_FRAME](
+        stamp=to_ros_time(stamp),
+        stamp_s=float(stamp),
+        device=device,
+        data=np.frombuffer(data, dtype=np.uint8),
+    )
+    return bytes(typestore().serialize_cdr(msg, RAW_FRAME))
+
+
 class RunRecorder:
     """Writes typed messages into one MCAP file; a context manager that always finishes it."""
 
@@ -93,7 +107,11 @@ class RunRecorder:
 
     def write(self, topic: str, msgtype: str, stamp: float, message: Any) -> None:
         """Serialize ``message`` (a rosbags dataclass of ``msgtype``) at log time ``stamp``."""
-        data = typestore().serialize_cdr(message, msgtype)
+        self.write_cdr(topic, msgtype, stamp, typestore().serialize_cdr(message, msgtype))
+
+    def write_cdr(self, topic: str, msgtype: str, stamp: float, data: bytes) -> None:
+        """Write a message already serialized as CDR (e.g. ``raw_frame_cdr`` in the
+        device process, field/device_host.py) at log time ``stamp``."""
         ns = round(stamp * 1e9)
         with self._lock:
             if self._closed:
@@ -109,13 +127,8 @@ class RunRecorder:
 
     # ------------------------------------------------------------------ typed helpers
     def raw(self, robot: str, device: str, stamp: float, data: bytes) -> None:
-        msg = typestore().types["fieldstack_msgs/msg/RawFrame"](
-            stamp=to_ros_time(stamp),
-            stamp_s=float(stamp),
-            device=device,
-            data=np.frombuffer(data, dtype=np.uint8),
-        )
-        self.write(f"/{robot}/raw/{device}", "fieldstack_msgs/msg/RawFrame", stamp, msg)
+        cdr = raw_frame_cdr(device, stamp, data)
+        self.write_cdr(f"/{robot}/raw/{device}", RAW_FRAME, stamp, cdr)
 
     def target(
         self,

@@ -31,6 +31,7 @@ from pathlib import Path
 from typing import Any
 
 from field.config import RobotConfig, SlamEngineName
+from field.proc_stats import name_process
 
 #: the live-built reference input, in the robot's run directory (``field.reference``)
 REFERENCE_INPUT = "reference_input.pkl"
@@ -62,6 +63,7 @@ def _serve(inbox: Any, config: RobotConfig, out: str, nice: int) -> None:
     values (or kills it), must not lose the input it is finishing."""
     from field.reference import ReferenceInputBuilder
 
+    name_process("field-reference")
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     if nice:

@@ -28,6 +28,7 @@ from field.bridges import Bridges, start_bridges
 from field.clock import Clock, SimClockFollower, SystemClock
 from field.code_identity import code_identity
 from field.config import ClockSource, ConfigError, RobotConfig, dump
+from field.device_host import HOSTED, DeviceHost
 from field.devices import DEVICE_KINDS, Driver, open_device
 from field.engines import effective_slam_config, make_slam_engine
 from field.estimator import EstimatorSpec, LinkSpec, RobotEstimator
@@ -152,9 +153,13 @@ def start_robot(config: RobotConfig, run_dir: Path, *, clock_timeout: float = 10
         if runner is not None:  # ready before any device is open: no data waits on it
             jobs = SlamJobWorker(runner)
             jobs.wait_ready()
-        for kind in DEVICE_KINDS:
-            url = getattr(config.devices, kind)
-            if url:
+        urls = {kind: url for kind in DEVICE_KINDS if (url := getattr(config.devices, kind))}
+        hosted = {k: u for k, u in urls.items() if config.runtime.device_process and k in HOSTED}
+        if hosted:  # field/device_host.py: decoding off this process's GIL
+            sinks = {kind: outputs.raw_cdr_sink(kind) for kind in hosted}
+            drivers.update(DeviceHost.open(hosted, clock, sinks, config.id))
+        for kind, url in urls.items():
+            if kind not in hosted:
                 drivers[kind] = open_device(kind, url, clock.now, outputs.raw_sink(kind), config.id)
         if "base" in drivers and not config.drive:
             bridges.attach_base(drivers["base"])

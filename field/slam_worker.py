@@ -24,6 +24,8 @@ from collections.abc import Callable
 from concurrent.futures import Future, ProcessPoolExecutor
 from typing import Any
 
+from field.proc_stats import name_process
+
 #: niceness added to the worker (registrations yield the CPU to the estimator thread)
 WORKER_NICE = 5
 
@@ -32,6 +34,7 @@ _runner: Any = None
 
 def _install(runner: Any, nice: int) -> None:
     global _runner
+    name_process("field-slam")
     _runner = runner
     if nice:
         os.nice(nice)

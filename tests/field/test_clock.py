@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import multiprocessing
 import socket
 import threading
 
@@ -67,6 +68,27 @@ def test_sim_clock_follows_published_time_and_rejects_bad_messages(sessions) -> 
         assert waiter_done.is_set()
         assert follower.now() == pytest.approx(2.5)
         assert follower.rejected == 2
+    finally:
+        publisher.undeclare()
+        follower.close()
+
+
+def test_sim_clock_mirrors_its_time_into_a_shared_double(sessions) -> None:
+    pub_session, sub_session = sessions
+    follower = SimClockFollower(sub_session)
+    publisher = pub_session.declare_publisher(CLOCK_KEY)
+    cell = multiprocessing.get_context("spawn").RawValue("d", -1.0)
+    try:
+        for _ in range(200):
+            publisher.put(encode_clock(1.5, 1.0))
+            if follower.wait_started(0.02):
+                break
+        follower.mirror_to(cell)  # the device process's clock (field/device_host.py)
+        assert cell.value == 1.5
+        publisher.put(encode_clock(0.5, 1.0))  # backwards: rejected, not mirrored
+        publisher.put(encode_clock(3.25, 1.0))
+        assert follower.sleep_until(3.25)
+        assert cell.value == 3.25
     finally:
         publisher.undeclare()
         follower.close()
