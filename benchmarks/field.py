@@ -45,7 +45,7 @@ from field.config import RuntimeConfig, load_robot_config
 from field.journal import CLOSE_ROUND, MEASUREMENT
 from field.latency import read_latency
 from field.machine import machine
-from field.priority import PriorityError, check_priority
+from field.priority import PriorityError, check_priority, zenoh_threads
 from field.proc_stats import children, cpu_s, role
 from field.recorder import from_ros_time, read_log, read_metadata
 from field.soak import node_backlog
@@ -72,11 +72,18 @@ def _all_threads(policy: int, priority: int) -> None:
 class Sampler:
     """Samples sim time and each child process's CPU time while ``field sim`` runs."""
 
-    def __init__(self, sim_pid: int, run_dir: Path, realtime: int | None = None) -> None:
+    def __init__(
+        self, sim_pid: int, run_dir: Path, realtime: int | None = None,
+        sim_hw_zenoh: int | None = None,
+    ) -> None:  # fmt: skip
         """``realtime``: once subscribed, every thread of this process (Zenoh's callback
         threads included) at that SCHED_FIFO priority, so that on a loaded machine the
-        observer's own scheduling does not add to the latencies it measures."""
+        observer's own scheduling does not add to the latencies it measures;
+        ``sim_hw_zenoh``: sim_hw's Zenoh threads at that SCHED_FIFO priority, as they
+        appear (its sends do not wait for the robots' favoured threads)."""
         self.sim_pid, self.run_dir, self.realtime = sim_pid, run_dir, realtime
+        self.sim_hw_zenoh = sim_hw_zenoh
+        self._favoured: set[int] = set()
         self.clock_samples: list[tuple[float, float]] = []  # (wall, sim)
         self.cpu: dict[str, list[tuple[float, float]]] = {}  # name -> (wall, cpu s)
         self.samples: list[tuple[float, str, str, Any]] = []  # (wall, robot, kind, payload)
@@ -115,6 +122,8 @@ class Sampler:
                 self.clock_samples.append((now, clock.now()))
                 for pid in children(self.sim_pid):
                     name, cpu = role(pid), cpu_s(pid)
+                    if name == "sim_hw" and self.sim_hw_zenoh:
+                        self._favour(pid, self.sim_hw_zenoh)
                     if name in ROBOTS and cpu is not None:  # + its SLAM worker process
                         cpu += sum(cpu_s(c) or 0.0 for c in children(pid))
                     if name is not None and cpu is not None:
@@ -126,6 +135,11 @@ class Sampler:
                 sub.undeclare()
             clock.close()
             session.close()
+
+    def _favour(self, pid: int, priority: int) -> None:
+        for tid in set(zenoh_threads(pid)) - self._favoured:
+            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
+            self._favoured.add(tid)
 
     def _on_sample(self, robot: str, kind: str, sample: Any) -> None:
         """Arrival of a detection or a fast estimate, on Zenoh's thread: wall
@@ -323,14 +337,18 @@ def run_once(
     realtime: int | None = None,
     own_core: bool = False,
     zenoh_realtime: int | None = None,
+    sim_hw_zenoh: int | None = None,
 ) -> dict[str, Any]:
     """One ``field sim`` run; ``own_core``: husky1 (with its SLAM worker) pinned to one
     CPU and everything else to the other, as when each robot has its own computer;
     ``realtime`` / ``zenoh_realtime``: the robots' ``runtime.estimator_realtime`` /
-    ``zenoh_realtime``."""
+    ``zenoh_realtime``; ``sim_hw_zenoh``: sim_hw's Zenoh threads' SCHED_FIFO priority
+    (the emulated devices send as separate hardware would, not waiting for the robots'
+    CPUs)."""
     name = f"speed{speed:g}" + (f"-lat{latency_s:g}" if latency_s else "")
     name += (f"-rt{realtime}" if realtime else "") + ("-owncore" if own_core else "")
     name += f"-zrt{zenoh_realtime}" if zenoh_realtime else ""
+    name += f"-simzrt{sim_hw_zenoh}" if sim_hw_zenoh else ""
     run_dir = work / name
     shutil.rmtree(run_dir, ignore_errors=True)  # the sampler waits for a fresh launch.yaml
     cmd = [sys.executable, "-m", "field.cli", "sim", "--speed", str(speed)]
@@ -351,7 +369,7 @@ def run_once(
     pinner = Pinner(proc.pid, ROBOTS[0], own) if own_core else None
     if pinner is not None:
         pinner.start()
-    sampler = Sampler(proc.pid, run_dir, OBSERVER_REALTIME if realtime else None)
+    sampler = Sampler(proc.pid, run_dir, OBSERVER_REALTIME if realtime else None, sim_hw_zenoh)
     out, _ = proc.communicate(timeout=duration / max(speed, 0.1) * 4 + 240)
     sampler.stop()
     if proc.returncode != 0:
@@ -366,6 +384,7 @@ def run_once(
         "detector_latency_s": latency_s,
         "estimator_realtime": realtime,
         "zenoh_realtime": zenoh_realtime,
+        "sim_hw_zenoh_realtime": sim_hw_zenoh,
         "own_core": own_core,
         "duration": duration,
         "sim_s": sim_s,
@@ -416,10 +435,11 @@ def run_once(
 
 def _row_key(run: dict[str, Any]) -> tuple[Any, ...]:
     """A run's plan entry: (speed, sim s, detector latency, SCHED_FIFO, own core, the
-    Zenoh threads' SCHED_FIFO)."""
+    Zenoh threads' SCHED_FIFO, sim_hw's Zenoh threads' SCHED_FIFO)."""
     duration = run.get("duration", float(round(run["sim_s"])))  # files from before the key
     return (run["speed"], duration, run["detector_latency_s"], run.get("estimator_realtime"),
-            run.get("own_core", False), run.get("zenoh_realtime"))  # fmt: skip
+            run.get("own_core", False), run.get("zenoh_realtime"),
+            run.get("sim_hw_zenoh_realtime"))  # fmt: skip
 
 
 def realtime_permitted() -> bool:
@@ -444,6 +464,8 @@ def _sched(run: dict[str, Any]) -> str:
     text = f"SCHED_FIFO {realtime}" if realtime else "normal"
     if run.get("zenoh_realtime"):
         text += f", Zenoh threads SCHED_FIFO {run['zenoh_realtime']}"
+    if run.get("sim_hw_zenoh_realtime"):
+        text += f", sim_hw's too ({run['sim_hw_zenoh_realtime']})"
     return text + (f", {ROBOTS[0]} own core" if run.get("own_core") else "")
 
 
@@ -658,16 +680,19 @@ def main() -> int:
         saved = json.loads((RESULTS / "field.json").read_text())
         (RESULTS / "field.md").write_text(markdown({**saved, "definitions": DEFINITIONS}))
         return 0
+    z = ZENOH_REALTIME
     plan = (  # (speed, sim s, detector latency, estimator SCHED_FIFO, husky1 own core,
-        #      Zenoh threads SCHED_FIFO)
-        [(1.0, 15.0, 0.0, None, False, None), (1.0, 15.0, 0.05, None, False, None)]
+        #      Zenoh threads SCHED_FIFO, sim_hw's Zenoh threads SCHED_FIFO)
+        [(1.0, 15.0, 0.0, None, False, None, None), (1.0, 15.0, 0.05, None, False, None, None)]
         if args.quick
-        else [(1.0, 60.0, 0.0, None, False, None), (1.5, 40.0, 0.0, None, False, None),
-              (2.0, 40.0, 0.0, None, False, None), (3.0, 40.0, 0.0, None, False, None),
-              (1.0, 60.0, 0.05, None, False, None), (1.0, 60.0, 0.0, REALTIME, False, None),
-              (1.0, 60.0, 0.05, REALTIME, False, None),
-              (1.0, 60.0, 0.05, REALTIME, False, ZENOH_REALTIME),
-              (1.0, 60.0, 0.05, REALTIME, True, None)]
+        else [(1.0, 60.0, 0.0, None, False, None, None), (1.5, 40.0, 0.0, None, False, None, None),
+              (2.0, 40.0, 0.0, None, False, None, None), (3.0, 40.0, 0.0, None, False, None, None),
+              (1.0, 60.0, 0.05, None, False, None, None),
+              (1.0, 60.0, 0.0, REALTIME, False, None, None),
+              (1.0, 60.0, 0.05, REALTIME, False, None, None),
+              (1.0, 60.0, 0.05, REALTIME, False, z, None),
+              (1.0, 60.0, 0.05, REALTIME, False, z, z),
+              (1.0, 60.0, 0.05, REALTIME, True, None, None)]
     )  # fmt: skip
     work = Path(args.work)
     work.mkdir(parents=True, exist_ok=True)
@@ -677,19 +702,21 @@ def main() -> int:
         saved = json.loads((work / "field.json").read_text())
         report["machine"] = saved["machine"]  # the machine as the first run found it
         done = {_row_key(r): r for r in saved["runs"]}
-    if any(row[3] or row[5] for row in plan) and not realtime_permitted():
-        plan = [row for row in plan if not (row[3] or row[5])]
+    if any(row[3] or row[5] or row[6] for row in plan) and not realtime_permitted():
+        plan = [row for row in plan if not (row[3] or row[5] or row[6])]
     if any(row[4] for row in plan):
         two_cpus()  # refuse before any run, not half-way
-    for speed, duration, latency_s, realtime, own_core, zenoh_rt in plan:
-        kept = done.get((speed, duration, latency_s, realtime, own_core, zenoh_rt))
+    for row in plan:
+        speed, duration, latency_s, realtime, own_core, zenoh_rt, sim_zrt = row
+        kept = done.get(row)
         if kept is not None:
             report["runs"].append(kept)
             continue
         print(f"field sim at speed {speed:g} for {duration:g} s, detector latency "
               f"{latency_s:g} s, estimator SCHED_FIFO {realtime}, own core {own_core}, "
-              f"Zenoh threads SCHED_FIFO {zenoh_rt} ...", flush=True)  # fmt: skip
-        run = run_once(speed, duration, work, latency_s, realtime, own_core, zenoh_rt)
+              f"Zenoh threads SCHED_FIFO {zenoh_rt}, sim_hw's {sim_zrt} ...",
+              flush=True)  # fmt: skip
+        run = run_once(speed, duration, work, latency_s, realtime, own_core, zenoh_rt, sim_zrt)
         report["runs"].append(run)
         (work / "field.json").write_text(json.dumps(report, indent=2))  # kept if a later run fails
     publish("field", report, markdown(report))

@@ -64,6 +64,7 @@ class DeviceHost:
         self._control = control
         self._lock = threading.Lock()
         self._open = set(kinds)
+        self._broken = ""
 
     @classmethod
     def open(
@@ -117,16 +118,22 @@ class DeviceHost:
         }
 
     def call(self, kind: str, method: str, *args: Any) -> Any:
-        """``method(*args)`` on the child's ``kind`` driver; its result, or its error."""
+        """``method(*args)`` on the child's ``kind`` driver; its result, or its error.
+        A call left unanswered (timeout, or the child died) ends the host's calls: a late
+        answer would otherwise be taken for the next call's."""
         with self._lock:
-            if not self._process.is_alive():
-                raise DeviceError(f"{kind}: the device process is gone (code "
-                                  f"{self._process.exitcode})")  # fmt: skip
-            self._control.send((kind, method, args))
-            if not self._control.poll(CALL_TIMEOUT_S):
-                raise DeviceError(f"{kind}.{method}: no answer from the device process "
-                                  f"within {CALL_TIMEOUT_S} s")  # fmt: skip
-            ok, result = self._control.recv()
+            if self._broken or not self._process.is_alive():
+                why = self._broken or f"exit code {self._process.exitcode}"
+                raise DeviceError(f"{kind}: the device process is gone ({why})")
+            try:
+                self._control.send((kind, method, args))
+                if not self._control.poll(CALL_TIMEOUT_S):
+                    self._broken = f"{kind}.{method} not answered within {CALL_TIMEOUT_S} s"
+                    raise DeviceError(f"{kind}: the device process is stuck ({self._broken})")
+                ok, result = self._control.recv()
+            except (EOFError, BrokenPipeError):
+                self._broken = f"it exited during {kind}.{method}"
+                raise DeviceError(f"{kind}: the device process is gone ({self._broken})") from None
         if not ok:
             raise DeviceError(f"{kind}.{method} in the device process: {result}")
         return result

@@ -85,10 +85,16 @@ def _realtime(tid: int, priority: int, what: str, key: str) -> None:
         ) from exc
 
 
-def zenoh_threads() -> dict[int, str]:
-    """Zenoh's runtime threads in this process now: thread id -> name."""
-    found = {}
-    for task in TASKS.iterdir():
+def zenoh_threads(pid: int | None = None) -> dict[int, str]:
+    """Zenoh's runtime threads in this process (or in process ``pid``) now: thread id ->
+    name; none once that process is gone."""
+    found: dict[int, str] = {}
+    tasks = TASKS if pid is None else Path(f"/proc/{pid}/task")
+    try:
+        listing = list(tasks.iterdir())
+    except OSError:  # the process ended
+        return found
+    for task in listing:
         try:
             name = (task / "comm").read_text().strip()
         except OSError:  # the thread ended meanwhile

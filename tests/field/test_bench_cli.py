@@ -60,16 +60,20 @@ def test_the_field_benchmark_times_the_run_inside_its_clock_samples(
     assert s0 > 0.0 and s1 < 5.0
 
 
-def test_the_field_benchmark_keys_and_names_the_zenoh_threads_priority(
+def test_the_field_benchmark_keys_and_names_the_zenoh_threads_priorities(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     """``--resume`` matches runs by their plan entry, the Zenoh threads' SCHED_FIFO
-    included (a run saved before that key is the row without it); the row says it."""
+    included, the robots' and sim_hw's (a run saved before a key is the row without it);
+    the row says it."""
     bench = _field_benchmark(monkeypatch)
     old = {"speed": 1.0, "duration": 60.0, "sim_s": 60.0, "detector_latency_s": 0.05,
            "estimator_realtime": 10, "own_core": False}  # fmt: skip
     new = {**old, "zenoh_realtime": 11}
-    assert bench._row_key(old) == (1.0, 60.0, 0.05, 10, False, None)
-    assert bench._row_key(new) == (1.0, 60.0, 0.05, 10, False, 11)
+    sim = {**new, "sim_hw_zenoh_realtime": 11}
+    assert bench._row_key(old) == (1.0, 60.0, 0.05, 10, False, None, None)
+    assert bench._row_key(new) == (1.0, 60.0, 0.05, 10, False, 11, None)
+    assert bench._row_key(sim) == (1.0, 60.0, 0.05, 10, False, 11, 11)
     assert bench._sched(old) == "SCHED_FIFO 10"
     assert bench._sched(new) == "SCHED_FIFO 10, Zenoh threads SCHED_FIFO 11"
+    assert bench._sched(sim) == "SCHED_FIFO 10, Zenoh threads SCHED_FIFO 11, sim_hw's too (11)"
