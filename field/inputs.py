@@ -9,7 +9,10 @@ measurements get there one of two ways:
   the node's ``health()['queue']``); a lidar scan is skipped, and counted
   (``scans_skipped``), when ``max_pending_scans`` (4 = 0.4 s at 10 Hz, more than the
   estimator's bursts of work) scans are already waiting. A value that is not a
-  measurement (a device status) goes to ``Outputs.device_status``;
+  measurement (a device status) goes to ``Outputs.device_status``. With
+  ``runtime.device_process`` (the default) the base, autopilot and lidar drivers are
+  ``field.device_host.HostedDriver``: their reader here only takes the decoded values
+  (and logs the raw frames) the device process relays;
 - **pulled by the estimator thread**, for a driver that announces its arrivals (it has
   an ``on_arrival`` attribute: the Zenoh detections driver, ``drivers.detections``).
   Its Zenoh callback queues the bytes in the driver and then puts a ``DeviceReady`` in
