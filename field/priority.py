@@ -65,8 +65,10 @@ _FIX = (
 )
 
 
-#: the names (``comm``) of Zenoh's runtime threads (zenoh 1.x: ZRuntime's pools)
-ZENOH_THREAD = re.compile(r"(rx|tx|net|acc|app)-\d+")
+#: the names (``comm``) of Zenoh's runtime threads (zenoh 1.x: ZRuntime's pools), and
+#: of the sim clock's follower (field/clock.py), which takes the clock off Zenoh's
+#: receive thread: it is favoured with them, as the clock was on that thread
+ZENOH_THREAD = re.compile(r"(rx|tx|net|acc|app)-\d+|sim-clock")
 TASKS = Path("/proc/self/task")
 
 

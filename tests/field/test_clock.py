@@ -11,6 +11,7 @@ import zenoh
 
 from drivers.zenoh_config import zenoh_config
 from field.clock import SimClockFollower, SystemClock
+from field.priority import zenoh_threads
 from sim_hw.clock import CLOCK_KEY, encode_clock
 
 
@@ -68,9 +69,12 @@ def test_sim_clock_follows_published_time_and_rejects_bad_messages(sessions) -> 
         assert waiter_done.is_set()
         assert follower.now() == pytest.approx(2.5)
         assert follower.rejected == 2
+        # off Zenoh's receive thread, on its own, named for runtime.zenoh_realtime
+        assert "sim-clock" in zenoh_threads().values()
     finally:
         publisher.undeclare()
         follower.close()
+    assert "sim-clock" not in zenoh_threads().values()
 
 
 def test_sim_clock_mirrors_its_time_into_a_shared_double(sessions) -> None:
