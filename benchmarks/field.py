@@ -338,21 +338,24 @@ def run_once(
     own_core: bool = False,
     zenoh_realtime: int | None = None,
     sim_hw_zenoh: int | None = None,
+    device_process: bool = False,
 ) -> dict[str, Any]:
     """One ``field sim`` run; ``own_core``: husky1 (with its SLAM worker) pinned to one
     CPU and everything else to the other, as when each robot has its own computer;
     ``realtime`` / ``zenoh_realtime``: the robots' ``runtime.estimator_realtime`` /
     ``zenoh_realtime``; ``sim_hw_zenoh``: sim_hw's Zenoh threads' SCHED_FIFO priority
     (the emulated devices send as separate hardware would, not waiting for the robots'
-    CPUs)."""
+    CPUs); ``device_process``: the robots' ``runtime.device_process``."""
     name = f"speed{speed:g}" + (f"-lat{latency_s:g}" if latency_s else "")
     name += (f"-rt{realtime}" if realtime else "") + ("-owncore" if own_core else "")
     name += f"-zrt{zenoh_realtime}" if zenoh_realtime else ""
     name += f"-simzrt{sim_hw_zenoh}" if sim_hw_zenoh else ""
+    name += "-dp" if device_process else ""
     run_dir = work / name
     shutil.rmtree(run_dir, ignore_errors=True)  # the sampler waits for a fresh launch.yaml
     cmd = [sys.executable, "-m", "field.cli", "sim", "--speed", str(speed)]
-    runtime = {"estimator_realtime": realtime, "zenoh_realtime": zenoh_realtime}
+    runtime = {"estimator_realtime": realtime, "zenoh_realtime": zenoh_realtime,
+               "device_process": device_process}  # fmt: skip
     runtime = {k: v for k, v in runtime.items() if v}
     if latency_s or runtime:
         sections = {"runtime": runtime} if runtime else None
@@ -385,6 +388,7 @@ def run_once(
         "estimator_realtime": realtime,
         "zenoh_realtime": zenoh_realtime,
         "sim_hw_zenoh_realtime": sim_hw_zenoh,
+        "device_process": device_process,
         "own_core": own_core,
         "duration": duration,
         "sim_s": sim_s,
@@ -435,11 +439,11 @@ def run_once(
 
 def _row_key(run: dict[str, Any]) -> tuple[Any, ...]:
     """A run's plan entry: (speed, sim s, detector latency, SCHED_FIFO, own core, the
-    Zenoh threads' SCHED_FIFO, sim_hw's Zenoh threads' SCHED_FIFO)."""
+    Zenoh threads' SCHED_FIFO, sim_hw's Zenoh threads' SCHED_FIFO, device process)."""
     duration = run.get("duration", float(round(run["sim_s"])))  # files from before the key
     return (run["speed"], duration, run["detector_latency_s"], run.get("estimator_realtime"),
             run.get("own_core", False), run.get("zenoh_realtime"),
-            run.get("sim_hw_zenoh_realtime"))  # fmt: skip
+            run.get("sim_hw_zenoh_realtime"), run.get("device_process", False))  # fmt: skip
 
 
 def realtime_permitted() -> bool:
@@ -466,6 +470,8 @@ def _sched(run: dict[str, Any]) -> str:
         text += f", Zenoh threads SCHED_FIFO {run['zenoh_realtime']}"
     if run.get("sim_hw_zenoh_realtime"):
         text += f", sim_hw's too ({run['sim_hw_zenoh_realtime']})"
+    if run.get("device_process"):
+        text += ", device process"
     return text + (f", {ROBOTS[0]} own core" if run.get("own_core") else "")
 
 
@@ -608,10 +614,14 @@ DEFINITIONS = (
     "CAP_SYS_NICE would run them; both robots' threads, on the same 2 cores); 'Zenoh "
     "threads SCHED_FIFO 11': also each robot process's Zenoh runtime threads "
     "(`runtime.zenoh_realtime`: rx, tx, net, acc, app), above the estimators; 'sim_hw's "
-    "too': sim_hw's Zenoh threads as well (set by this benchmark as they appear): the "
-    "emulated devices share the robots' 2 cores, and without it a detection put by the "
-    "emulated detector waits in sim_hw for a CPU the robots' favoured threads hold (the "
-    "transit in below), which a detector on hardware of its own would not; 'husky1 "
+    "too': sim_hw's Zenoh threads as well (set by this benchmark as they appear), so "
+    "that the emulated devices, which share the robots' 2 cores here, send without "
+    "waiting for the robots' favoured threads, as devices on hardware of their own would "
+    "(in two ad hoc rounds on this host the transit in below stayed at p99 41-71 ms "
+    "with it, as without); 'device process': the robots' base, autopilot and lidar "
+    "drivers in a child process each (`runtime.device_process`, field/device_host.py; "
+    "the robot configs' runtime with the two SCHED_FIFO settings), its CPU in the "
+    "robot's; 'husky1 "
     "own core': husky1's node and SLAM worker pinned to one CPU and everything else "
     "(husky2, sim_hw, field sim) to the other, as when every robot has its own computer "
     "(Linux CPU affinity); in the SCHED_FIFO rows this benchmark's own threads (its "
@@ -684,19 +694,23 @@ def main() -> int:
         saved = json.loads((RESULTS / "field.json").read_text())
         (RESULTS / "field.md").write_text(markdown({**saved, "definitions": DEFINITIONS}))
         return 0
-    z = ZENOH_REALTIME
+    z, rt = ZENOH_REALTIME, REALTIME
     plan = (  # (speed, sim s, detector latency, estimator SCHED_FIFO, husky1 own core,
-        #      Zenoh threads SCHED_FIFO, sim_hw's Zenoh threads SCHED_FIFO)
-        [(1.0, 15.0, 0.0, None, False, None, None), (1.0, 15.0, 0.05, None, False, None, None)]
+        #      Zenoh threads SCHED_FIFO, sim_hw's Zenoh threads SCHED_FIFO, device process)
+        [(1.0, 15.0, 0.0, None, False, None, None, False),
+         (1.0, 15.0, 0.05, None, False, None, None, False)]
         if args.quick
-        else [(1.0, 60.0, 0.0, None, False, None, None), (1.5, 40.0, 0.0, None, False, None, None),
-              (2.0, 40.0, 0.0, None, False, None, None), (3.0, 40.0, 0.0, None, False, None, None),
-              (1.0, 60.0, 0.05, None, False, None, None),
-              (1.0, 60.0, 0.0, REALTIME, False, None, None),
-              (1.0, 60.0, 0.05, REALTIME, False, None, None),
-              (1.0, 60.0, 0.05, REALTIME, False, z, None),
-              (1.0, 60.0, 0.05, REALTIME, False, z, z),
-              (1.0, 60.0, 0.05, REALTIME, True, None, None)]
+        else [(1.0, 60.0, 0.0, None, False, None, None, False),
+              (1.5, 40.0, 0.0, None, False, None, None, False),
+              (2.0, 40.0, 0.0, None, False, None, None, False),
+              (3.0, 40.0, 0.0, None, False, None, None, False),
+              (1.0, 60.0, 0.05, None, False, None, None, False),
+              (1.0, 60.0, 0.0, rt, False, None, None, False),
+              (1.0, 60.0, 0.05, rt, False, None, None, False),
+              (1.0, 60.0, 0.05, rt, False, z, None, False),
+              (1.0, 60.0, 0.05, rt, False, z, None, True),  # the robot configs' runtime
+              (1.0, 60.0, 0.05, rt, False, z, z, True),
+              (1.0, 60.0, 0.05, rt, True, None, None, False)]
     )  # fmt: skip
     work = Path(args.work)
     work.mkdir(parents=True, exist_ok=True)
@@ -711,16 +725,17 @@ def main() -> int:
     if any(row[4] for row in plan):
         two_cpus()  # refuse before any run, not half-way
     for row in plan:
-        speed, duration, latency_s, realtime, own_core, zenoh_rt, sim_zrt = row
+        speed, duration, latency_s, realtime, own_core, zenoh_rt, sim_zrt, devices = row
         kept = done.get(row)
         if kept is not None:
             report["runs"].append(kept)
             continue
         print(f"field sim at speed {speed:g} for {duration:g} s, detector latency "
               f"{latency_s:g} s, estimator SCHED_FIFO {realtime}, own core {own_core}, "
-              f"Zenoh threads SCHED_FIFO {zenoh_rt}, sim_hw's {sim_zrt} ...",
-              flush=True)  # fmt: skip
-        run = run_once(speed, duration, work, latency_s, realtime, own_core, zenoh_rt, sim_zrt)
+              f"Zenoh threads SCHED_FIFO {zenoh_rt}, sim_hw's {sim_zrt}, device process "
+              f"{devices} ...", flush=True)  # fmt: skip
+        run = run_once(speed, duration, work, latency_s, realtime, own_core, zenoh_rt, sim_zrt,
+                       devices)  # fmt: skip
         report["runs"].append(run)
         (work / "field.json").write_text(json.dumps(report, indent=2))  # kept if a later run fails
     publish("field", report, markdown(report))

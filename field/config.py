@@ -194,7 +194,10 @@ class RuntimeConfig(Section):
     scheduler (field/priority.py; set at most one): SCHED_FIFO is what measurably cut
     the latency; ``zenoh_realtime`` (above the estimator's) cut it further in-node.
     ``device_process``: the base, autopilot and lidar drivers run in a child process
-    (field/device_host.py), so that their decoding does not hold the node's GIL.
+    (field/device_host.py), so that their decoding does not hold the node's GIL. It
+    costs CPU (pickling, pipes: +0.02-0.10 cores per robot in benchmarks/field.py runs)
+    and pays on a robot's computer, with cores to spare; off by default, as in the
+    emulated fleets (two robots and sim_hw on 2 cores); the robot configs turn it on.
     """
 
     gil_switch_interval_s: Annotated[float, Field(gt=0.0, le=0.1)] = 0.005
@@ -205,7 +208,7 @@ class RuntimeConfig(Section):
     #: SCHED_FIFO priority of Zenoh's runtime threads (field/priority.py; CAP_SYS_NICE)
     zenoh_realtime: Annotated[StrictInt, Field(ge=1, le=99)] | None = None
     #: the hardware drivers in a process of their own (field/device_host.py)
-    device_process: StrictBool = True
+    device_process: StrictBool = False
 
     @model_validator(mode="after")
     def _one_priority(self) -> RuntimeConfig:

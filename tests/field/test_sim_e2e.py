@@ -5,7 +5,9 @@ reproduces each robot's recorded estimates exactly from its raw device bytes, al
 where the SLAM graph slides (the wheel-GPS robot runs a 3 s window here). The robots
 reach each other and sim_hw through a Zenoh router here (``router: true``: ``field
 router``, the robots its clients); tests/field/test_restart_e2e.py runs the default
-peer mesh."""
+peer mesh. The robots' drivers run in their device processes here
+(``runtime.device_process``, field/device_host.py), as in the robot configs: replay
+from the raw frames they relayed is exact too."""
 
 from __future__ import annotations
 
@@ -35,6 +37,7 @@ def run_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("sim")
     fleet = yaml.safe_load(DEFAULT_FLEET.read_text())
     for robot in fleet["robots"]:
+        robot["runtime"] = {**robot.get("runtime", {}), "device_process": True}
         if robot["slam"]["engine"] == "wheel_gps":
             robot["slam"]["params"] = dict(WINDOW)
     fleet["router"] = True
