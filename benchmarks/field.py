@@ -620,8 +620,7 @@ DEFINITIONS = (
     "(in two ad hoc rounds on this host the transit in below stayed at p99 41-71 ms "
     "with it, as without); 'device process': the robots' base, autopilot and lidar "
     "drivers in a child process each (`runtime.device_process`, field/device_host.py; "
-    "the robot configs' runtime with the two SCHED_FIFO settings), its CPU in the "
-    "robot's; 'husky1 "
+    "opt-in), its CPU counted in the robot's; 'husky1 "
     "own core': husky1's node and SLAM worker pinned to one CPU and everything else "
     "(husky2, sim_hw, field sim) to the other, as when every robot has its own computer "
     "(Linux CPU affinity); in the SCHED_FIFO rows this benchmark's own threads (its "
@@ -708,7 +707,7 @@ def main() -> int:
               (1.0, 60.0, 0.0, rt, False, None, None, False),
               (1.0, 60.0, 0.05, rt, False, None, None, False),
               (1.0, 60.0, 0.05, rt, False, z, None, False),
-              (1.0, 60.0, 0.05, rt, False, z, None, True),  # the robot configs' runtime
+              (1.0, 60.0, 0.05, rt, False, z, None, True),
               (1.0, 60.0, 0.05, rt, False, z, z, True),
               (1.0, 60.0, 0.05, rt, True, None, None, False)]
     )  # fmt: skip

@@ -10,7 +10,7 @@ measurements get there one of two ways:
   (``scans_skipped``), when ``max_pending_scans`` (4 = 0.4 s at 10 Hz, more than the
   estimator's bursts of work) scans are already waiting. A value that is not a
   measurement (a device status) goes to ``Outputs.device_status``. With
-  ``runtime.device_process`` (the robot configs) the base, autopilot and lidar drivers are
+  ``runtime.device_process`` (opt-in) the base, autopilot and lidar drivers are
   ``field.device_host.HostedDriver``: their reader here only takes the decoded values
   (and logs the raw frames) the device process relays;
 - **pulled by the estimator thread**, for a driver that announces its arrivals (it has

@@ -32,4 +32,4 @@ bridge: {ros2: true, ros2_namespace: /husky1}
 # needs CAP_SYS_NICE, which deploy/systemd/fieldstack@.service gives
 # (AmbientCapabilities); without it field run refuses to start, saying so (remove
 # this line to run without).
-runtime: {estimator_realtime: 10, zenoh_realtime: 11, device_process: true}
+runtime: {estimator_realtime: 10, zenoh_realtime: 11}

@@ -28,7 +28,6 @@ def test_robot_configs_validate(name: str) -> None:
     assert config.devices.base == "socketcan:can0"
     assert config.runtime.estimator_realtime == 10  # the deployed latency (README)
     assert config.runtime.zenoh_realtime == 11  # above the estimator: receives meanwhile
-    assert config.runtime.device_process  # drivers off the node's GIL (field/device_host.py)
 
 
 @pytest.mark.parametrize("name", ["sim_default.yaml", "sim_cycle3.yaml"])

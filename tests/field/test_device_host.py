@@ -136,7 +136,7 @@ def test_a_device_that_cannot_be_opened_fails_open_naming_it() -> None:
         DeviceHost.open({"lidar": "ftp://x"}, SystemClock(), {}, "husky1")
 
 
-def test_the_device_process_outlives_a_ctrl_c_and_its_death_is_an_error_in_the_node(endpoints) -> None:
+def test_the_device_process_outlives_a_ctrl_c_and_its_death_is_a_node_error(endpoints) -> None:
     drivers = DeviceHost.open({"base": endpoints["base"]}, SystemClock(), {}, "husky1")
     base = drivers["base"]
     process = base._host._process

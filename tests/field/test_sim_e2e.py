@@ -6,8 +6,8 @@ where the SLAM graph slides (the wheel-GPS robot runs a 3 s window here). The ro
 reach each other and sim_hw through a Zenoh router here (``router: true``: ``field
 router``, the robots its clients); tests/field/test_restart_e2e.py runs the default
 peer mesh. The robots' drivers run in their device processes here
-(``runtime.device_process``, field/device_host.py), as in the robot configs: replay
-from the raw frames they relayed is exact too."""
+(``runtime.device_process``, field/device_host.py): replay from the raw frames they
+relayed is exact too."""
 
 from __future__ import annotations
 
