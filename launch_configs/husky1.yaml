@@ -26,9 +26,9 @@ bridge: {ros2: true, ros2_namespace: /husky1}
 # The estimator thread at SCHED_FIFO 10 and Zenoh's threads at 11, above it, so a
 # detection is received while the estimator works (field/priority.py). In the emulated
 # fleet with a camera's 50 ms detector latency, on a busy 2-core host, detection to
-# estimate p99 inside the node was 35 / 22 ms (lidar / wheel-GPS robot) with both,
-# 58 / 33 with the estimator's alone and 186 / 108 at normal scheduling; seen by a
-# subscriber 79 / 55, 97 / 74 and 163 / 118 (README, benchmarks/results/field.md). It
+# estimate p99 inside the node was 32 / 23 ms (lidar / wheel-GPS robot) with both,
+# 56 / 29 with the estimator's alone and 77 / 65 at normal scheduling; seen by a
+# subscriber 75 / 62, 84 / 72 and 81 / 78 (README, benchmarks/results/field.md). It
 # needs CAP_SYS_NICE, which deploy/systemd/fieldstack@.service gives
 # (AmbientCapabilities); without it field run refuses to start, saying so (remove
 # this line to run without).
