@@ -24,7 +24,8 @@ robot's data for a detection's instant when it arrives); ``camera`` — the defa
 with those 50 ms detectors, normal scheduling, no pinning; ``realtime, camera`` — that
 with every estimator thread at ``SCHED_FIFO`` 10 (as the robot configs run it); ``realtime,
 zenoh realtime, camera`` — that with each robot's Zenoh threads at ``SCHED_FIFO`` 11
-(``runtime.zenoh_realtime``). Each
+(``runtime.zenoh_realtime``); ``…, device process, camera`` — that with the drivers in
+each robot's device process (``runtime.device_process``, field/device_host.py). Each
 run's output
 is in ``<run dir>/field-sim.out``.
 
@@ -73,6 +74,7 @@ VARIANTS: dict[str, list[str]] = {
     "camera": [],
     "realtime, camera": [],
     "realtime, zenoh realtime, camera": [],
+    "realtime, zenoh realtime, device process, camera": [],
 }
 #: variant -> config sections every robot of the default fleet gets
 SECTIONS: dict[str, dict[str, dict[str, Any]]] = {
@@ -86,6 +88,9 @@ SECTIONS: dict[str, dict[str, dict[str, Any]]] = {
     "realtime, zenoh realtime, camera": {
         "runtime": {"estimator_realtime": 10, "zenoh_realtime": 11}
     },
+    "realtime, zenoh realtime, device process, camera": {
+        "runtime": {"estimator_realtime": 10, "zenoh_realtime": 11, "device_process": True}
+    },
 }
 #: variant -> the emulated detectors' latency (s; sim_hw/detector.py ``latency_s``)
 DETECTOR_LATENCY = {
@@ -93,6 +98,7 @@ DETECTOR_LATENCY = {
     "camera": 0.05,
     "realtime, camera": 0.05,
     "realtime, zenoh realtime, camera": 0.05,
+    "realtime, zenoh realtime, device process, camera": 0.05,
 }
 #: variant -> the robot given CPU 1 to itself (with its child processes)
 OWN_CORE = {
