@@ -70,11 +70,11 @@ def test_sim_clock_follows_published_time_and_rejects_bad_messages(sessions) -> 
         assert follower.now() == pytest.approx(2.5)
         assert follower.rejected == 2
         # off Zenoh's receive thread, on its own, named for runtime.zenoh_realtime
-        assert "sim-clock" in zenoh_threads().values()
+        assert zenoh_threads().get(follower._thread.native_id) == "sim-clock"
     finally:
         publisher.undeclare()
         follower.close()
-    assert "sim-clock" not in zenoh_threads().values()
+    assert not follower._thread.is_alive()  # close ends it
 
 
 def test_sim_clock_mirrors_its_time_into_a_shared_double(sessions) -> None:
