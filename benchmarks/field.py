@@ -57,6 +57,9 @@ REALTIME = 10
 #: the SCHED_FIFO priority of the robots' Zenoh threads in the row that raises them
 #: (``runtime.zenoh_realtime``): above the estimators, so a sample is received at once
 ZENOH_REALTIME = 11
+#: the SCHED_FIFO priority of the node's other threads in the row that sets it
+#: (``runtime.node_realtime``): below the estimators, above every normal thread
+NODE_REALTIME = 9
 #: the benchmark's own threads in those rows: below the nodes, above everything else
 OBSERVER_REALTIME = 5
 EPS = 1e-9
@@ -339,23 +342,26 @@ def run_once(
     zenoh_realtime: int | None = None,
     sim_hw_zenoh: int | None = None,
     device_process: bool = False,
+    node_realtime: int | None = None,
 ) -> dict[str, Any]:
     """One ``field sim`` run; ``own_core``: husky1 (with its SLAM worker) pinned to one
     CPU and everything else to the other, as when each robot has its own computer;
     ``realtime`` / ``zenoh_realtime``: the robots' ``runtime.estimator_realtime`` /
     ``zenoh_realtime``; ``sim_hw_zenoh``: sim_hw's Zenoh threads' SCHED_FIFO priority
     (the emulated devices send as separate hardware would, not waiting for the robots'
-    CPUs); ``device_process``: the robots' ``runtime.device_process``."""
+    CPUs); ``device_process`` / ``node_realtime``: the robots' ``runtime.device_process``
+    / ``node_realtime``."""
     name = f"speed{speed:g}" + (f"-lat{latency_s:g}" if latency_s else "")
     name += (f"-rt{realtime}" if realtime else "") + ("-owncore" if own_core else "")
     name += f"-zrt{zenoh_realtime}" if zenoh_realtime else ""
     name += f"-simzrt{sim_hw_zenoh}" if sim_hw_zenoh else ""
     name += "-dp" if device_process else ""
+    name += f"-nrt{node_realtime}" if node_realtime else ""
     run_dir = work / name
     shutil.rmtree(run_dir, ignore_errors=True)  # the sampler waits for a fresh launch.yaml
     cmd = [sys.executable, "-m", "field.cli", "sim", "--speed", str(speed)]
     runtime = {"estimator_realtime": realtime, "zenoh_realtime": zenoh_realtime,
-               "device_process": device_process}  # fmt: skip
+               "device_process": device_process, "node_realtime": node_realtime}  # fmt: skip
     runtime = {k: v for k, v in runtime.items() if v}
     if latency_s or runtime:
         sections = {"runtime": runtime} if runtime else None
@@ -389,6 +395,7 @@ def run_once(
         "zenoh_realtime": zenoh_realtime,
         "sim_hw_zenoh_realtime": sim_hw_zenoh,
         "device_process": device_process,
+        "node_realtime": node_realtime,
         "own_core": own_core,
         "duration": duration,
         "sim_s": sim_s,
@@ -439,11 +446,13 @@ def run_once(
 
 def _row_key(run: dict[str, Any]) -> tuple[Any, ...]:
     """A run's plan entry: (speed, sim s, detector latency, SCHED_FIFO, own core, the
-    Zenoh threads' SCHED_FIFO, sim_hw's Zenoh threads' SCHED_FIFO, device process)."""
+    Zenoh threads' SCHED_FIFO, sim_hw's Zenoh threads' SCHED_FIFO, device process, the
+    node's other threads' SCHED_FIFO)."""
     duration = run.get("duration", float(round(run["sim_s"])))  # files from before the key
     return (run["speed"], duration, run["detector_latency_s"], run.get("estimator_realtime"),
             run.get("own_core", False), run.get("zenoh_realtime"),
-            run.get("sim_hw_zenoh_realtime"), run.get("device_process", False))  # fmt: skip
+            run.get("sim_hw_zenoh_realtime"), run.get("device_process", False),
+            run.get("node_realtime"))  # fmt: skip
 
 
 def realtime_permitted() -> bool:
@@ -472,6 +481,8 @@ def _sched(run: dict[str, Any]) -> str:
         text += f", sim_hw's too ({run['sim_hw_zenoh_realtime']})"
     if run.get("device_process"):
         text += ", device process"
+    if run.get("node_realtime"):
+        text += f", the node's other threads SCHED_FIFO {run['node_realtime']}"
     return text + (f", {ROBOTS[0]} own core" if run.get("own_core") else "")
 
 
@@ -620,7 +631,10 @@ DEFINITIONS = (
     "(in two ad hoc rounds on this host the transit in below stayed at p99 41-71 ms "
     "with it, as without); 'device process': the robots' base, autopilot and lidar "
     "drivers in a child process each (`runtime.device_process`, field/device_host.py; "
-    "opt-in), its CPU counted in the robot's; 'husky1 "
+    "opt-in), its CPU counted in the robot's; 'the node's other threads SCHED_FIFO 9': "
+    "every other thread of each robot process too (`runtime.node_realtime`: readers, "
+    "bridges, the run loop), below the estimators, so that a thread holding the GIL is "
+    "never starved by normal work on the machine; 'husky1 "
     "own core': husky1's node and SLAM worker pinned to one CPU and everything else "
     "(husky2, sim_hw, field sim) to the other, as when every robot has its own computer "
     "(Linux CPU affinity); in the SCHED_FIFO rows this benchmark's own threads (its "
@@ -695,21 +709,23 @@ def main() -> int:
         return 0
     z, rt = ZENOH_REALTIME, REALTIME
     plan = (  # (speed, sim s, detector latency, estimator SCHED_FIFO, husky1 own core,
-        #      Zenoh threads SCHED_FIFO, sim_hw's Zenoh threads SCHED_FIFO, device process)
-        [(1.0, 15.0, 0.0, None, False, None, None, False),
-         (1.0, 15.0, 0.05, None, False, None, None, False)]
+        #      Zenoh threads SCHED_FIFO, sim_hw's Zenoh threads SCHED_FIFO, device process,
+        #      the node's other threads SCHED_FIFO)
+        [(1.0, 15.0, 0.0, None, False, None, None, False, None),
+         (1.0, 15.0, 0.05, None, False, None, None, False, None)]
         if args.quick
-        else [(1.0, 60.0, 0.0, None, False, None, None, False),
-              (1.5, 40.0, 0.0, None, False, None, None, False),
-              (2.0, 40.0, 0.0, None, False, None, None, False),
-              (3.0, 40.0, 0.0, None, False, None, None, False),
-              (1.0, 60.0, 0.05, None, False, None, None, False),
-              (1.0, 60.0, 0.0, rt, False, None, None, False),
-              (1.0, 60.0, 0.05, rt, False, None, None, False),
-              (1.0, 60.0, 0.05, rt, False, z, None, False),
-              (1.0, 60.0, 0.05, rt, False, z, None, True),
-              (1.0, 60.0, 0.05, rt, False, z, z, True),
-              (1.0, 60.0, 0.05, rt, True, None, None, False)]
+        else [(1.0, 60.0, 0.0, None, False, None, None, False, None),
+              (1.5, 40.0, 0.0, None, False, None, None, False, None),
+              (2.0, 40.0, 0.0, None, False, None, None, False, None),
+              (3.0, 40.0, 0.0, None, False, None, None, False, None),
+              (1.0, 60.0, 0.05, None, False, None, None, False, None),
+              (1.0, 60.0, 0.0, rt, False, None, None, False, None),
+              (1.0, 60.0, 0.05, rt, False, None, None, False, None),
+              (1.0, 60.0, 0.05, rt, False, z, None, False, None),
+              (1.0, 60.0, 0.05, rt, False, z, None, False, NODE_REALTIME),
+              (1.0, 60.0, 0.05, rt, False, z, None, True, None),
+              (1.0, 60.0, 0.05, rt, False, z, z, True, None),
+              (1.0, 60.0, 0.05, rt, True, None, None, False, None)]
     )  # fmt: skip
     work = Path(args.work)
     work.mkdir(parents=True, exist_ok=True)
@@ -719,12 +735,12 @@ def main() -> int:
         saved = json.loads((work / "field.json").read_text())
         report["machine"] = saved["machine"]  # the machine as the first run found it
         done = {_row_key(r): r for r in saved["runs"]}
-    if any(row[3] or row[5] or row[6] for row in plan) and not realtime_permitted():
-        plan = [row for row in plan if not (row[3] or row[5] or row[6])]
+    if any(row[3] or row[5] or row[6] or row[8] for row in plan) and not realtime_permitted():
+        plan = [row for row in plan if not (row[3] or row[5] or row[6] or row[8])]
     if any(row[4] for row in plan):
         two_cpus()  # refuse before any run, not half-way
     for row in plan:
-        speed, duration, latency_s, realtime, own_core, zenoh_rt, sim_zrt, devices = row
+        speed, duration, latency_s, realtime, own_core, zenoh_rt, sim_zrt, devices, node_rt = row
         kept = done.get(row)
         if kept is not None:
             report["runs"].append(kept)
@@ -732,9 +748,9 @@ def main() -> int:
         print(f"field sim at speed {speed:g} for {duration:g} s, detector latency "
               f"{latency_s:g} s, estimator SCHED_FIFO {realtime}, own core {own_core}, "
               f"Zenoh threads SCHED_FIFO {zenoh_rt}, sim_hw's {sim_zrt}, device process "
-              f"{devices} ...", flush=True)  # fmt: skip
+              f"{devices}, node threads SCHED_FIFO {node_rt} ...", flush=True)  # fmt: skip
         run = run_once(speed, duration, work, latency_s, realtime, own_core, zenoh_rt, sim_zrt,
-                       devices)  # fmt: skip
+                       devices, node_rt)  # fmt: skip
         report["runs"].append(run)
         (work / "field.json").write_text(json.dumps(report, indent=2))  # kept if a later run fails
     publish("field", report, markdown(report))

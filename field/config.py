@@ -192,7 +192,9 @@ class RuntimeConfig(Section):
     in 20 ms, well within a socket buffer.
     ``estimator_nice`` / ``estimator_realtime`` favour the estimator thread with the
     scheduler (field/priority.py; set at most one): SCHED_FIFO is what measurably cut
-    the latency; ``zenoh_realtime`` (above the estimator's) cut it further in-node.
+    the latency; ``zenoh_realtime`` (above the estimator's) cut it further in-node;
+    ``node_realtime`` (below it) gives every other thread of the node SCHED_FIFO, so
+    that a thread holding the GIL is never starved by normal work.
     ``device_process``: the base, autopilot and lidar drivers run in a child process
     (field/device_host.py), so that their decoding does not hold the node's GIL. It
     costs CPU (pickling, pipes: +0.02-0.10 cores per robot in benchmarks/field.py runs).
@@ -207,6 +209,9 @@ class RuntimeConfig(Section):
     estimator_realtime: Annotated[StrictInt, Field(ge=1, le=99)] | None = None
     #: SCHED_FIFO priority of Zenoh's runtime threads (field/priority.py; CAP_SYS_NICE)
     zenoh_realtime: Annotated[StrictInt, Field(ge=1, le=99)] | None = None
+    #: SCHED_FIFO priority of every other thread of the node, below the estimator's
+    #: (field/priority.py; CAP_SYS_NICE)
+    node_realtime: Annotated[StrictInt, Field(ge=1, le=99)] | None = None
     #: the hardware drivers in a process of their own (field/device_host.py)
     device_process: StrictBool = False
 
@@ -216,6 +221,13 @@ class RuntimeConfig(Section):
             raise ValueError(
                 "estimator_nice has no effect under estimator_realtime (SCHED_FIFO); "
                 "fix: set only one of them"
+            )
+        if self.node_realtime is not None and not (
+            self.estimator_realtime is not None and self.node_realtime < self.estimator_realtime
+        ):
+            raise ValueError(
+                "node_realtime must be below estimator_realtime (the estimator first); "
+                "fix: set estimator_realtime above it, or remove node_realtime"
             )
         return self
 

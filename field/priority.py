@@ -37,8 +37,22 @@ ms). It does not shorten the hop before the robot: the sender's threads (the emu
 detector's process, at normal priority) still wait behind the favoured threads. The
 callbacks still take the GIL, for at most ``gil_switch_interval_s`` behind the
 estimator. The runtime starts its pools lazily (the receive threads with the first
-connection), so ``ZenohThreadFavour.update`` is called again and again (``field run``
+connection), so ``ThreadFavour.update`` is called again and again (``field run``
 does every 0.2 s) and gives each Zenoh thread it has not seen yet the priority.
+
+``node_realtime``: ``SCHED_FIFO`` at that priority, below the estimator's, for every
+other thread of the node process (the drivers' readers, the bridges, the SLAM job
+results, the run loop; ``ThreadFavour.update`` takes each as it appears). Every thread
+of the node takes the GIL, so a normal thread holding it, preempted by the other
+robot's real-time threads, held up the estimator and Zenoh's callbacks behind it (a
+priority inversion through the GIL: the ``blocked`` time and the transit in of
+benchmarks/field.py). With every thread of the node real-time, a GIL holder is never
+starved by normal work on the machine. In two alternating ad hoc pairs (the default
+fleet at 1x, a camera's latency, estimators at 10 and Zenoh's threads at 11; the
+benchmark's own run function) it cut the p99 seen by a subscriber from 71-72 / 62-68
+to 42-48 / 49-54 ms (lidar / wheel-GPS robot) and the in-node p99 from 45-56 / 24-33
+to 16-28 / 16-20 ms; sim_hw, now the only normal process left to the robots' CPUs,
+fell to 0.93-0.94 of real time.
 
 A negative niceness needs ``CAP_SYS_NICE`` or a ``RLIMIT_NICE`` allowing it
 (``LimitNICE=`` in a systemd unit), a real-time priority ``CAP_SYS_NICE`` or
@@ -106,23 +120,50 @@ def zenoh_threads(pid: int | None = None) -> dict[int, str]:
     return found
 
 
-class ZenohThreadFavour:
-    """Gives Zenoh's runtime threads ``runtime.zenoh_realtime`` (``None``: does nothing)
-    as they appear; ``favoured``: every thread it set so far (id -> name)."""
+class ThreadFavour:
+    """Gives Zenoh's runtime threads ``runtime.zenoh_realtime`` and every other thread of
+    this process still at normal scheduling ``runtime.node_realtime`` (each ``None``:
+    left alone), as they appear; ``favoured``: every thread it set so far (id -> name).
+    A thread that set its own policy (the estimator's) keeps it."""
 
     def __init__(self, runtime: RuntimeConfig) -> None:
         self.priority = runtime.zenoh_realtime
+        self.node_priority = runtime.node_realtime
         self.favoured: dict[int, str] = {}
 
     def update(self) -> dict[int, str]:
-        """Favour the Zenoh threads not seen before; those (``PriorityError`` if refused)."""
-        if self.priority is None:
-            return {}
-        new = {t: n for t, n in zenoh_threads().items() if self.favoured.get(t) != n}
-        for tid, name in new.items():
-            _realtime(tid, self.priority, f"Zenoh's thread {name}", "zenoh_realtime")
-            self.favoured[tid] = name
+        """Favour the threads not seen before; those (``PriorityError`` if refused)."""
+        new: dict[int, str] = {}
+        if self.priority is not None:
+            zenoh = {t: n for t, n in zenoh_threads().items() if self.favoured.get(t) != n}
+            for tid, name in zenoh.items():
+                _realtime(tid, self.priority, f"Zenoh's thread {name}", "zenoh_realtime")
+                self.favoured[tid] = new[tid] = name
+        if self.node_priority is not None:
+            for tid, name in _threads().items():
+                if tid in self.favoured or _policy(tid) != os.SCHED_OTHER:
+                    continue
+                _realtime(tid, self.node_priority, f"the node's thread {name}", "node_realtime")
+                self.favoured[tid] = new[tid] = name
         return new
+
+
+def _threads() -> dict[int, str]:
+    """Every thread of this process now: id -> name."""
+    found: dict[int, str] = {}
+    for task in TASKS.iterdir():
+        try:
+            found[int(task.name)] = (task / "comm").read_text().strip()
+        except OSError:  # the thread ended meanwhile
+            continue
+    return found
+
+
+def _policy(tid: int) -> int:
+    try:
+        return os.sched_getscheduler(tid) & ~os.SCHED_RESET_ON_FORK
+    except OSError:  # the thread ended meanwhile
+        return -1
 
 
 def favour_this_thread(runtime: RuntimeConfig) -> None:
@@ -143,9 +184,10 @@ def favour_this_thread(runtime: RuntimeConfig) -> None:
 
 def check_priority(runtime: RuntimeConfig) -> None:
     """Raise :class:`PriorityError` now if ``favour_this_thread(runtime)`` or
-    ``ZenohThreadFavour.update`` would: the settings are tried in a throwaway thread (the
+    ``ThreadFavour.update`` would: the settings are tried in a throwaway thread (the
     caller's own thread is untouched)."""
-    wanted = (runtime.estimator_nice, runtime.estimator_realtime, runtime.zenoh_realtime)
+    wanted = (runtime.estimator_nice, runtime.estimator_realtime, runtime.zenoh_realtime,
+              runtime.node_realtime)  # fmt: skip
     if all(value is None for value in wanted):
         return
     errors: list[PriorityError] = []
@@ -153,9 +195,11 @@ def check_priority(runtime: RuntimeConfig) -> None:
     def attempt() -> None:
         try:
             favour_this_thread(runtime)
+            tid = threading.get_native_id()
             if runtime.zenoh_realtime is not None:
-                tid = threading.get_native_id()
                 _realtime(tid, runtime.zenoh_realtime, "Zenoh's threads", "zenoh_realtime")
+            if runtime.node_realtime is not None:
+                _realtime(tid, runtime.node_realtime, "the node's threads", "node_realtime")
         except PriorityError as exc:
             errors.append(exc)
 

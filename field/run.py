@@ -34,7 +34,7 @@ from field.engines import effective_slam_config, make_slam_engine
 from field.estimator import EstimatorSpec, LinkSpec, RobotEstimator
 from field.node import RobotNode
 from field.outputs import Outputs
-from field.priority import ZenohThreadFavour, check_priority
+from field.priority import ThreadFavour, check_priority
 from field.recorder import RunRecorder
 from field.reference_feed import DRAIN_S, REFERENCE_INPUT, ReferenceFeed, can_build
 from field.slam_worker import SlamJobWorker
@@ -195,9 +195,10 @@ def start_robot(config: RobotConfig, run_dir: Path, *, clock_timeout: float = 10
 
 def run_until_signalled(config: RobotConfig, run_dir: Path) -> int:
     """``field run``: start, then stop on SIGINT/SIGTERM or when the node fails.
-    Meanwhile Zenoh's threads get ``runtime.zenoh_realtime`` as they appear."""
+    Meanwhile Zenoh's threads get ``runtime.zenoh_realtime``, and the node's other
+    threads ``runtime.node_realtime``, as they appear."""
     stop = threading.Event()
-    zenoh_favour = ZenohThreadFavour(config.runtime)
+    favour = ThreadFavour(config.runtime)
 
     def on_signal(signum: int, _frame: FrameType | None) -> None:
         stop.set()
@@ -209,10 +210,9 @@ def run_until_signalled(config: RobotConfig, run_dir: Path) -> int:
             while not stop.wait(0.2):
                 if robot.node.wait(0):
                     break
-                if favoured := zenoh_favour.update():
+                if favoured := favour.update():
                     names = ", ".join(sorted(favoured.values()))
-                    print(f"{config.id}: SCHED_FIFO {zenoh_favour.priority} for Zenoh's "
-                          f"{names}", flush=True)  # fmt: skip
+                    print(f"{config.id}: SCHED_FIFO for threads {names}", flush=True)
         finally:
             # a shutdown that hangs shows every thread's stack in the process log
             draining = DRAIN_S if robot.reference is not None else 0.0  # may take that long

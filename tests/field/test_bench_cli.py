@@ -72,11 +72,14 @@ def test_the_field_benchmark_keys_and_names_the_zenoh_threads_priorities(
     new = {**old, "zenoh_realtime": 11}
     sim = {**new, "sim_hw_zenoh_realtime": 11}
     dp = {**sim, "device_process": True}
-    assert bench._row_key(old) == (1.0, 60.0, 0.05, 10, False, None, None, False)
-    assert bench._row_key(new) == (1.0, 60.0, 0.05, 10, False, 11, None, False)
-    assert bench._row_key(sim) == (1.0, 60.0, 0.05, 10, False, 11, 11, False)
-    assert bench._row_key(dp) == (1.0, 60.0, 0.05, 10, False, 11, 11, True)
+    node = {**new, "node_realtime": 9}
+    assert bench._row_key(old) == (1.0, 60.0, 0.05, 10, False, None, None, False, None)
+    assert bench._row_key(new) == (1.0, 60.0, 0.05, 10, False, 11, None, False, None)
+    assert bench._row_key(sim) == (1.0, 60.0, 0.05, 10, False, 11, 11, False, None)
+    assert bench._row_key(dp) == (1.0, 60.0, 0.05, 10, False, 11, 11, True, None)
+    assert bench._row_key(node) == (1.0, 60.0, 0.05, 10, False, 11, None, False, 9)
     assert bench._sched(old) == "SCHED_FIFO 10"
     assert bench._sched(new) == "SCHED_FIFO 10, Zenoh threads SCHED_FIFO 11"
     assert bench._sched(sim) == "SCHED_FIFO 10, Zenoh threads SCHED_FIFO 11, sim_hw's too (11)"
     assert bench._sched(dp).endswith("sim_hw's too (11), device process")
+    assert bench._sched(node).endswith("11, the node's other threads SCHED_FIFO 9")

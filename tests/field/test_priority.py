@@ -115,12 +115,12 @@ def test_zenoh_threads_get_realtime_priority_as_they_appear() -> None:
     import zenoh
 
     from drivers.zenoh_config import zenoh_config
-    from field.priority import ZenohThreadFavour, zenoh_threads
+    from field.priority import ThreadFavour, zenoh_threads
     from sim_hw.runner import free_port
 
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    favour = ZenohThreadFavour(RuntimeConfig(zenoh_realtime=11))
-    assert ZenohThreadFavour(RuntimeConfig()).update() == {}  # not asked: nothing touched
+    favour = ThreadFavour(RuntimeConfig(zenoh_realtime=11))
+    assert ThreadFavour(RuntimeConfig()).update() == {}  # not asked: nothing touched
     with zenoh.open(zenoh_config(listen=[endpoint])) as listener:
         if not _has_cap_sys_nice():
             with pytest.raises(PriorityError, match=r"runtime\.zenoh_realtime"):
@@ -150,6 +150,68 @@ def test_zenoh_threads_get_realtime_priority_as_they_appear() -> None:
         finally:  # the runtime outlives the sessions: back to normal for the other tests
             for tid in zenoh_threads():
                 os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
+
+
+NODE_THREADS = """
+import json, os, threading
+from field.config import RuntimeConfig
+from field.priority import PriorityError, ThreadFavour, favour_this_thread
+
+runtime = RuntimeConfig(estimator_realtime=10, node_realtime=5)
+ready, done = threading.Event(), threading.Event()
+def estimator():
+    try:
+        favour_this_thread(runtime)
+    except PriorityError as exc:  # no CAP_SYS_NICE: say so and stop
+        print(json.dumps({"error": str(exc)}), flush=True)
+        os._exit(0)
+    ready.set()
+    done.wait()
+def reader():
+    done.wait()
+threads = [threading.Thread(target=estimator), threading.Thread(target=reader)]
+for t in threads:
+    t.start()
+ready.wait()
+try:
+    favoured = ThreadFavour(runtime).update()
+except PriorityError as exc:
+    print(json.dumps({"error": str(exc)}))
+else:
+    policy = lambda t: [os.sched_getscheduler(t.native_id) & ~os.SCHED_RESET_ON_FORK,
+                        os.sched_getparam(t.native_id).sched_priority]
+    print(json.dumps({"estimator": policy(threads[0]), "reader": policy(threads[1]),
+                      "main": [os.sched_getscheduler(0) & ~os.SCHED_RESET_ON_FORK,
+                               os.sched_getparam(0).sched_priority],
+                      "favoured": sorted(favoured) == sorted(
+                          [t.native_id for t in threads[1:]] + [threading.get_native_id()])}))
+done.set()
+"""
+
+
+def test_node_realtime_gives_every_other_thread_sched_fifo_below_the_estimator() -> None:
+    """In a child process (pytest's own threads stay as they are): the reader and main
+    threads get ``node_realtime``, the estimator keeps its higher priority."""
+    import json
+
+    out = subprocess.run([sys.executable, "-c", NODE_THREADS], cwd=ROOT, capture_output=True,
+                         text=True, timeout=60, check=True).stdout  # fmt: skip
+    result = json.loads(out)
+    if not _has_cap_sys_nice():
+        assert "runtime.node_realtime" in result["error"] or "runtime.estimator" in result["error"]
+        return
+    assert result["estimator"] == [os.SCHED_FIFO, 10]
+    assert result["reader"] == [os.SCHED_FIFO, 5] and result["main"] == [os.SCHED_FIFO, 5]
+    assert result["favoured"]
+
+
+@pytest.mark.parametrize(
+    "runtime",
+    [{"node_realtime": 5}, {"node_realtime": 10, "estimator_realtime": 10}],
+)
+def test_node_realtime_needs_a_higher_estimator_priority(runtime: dict[str, int]) -> None:
+    with pytest.raises(ValueError, match="node_realtime must be below estimator_realtime"):
+        RuntimeConfig(**runtime)
 
 
 def test_field_run_refuses_before_opening_anything(monkeypatch, tmp_path, capsys) -> None:
