@@ -19,13 +19,15 @@ neighbours:
   - {id: husky1, rule: hs_cf, common_targets: [t1, t2, t5]}
 logging: {run_dir: /var/log/fieldstack, record_raw: true}
 bridge: {ros2: true, ros2_namespace: /husky2}
-# The estimator thread at SCHED_FIFO 10 and Zenoh's threads at 11, above it, so a
-# detection is received while the estimator works (field/priority.py). In the emulated
+# The estimator thread at SCHED_FIFO 10, Zenoh's threads at 11, above it, so a
+# detection is received while the estimator works, and the node's other threads at 9,
+# so that none holding the GIL is starved by normal work (field/priority.py). In the emulated
 # fleet with a camera's 50 ms detector latency, on a busy 2-core host, detection to
-# estimate p99 inside the node was 32 / 23 ms (lidar / wheel-GPS robot) with both,
-# 56 / 29 with the estimator's alone and 77 / 65 at normal scheduling; seen by a
-# subscriber 75 / 62, 84 / 72 and 81 / 78 (README, benchmarks/results/field.md). It
+# estimate p99 inside the node was 17 / 21 ms (lidar / wheel-GPS robot) with all
+# three, 32 / 23 without node_realtime, 56 / 29 with the estimator's alone and 77 / 65
+# at normal scheduling; seen by a subscriber 44 / 42, 75 / 62, 84 / 72 and 81 / 78
+# (README, benchmarks/results/field.md). It
 # needs CAP_SYS_NICE, which deploy/systemd/fieldstack@.service gives
 # (AmbientCapabilities); without it field run refuses to start, saying so (remove
 # this line to run without).
-runtime: {estimator_realtime: 10, zenoh_realtime: 11}
+runtime: {estimator_realtime: 10, zenoh_realtime: 11, node_realtime: 9}

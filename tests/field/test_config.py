@@ -28,6 +28,7 @@ def test_robot_configs_validate(name: str) -> None:
     assert config.devices.base == "socketcan:can0"
     assert config.runtime.estimator_realtime == 10  # the deployed latency (README)
     assert config.runtime.zenoh_realtime == 11  # above the estimator: receives meanwhile
+    assert config.runtime.node_realtime == 9  # below it: no GIL holder starves
 
 
 @pytest.mark.parametrize("name", ["sim_default.yaml", "sim_cycle3.yaml"])
