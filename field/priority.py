@@ -104,6 +104,11 @@ def _realtime(tid: int, priority: int, what: str, key: str) -> None:
 def zenoh_threads(pid: int | None = None) -> dict[int, str]:
     """Zenoh's runtime threads in this process (or in process ``pid``) now: thread id ->
     name; none once that process is gone."""
+    return {tid: name for tid, name in _threads(pid).items() if ZENOH_THREAD.fullmatch(name)}
+
+
+def _threads(pid: int | None = None) -> dict[int, str]:
+    """Every thread of this process (or of process ``pid``) now: id -> name."""
     found: dict[int, str] = {}
     tasks = TASKS if pid is None else Path(f"/proc/{pid}/task")
     try:
@@ -112,11 +117,9 @@ def zenoh_threads(pid: int | None = None) -> dict[int, str]:
         return found
     for task in listing:
         try:
-            name = (task / "comm").read_text().strip()
+            found[int(task.name)] = (task / "comm").read_text().strip()
         except OSError:  # the thread ended meanwhile
             continue
-        if ZENOH_THREAD.fullmatch(name):
-            found[int(task.name)] = name
     return found
 
 
@@ -146,17 +149,6 @@ class ThreadFavour:
                 _realtime(tid, self.node_priority, f"the node's thread {name}", "node_realtime")
                 self.favoured[tid] = new[tid] = name
         return new
-
-
-def _threads() -> dict[int, str]:
-    """Every thread of this process now: id -> name."""
-    found: dict[int, str] = {}
-    for task in TASKS.iterdir():
-        try:
-            found[int(task.name)] = (task / "comm").read_text().strip()
-        except OSError:  # the thread ended meanwhile
-            continue
-    return found
 
 
 def _policy(tid: int) -> int:
