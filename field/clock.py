@@ -63,8 +63,9 @@ class SimClockFollower:
     The clock messages (one per sim tick: 200 a second at 1x) are taken by a thread of
     this follower from a Zenoh ring channel, not by a callback: a callback runs on
     Zenoh's receive thread and must take the GIL for every tick, so under load the
-    detections that come on the same link from ``sim_hw`` waited behind clock ticks
-    waiting for the GIL (issue 5: the benchmark's "transit in"). The ring keeps the
+    detections that come on the same link from ``sim_hw`` can wait behind clock ticks
+    waiting for the GIL (in two ad hoc A/B pairs this change did not reliably lower
+    benchmarks/field.py's "transit in"; it removes the wait by construction). The ring keeps the
     newest ``RING`` messages (only the newest time matters); the thread ends when the
     subscriber is undeclared (``close``) or the session closes.
     """

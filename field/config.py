@@ -198,8 +198,8 @@ class RuntimeConfig(Section):
     ``device_process``: the base, autopilot and lidar drivers run in a child process
     (field/device_host.py), so that their decoding does not hold the node's GIL. It
     costs CPU (pickling, pipes: +0.02-0.10 cores per robot in benchmarks/field.py runs).
-    On the 2-core emulation host it lowered the lidar robot's GIL-blocked time but not
-    shown its detection latency (README), so it is off by default, robot configs too.
+    On the 2-core emulation host it lowered the lidar robot's GIL-blocked time, but no
+    gain in its detection latency was shown (README): off by default, robot configs too.
     """
 
     gil_switch_interval_s: Annotated[float, Field(gt=0.0, le=0.1)] = 0.005

@@ -164,7 +164,6 @@ class HostedDriver:
         self._host = host
         self._pipe = pipe
         self._raw_sink = raw_sink
-        self.relayed = 0
 
     def recv(self, timeout: float | None = None) -> Any:
         """The driver's next value, its raw frames logged first; ``None`` on timeout."""
@@ -179,7 +178,6 @@ class HostedDriver:
                 self._raw_sink(*frame)
         if error:
             raise DeviceError(f"{self.kind} in the device process: {error}")
-        self.relayed += 1
         return value
 
     def command_velocity(self, v: float, omega: float) -> None:
