@@ -19,16 +19,18 @@ delivered.
 or add ``listen=`` as needed). Its emulated twin is ``sim_hw.detector``; the twin
 does not model perception failures such as false positives or wrong associations.
 
-Announcing arrivals: a consumer that sets ``on_arrival`` (a callable taking nothing)
-has it called on Zenoh's callback thread right after each payload is queued, so it can
-wake a thread of its own and drain the bus with ``recv(0)`` instead of keeping a thread
-blocked in ``recv`` (the robot node does: ``field.inputs``). It must not block and must
+Arrivals are taken by the bus's own thread, ``zrx-detections`` (drivers/zenoh_receiver.py:
+Zenoh's receive thread only hands them over, and the robot node gives that thread
+Zenoh's priority). Announcing arrivals: a consumer that sets ``on_arrival`` (a callable
+taking nothing) has it called on that thread right after each payload is queued, so it
+can wake a thread of its own and drain the bus with ``recv(0)`` instead of keeping a
+thread blocked in ``recv`` (the robot node does: ``field.inputs``). It must not block and must
 not call Zenoh; an exception it raises is counted and kept in ``health()``
 (``arrival_callback_errors``, ``last_arrival_error``); the payload is queued already.
 
 Raw tap and replay (``drivers.raw``): each payload is stamped with ``clock`` when it
 arrives and handed to ``raw_sink("detections", stamp, payload)`` on the caller's thread
-in ``recv``, just before it is decoded (never on Zenoh's callback thread). Payloads
+in ``recv``, just before it is decoded (never on the receiving thread). Payloads
 dropped by queue overflow are never decoded, so they are counted but not recorded.
 ``DetectionBus.from_recording(frames)`` decodes the recorded payloads with no Zenoh
 session and gives the same detections and rejection counters.
@@ -50,6 +52,7 @@ import numpy as np
 
 from drivers.raw import DETECTIONS_CHANNEL, RawSink, Recording
 from drivers.zenoh_config import published_at, zenoh_config
+from drivers.zenoh_receiver import SubscriberThread
 from estimation.types import TargetDetection
 
 WIRE_VERSION = 1
@@ -58,8 +61,9 @@ _KEYS = {"version", "robot", "target_id", "stamp", "relative_position", "covaria
 
 
 class Arrival(NamedTuple):
-    """A message at the Zenoh callback: ``wall``, the bus's ``wall`` clock then, and
-    ``published``, its publisher's timestamp (real time, ``published_at``; NaN if none)."""
+    """A message as the receiving thread took it: ``wall``, the bus's ``wall`` clock
+    then, and ``published``, its publisher's timestamp (real time, ``published_at``;
+    NaN if none)."""
 
     wall: float
     published: float
@@ -153,7 +157,7 @@ def parse_url(url: str) -> tuple[str, list[str], list[str]]:
 class DetectionBus:
     """Subscriber driver for detections; decodes on the caller's thread in ``recv``.
 
-    The Zenoh callback only copies bytes into a bounded queue (no Zenoh calls and no
+    The receiving thread only copies bytes into a bounded queue (no Zenoh calls and no
     blocking there, ros-zenoh-integration.md section 6); when the queue is full the
     oldest message is dropped and counted. ``clock`` stamps each arrival;
     ``last_delivery`` is the arrival stamp of the last delivered detection (for
@@ -184,7 +188,9 @@ class DetectionBus:
         self._wall = wall
         self._session = zenoh.open(zenoh_config(listen, connect))
         try:
-            self._sub = self._session.declare_subscriber(self.key, self._on_sample)
+            self._receiver = SubscriberThread(
+                self._session, self.key, self._on_sample, name="detections"
+            )
         except Exception:
             self._session.close()
             raise
@@ -245,7 +251,7 @@ class DetectionBus:
         if announce is not None:
             try:
                 announce()
-            except Exception as exc:  # Zenoh would print and swallow it: keep it in health
+            except Exception as exc:  # kept in health, the payload is queued already
                 with self._lock:
                     self.counts["arrival_callback_errors"] += 1
                     self.last_arrival_error = repr(exc)
@@ -304,6 +310,7 @@ class DetectionBus:
             "url": self.url,
             **{k: counts.get(k, 0) for k in ("received", "delivered", "dropped_overflow")},
             **self._arrival_errors(counts),
+            **(self._receiver.health() if self._session is not None else {}),
             "rejected": dict(rejected),
             "queued": self._queue.qsize(),
             "last_delivery": self.last_delivery,
@@ -322,7 +329,7 @@ class DetectionBus:
         if self._session is None:  # a replay
             return
         try:
-            self._sub.undeclare()
+            self._receiver.close()
         finally:
             self._session.close()
 

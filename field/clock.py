@@ -17,7 +17,7 @@ import threading
 import time
 from typing import Any, Protocol
 
-from field.proc_stats import name_thread
+from drivers.zenoh_receiver import SubscriberThread
 from sim_hw.clock import CLOCK_KEY, ClockDecodeError, decode_clock
 
 
@@ -60,45 +60,25 @@ class SimClockFollower:
     Time never runs backwards here: a stale or reordered clock message is counted
     in ``rejected`` and does not move the clock.
 
-    The clock messages (one per sim tick: 200 a second at 1x) are taken by a thread of
-    this follower from a Zenoh ring channel, not by a callback: a callback runs on
-    Zenoh's receive thread and must take the GIL for every tick, so under load the
-    detections that come on the same link from ``sim_hw`` can wait behind clock ticks
-    waiting for the GIL (in two ad hoc A/B pairs this change did not reliably lower
-    benchmarks/field.py's "transit in"; it removes the wait by construction). The ring keeps the
-    newest ``RING`` messages (only the newest time matters); the thread ends when the
-    subscriber is undeclared (``close``) or the session closes.
+    The clock messages (one per sim tick: 200 a second at 1x) are taken from a ring
+    channel by a thread named ``zrx-clock`` (drivers/zenoh_receiver.py), which
+    ``runtime.zenoh_realtime`` favours: the ring keeps the newest ``RING`` messages
+    (only the newest time matters). The thread ends when ``close`` undeclares the
+    subscriber or the session closes.
     """
 
     RING = 16
 
     def __init__(self, session: Any, key: str = CLOCK_KEY) -> None:
-        import zenoh
-
         self._t = 0.0
         self._started = threading.Event()
         self._changed = threading.Condition()
         self.received = 0
         self.rejected = 0
         self._mirror: Any = None
-        self._subscriber = session.declare_subscriber(key, zenoh.handlers.RingChannel(self.RING))
-        self._thread = threading.Thread(
-            target=self._follow, args=(self._subscriber.handler, zenoh.ZError),
-            name="sim-clock", daemon=True,
-        )  # fmt: skip
-        self._thread.start()
-
-    def _follow(self, handler: Any, closed: type[Exception]) -> None:
-        """Take every clock message (``recv`` waits without the GIL) until the channel
-        closes (``closed``: Zenoh's error for an empty, closed channel). Named
-        ``sim-clock``: ``runtime.zenoh_realtime`` favours it (field/priority.py)."""
-        name_thread("sim-clock")
-        while True:
-            try:
-                sample = handler.recv()
-            except closed:
-                return
-            self._on_sample(sample)
+        self._receiver = SubscriberThread(
+            session, key, self._on_sample, name="clock", capacity=self.RING, ring=True
+        )
 
     def _on_sample(self, sample: Any) -> None:
         try:
@@ -143,5 +123,4 @@ class SimClockFollower:
         return True
 
     def close(self) -> None:
-        self._subscriber.undeclare()
-        self._thread.join(1.0)
+        self._receiver.close()

@@ -15,7 +15,7 @@ measurements get there one of two ways:
   (and logs the raw frames) the device process relays;
 - **pulled by the estimator thread**, for a driver that announces its arrivals (it has
   an ``on_arrival`` attribute: the Zenoh detections driver, ``drivers.detections``).
-  Its Zenoh callback queues the bytes in the driver and then puts a ``DeviceReady`` in
+  Its receiving thread queues the bytes in the driver and then puts a ``DeviceReady`` in
   the node's queue; the estimator thread, on that event, drains the driver with
   ``recv(0)`` (``pull``) and processes what it got as one batch. A detection thus
   reaches the estimator with one thread wake-up fewer than through a reader thread
@@ -25,7 +25,7 @@ measurements get there one of two ways:
 
 Bridges (``field.bridge_inputs``) ``inject`` their measurements from their own threads.
 The latency probe (``field.latency``) notes each detection as it is queued; a pulled
-one as queued at its Zenoh callback.
+one as queued by its receiving thread.
 """
 
 from __future__ import annotations
@@ -155,7 +155,7 @@ class NodeInputs:
 
     def _note(self, event: MeasurementEvent, *, pulled: bool = False) -> None:
         """A detection queued for the estimator, for the latency probe, with the driver's
-        timing. A pulled one counts as queued at its Zenoh callback (``handoff`` 0: no
+        timing. A pulled one counts as queued by its receiving thread (``handoff`` 0: no
         thread hands it over; its wait for the estimator thread is the probe's ``queue``)."""
         if not isinstance(event.value, TargetDetection):
             return

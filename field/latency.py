@@ -4,11 +4,11 @@ For every detection the node notes three wall-clock instants (``time.perf_counte
 latency inside one process, independent of the sim clock's 5 ms ticks):
 
 - *received*: it was queued for the estimator: by a bridge, a reader thread after
-  ``handoff`` = received - the Zenoh callback's arrival, or, for the Zenoh detections
-  driver the estimator pulls (``field.inputs``), at that callback (``handoff`` 0). The
-  callback came ``transit`` after the publisher's ``put`` (its HLC timestamp, real
-  time: on one host exact to the clock's resolution; drivers/zenoh_config.py
-  ``published_at``);
+  ``handoff`` = received - its arrival on the driver's receiving thread, or, for the
+  Zenoh detections driver the estimator pulls (``field.inputs``), on that thread
+  (``handoff`` 0). It arrived ``transit`` after the publisher's ``put`` (its HLC
+  timestamp, real time: on one host exact to the clock's resolution;
+  drivers/zenoh_config.py ``published_at``);
 - *dequeued*: the estimator thread took it off the event queue;
 - *published*: its target's fast estimate went out (``Outputs.after_detections``),
   during an event the estimator thread started at *event start*.
@@ -21,7 +21,7 @@ SLAM marginal, the detection update and the publication). ``event_wall`` and
 ``event_cpu`` are the releasing event from its start to the publication, in wall
 time and in the estimator thread's CPU time (``time.thread_time``), and
 ``event_offcpu`` their difference per detection: time the thread spent off a CPU —
-waiting for a CPU, for the GIL (held by a reader thread or a Zenoh callback), for a
+waiting for a CPU, for the GIL (held by a reader or a receiving thread), for a
 lock (the recorder's, which reader threads take to log raw frames) or for I/O.
 ``event_runq`` is the part of it the thread spent runnable, waiting for a CPU (the
 kernel's run delay, ``/proc/thread-self/schedstat``; absent where Linux has no
@@ -170,8 +170,8 @@ class LatencyProbe:
         real: float | None = None,
     ) -> None:
         """Queued for the estimator at ``t`` (``wall()``); ``arrival``: the driver's
-        (callback ``wall()``, publisher timestamp) if it has them
-        (``drivers.detections.Arrival``): handoff = ``t`` − the callback's wall time,
+        (arrival ``wall()``, publisher timestamp) if it has them
+        (``drivers.detections.Arrival``): handoff = ``t`` − the arrival's wall time,
         transit = the real time now (``real``, default ``time.time()``) − handoff − the
         publisher's timestamp (both clocks advance alike over milliseconds)."""
         self._received.setdefault(self._key(target_id, stamp), t)

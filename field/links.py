@@ -9,8 +9,9 @@ it comes from the neighbour and is addressed to us, and it is not a replay — w
 an epoch, message sequence numbers must increase; a frame from an older epoch is
 stale; a newer epoch means the neighbour restarted (reported as an event, so the
 node can reset that link's channel filter). Rejected frames are counted by reason
-and never delivered. Zenoh callbacks only decode and enqueue: no estimator work,
-no Zenoh calls, on Zenoh's thread.
+and never delivered. Frames are taken by the link's own thread, ``zrx-<peer>``
+(drivers/zenoh_receiver.py, favoured with Zenoh's threads by ``runtime.zenoh_realtime``),
+which only decodes and enqueues: no estimator work, no Zenoh calls there.
 
 Content checks (dimensions, finite values, PSD, the link's variables) belong to the
 receiver's fusion step: :meth:`estimation.fusion.messages.FusionMessage.validate`.
@@ -26,6 +27,7 @@ from typing import Any, Protocol
 
 import zenoh
 
+from drivers.zenoh_receiver import SubscriberThread
 from estimation.fusion.messages import FusionMessage
 from estimation.fusion.wire import Ack, WireFormatError, decode, encode
 
@@ -85,7 +87,7 @@ class ZenohLink:
         self._publisher = session.declare_publisher(
             ddf_key(me, peer), congestion_control=zenoh.CongestionControl.BLOCK
         )
-        self._subscriber = session.declare_subscriber(ddf_key(peer, me), self._on_sample)
+        self._receiver = SubscriberThread(session, ddf_key(peer, me), self._on_sample, name=peer)
         self._liveliness = session.liveliness().declare_subscriber(
             alive_key(peer), self._on_liveliness, history=True
         )
@@ -170,11 +172,12 @@ class ZenohLink:
                 "sent": dict(self.sent),
                 "received": dict(self.received),
                 "rejected": dict(self.rejected),
+                **self._receiver.health(),
             }
 
     def close(self) -> None:
         self._liveliness.undeclare()
-        self._subscriber.undeclare()
+        self._receiver.close()
         self._publisher.undeclare()
 
     def __repr__(self) -> str:

@@ -3,12 +3,13 @@
 Threads (all stopped by ``stop()``; the node closes what it opened):
 
 - one reader per device, except the detections driver, which the estimator thread
-  drains when its Zenoh callback says a detection arrived (``field.inputs``: the
+  drains when its receiving thread says a detection arrived (``field.inputs``: the
   backpressure policy, why detections have no reader). Detections, link frames and
   SLAM job outcomes overtake the device measurements waiting (``field.events``); a
   burst of detections is taken at once, as one batch. Measurements keep their order
   among themselves (deprioritising scans starved them when the queue was busy);
-- Zenoh's callback threads put link events (frames, liveliness) in the same queue;
+- the links' receiving threads (drivers/zenoh_receiver.py) and Zenoh's liveliness
+  callbacks put link events (frames, liveliness) in the same queue;
 - SLAM's deferred jobs (keyframe registration) run in a worker process
   (``field.slam_worker``, given ready); their outcomes come back as events;
 - one estimator thread consumes the queue in order — the only thread that touches

@@ -25,26 +25,35 @@ subscriber rose from 20-38 to 40-44 ms (benchmarks/field.py): the estimator then
 started on a burst's first detection and starved the normal Zenoh thread delivering
 the rest of the burst.
 
-``zenoh_realtime``: ``SCHED_FIFO`` at that priority for Zenoh's runtime threads in the
-process (named ``rx-N``, ``tx-N``, ``net-N``, ``acc-N``, ``app-N``: the Rust runtime
-that receives and sends every sample and runs the subscribers' callbacks). With only
-the estimator at SCHED_FIFO, these normal threads wait behind it (and the other
-robot's) for a CPU; above its priority they preempt it, so the detections' wake-up,
-link frames and acks reach the queue while it works. On a busy 2-core host (the
-emulated fleet, a camera's latency; benchmarks/field.py and three ad hoc alternating
-runs) it cut the lidar robot's in-node p99 in four runs of four (to 35-49 from 48-88
-ms). It does not shorten the hop before the robot: the sender's threads (the emulated
-detector's process, at normal priority) still wait behind the favoured threads. The
-callbacks still take the GIL, for at most ``gil_switch_interval_s`` behind the
-estimator. The runtime starts its pools lazily (the receive threads with the first
-connection), so ``ThreadFavour.update`` is called again and again (``field run``
-does every 0.2 s) and gives each Zenoh thread it has not seen yet the priority.
+``zenoh_realtime``: ``SCHED_FIFO`` at that priority for Zenoh's threads in the process:
+the runtime's (named ``rx-N``, ``tx-N``, ``net-N``, ``acc-N``, ``app-N``: the Rust
+runtime that receives and sends every sample) and the threads that take the node's
+subscriptions (``zrx-*``: the sim clock, the detections, the links;
+drivers/zenoh_receiver.py). With only the estimator at SCHED_FIFO, these normal
+threads wait behind it (and the other robot's) for a CPU; above its priority they
+preempt it, so the detections' wake-up, link frames and acks reach the queue while it
+works. On a busy 2-core host (the emulated fleet, a camera's latency;
+benchmarks/field.py and three ad hoc alternating runs) it cut the lidar robot's
+in-node p99 in four runs of four (to 35-49 from 48-88 ms). The receiving threads are
+the node's own because zenoh-python runs a subscriber's callback on an unnamed thread
+of its own at normal scheduling, which this could not tell from the others: under
+``node_realtime`` it ran below the estimator, and a detection waited there for it. In
+ad hoc runs (quiet host, the robot configs' runtime, sim_hw's Zenoh threads and the
+observer at 12) the transit in was p99 19-22 ms in three runs with those callbacks
+and 5-9 ms in two with the node's receiving threads, and the p99 seen by a subscriber
+22-32 and 12-18 ms. It does not shorten the hop before the robot: the sender's
+threads (the emulated detector's process, at normal priority) still wait behind the
+favoured threads. The receiving threads still take the GIL, for at most
+``gil_switch_interval_s`` behind the estimator. The runtime starts its pools lazily
+(the receive threads with the first connection), so ``ThreadFavour.update`` is called
+again and again (``field run`` does every 0.2 s) and gives each Zenoh thread it has
+not seen yet the priority.
 
 ``node_realtime``: ``SCHED_FIFO`` at that priority, below the estimator's, for every
 other thread of the node process (the drivers' readers, the bridges, the SLAM job
 results, the run loop; ``ThreadFavour.update`` takes each as it appears). Every thread
 of the node takes the GIL, so a normal thread holding it, preempted by the other
-robot's real-time threads, held up the estimator and Zenoh's callbacks behind it (a
+robot's real-time threads, held up the estimator and Zenoh's threads behind it (a
 priority inversion through the GIL: the ``blocked`` time and the transit in of
 benchmarks/field.py). With every thread of the node real-time, a GIL holder is never
 starved by normal work on the machine. In two alternating ad hoc pairs (the default
@@ -80,9 +89,9 @@ _FIX = (
 
 
 #: the names (``comm``) of Zenoh's runtime threads (zenoh 1.x: ZRuntime's pools), and
-#: of the sim clock's follower (field/clock.py), which takes the clock off Zenoh's
-#: receive thread: it is favoured with them, as the clock was on that thread
-ZENOH_THREAD = re.compile(r"(rx|tx|net|acc|app)-\d+|sim-clock")
+#: of the threads that take the node's subscriptions (drivers/zenoh_receiver.py:
+#: ``zrx-<what>``; the sim clock, the detections, the links), favoured with them
+ZENOH_THREAD = re.compile(r"(rx|tx|net|acc|app)-\d+|zrx-.+")
 TASKS = Path("/proc/self/task")
 
 

@@ -69,12 +69,12 @@ def test_sim_clock_follows_published_time_and_rejects_bad_messages(sessions) -> 
         assert waiter_done.is_set()
         assert follower.now() == pytest.approx(2.5)
         assert follower.rejected == 2
-        # off Zenoh's receive thread, on its own, named for runtime.zenoh_realtime
-        assert zenoh_threads().get(follower._thread.native_id) == "sim-clock"
+        # on a thread of its own, named for runtime.zenoh_realtime
+        assert zenoh_threads().get(follower._receiver.native_id) == "zrx-clock"
     finally:
         publisher.undeclare()
         follower.close()
-    assert not follower._thread.is_alive()  # close ends it
+    assert not follower._receiver.alive  # close ends it
 
 
 def test_sim_clock_mirrors_its_time_into_a_shared_double(sessions) -> None:
