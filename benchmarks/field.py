@@ -38,6 +38,7 @@ from _procs import Pinner, each_thread, two_cpus
 from _results import RESULTS, publish
 
 from drivers.zenoh_config import published_at, zenoh_config
+from drivers.zenoh_receiver import SubscriberThread
 from estimation.fusion.messages import FusionMessage
 from estimation.fusion.wire import decode
 from field.clock import SimClockFollower
@@ -60,8 +61,12 @@ ZENOH_REALTIME = 11
 #: the SCHED_FIFO priority of the node's other threads in the row that sets it
 #: (``runtime.node_realtime``): below the estimators, above every normal thread
 NODE_REALTIME = 9
-#: the benchmark's own threads in those rows: below the nodes, above everything else
-OBSERVER_REALTIME = 5
+#: the benchmark's own threads in those rows: above every thread it observes, so that
+#: it stamps an arrival when it happens (at 5, below the nodes, its own wait behind
+#: them read as a "transit out" of 27 ms p99 that a subscriber above them never saw)
+OBSERVER_REALTIME = 12
+#: sim_hw's Zenoh threads in the row that favours them: as high as the observer's
+SIM_HW_REALTIME = 12
 EPS = 1e-9
 
 
@@ -79,9 +84,10 @@ class Sampler:
         self, sim_pid: int, run_dir: Path, realtime: int | None = None,
         sim_hw_zenoh: int | None = None,
     ) -> None:  # fmt: skip
-        """``realtime``: once subscribed, every thread of this process (Zenoh's callback
-        threads included) at that SCHED_FIFO priority, so that on a loaded machine the
-        observer's own scheduling does not add to the latencies it measures;
+        """``realtime``: once subscribed, every thread of this process (Zenoh's and the
+        subscriptions' receiving threads included) at that SCHED_FIFO priority, so that
+        on a loaded machine the observer's own scheduling does not add to the latencies
+        it measures;
         ``sim_hw_zenoh``: sim_hw's Zenoh threads at that SCHED_FIFO priority, as they
         appear (its sends do not wait for the robots' favoured threads)."""
         self.sim_pid, self.run_dir, self.realtime = sim_pid, run_dir, realtime
@@ -110,7 +116,12 @@ class Sampler:
         session = zenoh.open(zenoh_config(connect=endpoints))
         clock = SimClockFollower(session)
         subs = [
-            session.declare_subscriber(key, functools.partial(self._on_sample, robot, kind))
+            SubscriberThread(
+                session,
+                key,
+                functools.partial(self._on_sample, robot, kind),
+                name=f"{kind}-{robot}",
+            )
             for robot in ROBOTS
             for kind, key in (
                 ("det", f"fleet/{robot}/detections"),
@@ -135,7 +146,7 @@ class Sampler:
             if self.realtime:
                 _all_threads(os.SCHED_OTHER, 0)
             for sub in subs:
-                sub.undeclare()
+                sub.close()
             clock.close()
             session.close()
 
@@ -145,7 +156,7 @@ class Sampler:
             self._favoured.add(tid)
 
     def _on_sample(self, robot: str, kind: str, sample: Any) -> None:
-        """Arrival of a detection or a fast estimate, on Zenoh's thread: wall
+        """Arrival of a detection or a fast estimate, on its receiving thread: wall
         (monotonic), and its publisher's ``put`` on the real-time clock (its Zenoh
         timestamp, ``published_at``; NaN without one)."""
         now, real = time.monotonic(), time.time()
@@ -183,15 +194,17 @@ class Sampler:
         """Detection on Zenoh → first ``targets_fast`` listing it on Zenoh (wall s), as
         seen here; and by Zenoh timestamps (real time): ``e2e`` from the detector's put
         to the estimate's arrival here, ``out`` from the node's put of that estimate to
-        its arrival here."""
+        its arrival here, ``here`` from the detector's put to the detection's arrival
+        here (the sender's and Zenoh's part of the robot's transit in)."""
         with self._lock:
             samples = list(self.samples)
         waiting: dict[tuple[str, int], tuple[float, float]] = {}  # -> (wall, detector put)
-        delays, e2e, out = [], [], []
+        delays, e2e, out, here = [], [], [], []
         for wall, r, kind, (payload, real, put) in samples:
             if r != robot:
                 continue
             if kind == "det":
+                here.append(real - put)
                 key = (payload["target_id"], round(payload["stamp"] / dt))
                 waiting.setdefault(key, (wall, put))
                 continue
@@ -207,6 +220,7 @@ class Sampler:
             **_percentiles(delays),
             "e2e": _percentiles([x for x in e2e if x == x]),
             "out": _percentiles([x for x in out if x == x]),
+            "here": _percentiles([x for x in here if x == x]),
         }
 
 
@@ -429,9 +443,9 @@ def run_once(
         lat["fast_zenoh_wall_ms"] = {
             k: (1000 * v if k in ("p50", "p99", "max") else v)
             for k, v in wall.items()
-            if k not in ("e2e", "out")
+            if k not in ("e2e", "out", "here")
         }
-        for key in ("e2e", "out"):
+        for key in ("e2e", "out", "here"):
             lat[f"zenoh_{key}_ms"] = {k: 1000 * v for k, v in wall[key].items()}
         result["robots"][robot] = {
             "backlog": node_backlog(robot_dir / "run.mcap", robot),
@@ -477,12 +491,12 @@ def _sched(run: dict[str, Any]) -> str:
     text = f"SCHED_FIFO {realtime}" if realtime else "normal"
     if run.get("zenoh_realtime"):
         text += f", Zenoh threads SCHED_FIFO {run['zenoh_realtime']}"
-    if run.get("sim_hw_zenoh_realtime"):
-        text += f", sim_hw's too ({run['sim_hw_zenoh_realtime']})"
-    if run.get("device_process"):
-        text += ", device process"
     if run.get("node_realtime"):
         text += f", the node's other threads SCHED_FIFO {run['node_realtime']}"
+    if run.get("device_process"):
+        text += ", device process"
+    if run.get("sim_hw_zenoh_realtime"):
+        text += f", sim_hw's Zenoh threads SCHED_FIFO {run['sim_hw_zenoh_realtime']}"
     return text + (f", {ROBOTS[0]} own core" if run.get("own_core") else "")
 
 
@@ -490,6 +504,13 @@ def _ms(node_latency: dict[str, Any], series: str, stat: str = "p99_ms") -> str:
     """A node latency statistic in ms, or "-" when the series had no sample."""
     value = node_latency.get(series, {}).get(stat)
     return "-" if value is None else f"{value:.1f}"
+
+
+def _pair(stats: dict[str, float] | None) -> str:
+    """'p50 / p99' of a benchmark-side series in ms, '-' when absent or empty."""
+    if not stats or stats["p50"] != stats["p50"]:
+        return "-"
+    return f"{stats['p50']:.1f} / {stats['p99']:.1f}"
 
 
 def markdown(report: dict[str, Any]) -> str:
@@ -563,17 +584,19 @@ def markdown(report: dict[str, Any]) -> str:
     lines += [
         "",
         "Detection to fused estimate, end to end (Zenoh timestamps, real time, one host): "
-        "the detector's put → the robot's Zenoh callback (transit in) → queued for the "
-        "estimator (handoff: 0, as the callback itself queues it for the estimator "
-        "thread, field/inputs.py; a reader thread's hop in results before that) → "
-        "published (in-node total, from the queueing) → this "
-        "benchmark's callback (transit out); e2e: the detector's put to the estimate's "
-        "arrival here, the latency a consumer of the estimate sees.",
+        "the detector's put → the robot's receiving thread (transit in; 'to here': the "
+        "same detection's put → this benchmark's receiving thread, the sender's and "
+        "Zenoh's part of it) → queued for the estimator (handoff: 0, as the receiving "
+        "thread itself queues it for the estimator thread, field/inputs.py; a reader "
+        "thread's hop in results before that) → published (in-node total, from the "
+        "queueing) → this benchmark's receiving thread (transit out); e2e: the detector's "
+        "put to the estimate's arrival here, the latency a consumer of the estimate sees.",
         "",
-        "| speed | detector latency (ms) | estimator | robot | transit in p50 / p99 (ms) "
+        "| speed | detector latency (ms) | estimator | robot | to here p50 / p99 (ms) "
+        "| transit in p50 / p99 (ms) "
         "| handoff p50 / p99 (ms) | in-node total p50 / p99 (ms) "
         "| transit out p50 / p99 (ms) | e2e p50 / p99 / max (ms) |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in report["runs"]:
         for robot, row in r["robots"].items():
@@ -581,9 +604,11 @@ def markdown(report: dict[str, Any]) -> str:
             if "zenoh_e2e_ms" not in lat:
                 continue
             e2e, out = lat["zenoh_e2e_ms"], lat["zenoh_out_ms"]
+            here = lat.get("zenoh_here_ms")  # runs before it was recorded: '-'
             lines.append(
                 f"| {r['speed']:g} | {1e3 * r.get('detector_latency_s', 0.0):.0f} | {_sched(r)} "
-                f"| {robot} | {_ms(nl, 'transit', 'p50_ms')} / {_ms(nl, 'transit')} "
+                f"| {robot} | {_pair(here)} "
+                f"| {_ms(nl, 'transit', 'p50_ms')} / {_ms(nl, 'transit')} "
                 f"| {_ms(nl, 'handoff', 'p50_ms')} / {_ms(nl, 'handoff')} "
                 f"| {_ms(nl, 'total', 'p50_ms')} / {_ms(nl, 'total')} "
                 f"| {out['p50']:.1f} / {out['p99']:.1f} "
@@ -623,23 +648,24 @@ DEFINITIONS = (
     "estimator: the nodes' estimator threads at normal scheduling or at SCHED_FIFO "
     "(`runtime.estimator_realtime`, field/priority.py: as a robot deployment with "
     "CAP_SYS_NICE would run them; both robots' threads, on the same 2 cores); 'Zenoh "
-    "threads SCHED_FIFO 11': also each robot process's Zenoh runtime threads "
-    "(`runtime.zenoh_realtime`: rx, tx, net, acc, app), above the estimators; 'sim_hw's "
-    "too': sim_hw's Zenoh threads as well (set by this benchmark as they appear), so "
-    "that the emulated devices, which share the robots' 2 cores here, send without "
-    "waiting for the robots' favoured threads, as devices on hardware of their own would "
-    "(in two ad hoc rounds on this host the transit in below stayed at p99 41-71 ms "
-    "with it, as without); 'device process': the robots' base, autopilot and lidar "
-    "drivers in a child process each (`runtime.device_process`, field/device_host.py; "
-    "opt-in), its CPU counted in the robot's; 'the node's other threads SCHED_FIFO 9': "
-    "every other thread of each robot process too (`runtime.node_realtime`: readers, "
-    "bridges, the run loop), below the estimators, so that a thread holding the GIL is "
-    "never starved by normal work on the machine; 'husky1 "
-    "own core': husky1's node and SLAM worker pinned to one CPU and everything else "
-    "(husky2, sim_hw, field sim) to the other, as when every robot has its own computer "
-    "(Linux CPU affinity); in the SCHED_FIFO rows this benchmark's own threads (its "
-    "Zenoh subscribers) run at SCHED_FIFO 5, so that its own scheduling adds as little "
-    "as it can to what it measures. "
+    "threads SCHED_FIFO 11': also each robot process's Zenoh threads "
+    "(`runtime.zenoh_realtime`: the runtime's rx, tx, net, acc, app, and the threads "
+    "that take the node's subscriptions, zrx-*, drivers/zenoh_receiver.py), above the "
+    "estimators; 'the node's other threads SCHED_FIFO 9': every other thread of each "
+    "robot process too (`runtime.node_realtime`: readers, bridges, the run loop), below "
+    "the estimators, so that a thread holding the GIL is never starved by normal work "
+    "on the machine (these three are the robot configs' runtime); 'device process': "
+    "the robots' base, autopilot and lidar drivers in a child process each "
+    "(`runtime.device_process`, field/device_host.py; opt-in), its CPU counted in the "
+    "robot's; 'sim_hw's Zenoh threads SCHED_FIFO 12': sim_hw's Zenoh threads as well "
+    "(set by this benchmark as they appear), so that the emulated devices, which share "
+    "the robots' 2 cores here, send without waiting for the robots' favoured threads, "
+    "as devices on hardware of their own would; 'husky1 own core': husky1's node and "
+    "SLAM worker pinned to one CPU and everything else (husky2, sim_hw, field sim) to "
+    "the other, as when every robot has its own computer (Linux CPU affinity); in the "
+    "SCHED_FIFO rows this benchmark's own threads (its Zenoh subscriptions) run at "
+    "SCHED_FIFO 12, above the threads they observe, so that they stamp an arrival when "
+    "it happens. "
     "RTF: sim seconds / wall seconds while sim time moved (sampled on `sim/clock` every "
     "0.25 s, between the first and the last sample inside the run). "
     "CPU: utime+stime of the process (a robot's: with its SLAM worker process) over the "
@@ -655,7 +681,7 @@ DEFINITIONS = (
     "batch of held detections was processed: SLAM marginal, detection factor and "
     "everything fused so far) that lists the detection. 'Zenoh': measured by the "
     "benchmark process, which subscribes to `fleet/<robot>/detections` and to that key "
-    "and takes `time.monotonic()` in both callbacks (same process, same Zenoh router: "
+    "and takes `time.monotonic()` as each arrives (same process, same Zenoh session: "
     "the delivery delay mostly cancels; it includes the node's queueing behind other "
     "events, the wait for SLAM's horizon and the JSON publication). 'log': the same from "
     "the run log, raw-tap receive stamp to the `/<robot>/targets_fast` record's log time "
@@ -675,7 +701,7 @@ DEFINITIONS = (
     "acks: fusion messages sent and acks sent on the link; rule at end / degraded at: "
     "the link's `link/<peer>` health (an HS-CF link that missed a round or an ack runs "
     "HS-CI for the rest of the run). "
-    "Inside the node: queue = the detection queued (at its Zenoh callback; by a reader "
+    "Inside the node: queue = the detection queued (by its receiving thread; by a reader "
     "thread in results before field/inputs.py) to the estimator thread taking it "
     "(waiting behind the event in progress and other urgent events), hold = taken to its "
     "fast estimate published (waiting for SLAM's horizon, SLAM marginal, update, "
@@ -707,7 +733,7 @@ def main() -> int:
         saved = json.loads((RESULTS / "field.json").read_text())
         (RESULTS / "field.md").write_text(markdown({**saved, "definitions": DEFINITIONS}))
         return 0
-    z, rt = ZENOH_REALTIME, REALTIME
+    z, rt, n, sim = ZENOH_REALTIME, REALTIME, NODE_REALTIME, SIM_HW_REALTIME
     plan = (  # (speed, sim s, detector latency, estimator SCHED_FIFO, husky1 own core,
         #      Zenoh threads SCHED_FIFO, sim_hw's Zenoh threads SCHED_FIFO, device process,
         #      the node's other threads SCHED_FIFO)
@@ -722,10 +748,10 @@ def main() -> int:
               (1.0, 60.0, 0.0, rt, False, None, None, False, None),
               (1.0, 60.0, 0.05, rt, False, None, None, False, None),
               (1.0, 60.0, 0.05, rt, False, z, None, False, None),
-              (1.0, 60.0, 0.05, rt, False, z, None, False, NODE_REALTIME),
-              (1.0, 60.0, 0.05, rt, False, z, None, True, None),
-              (1.0, 60.0, 0.05, rt, False, z, z, True, None),
-              (1.0, 60.0, 0.05, rt, True, None, None, False, None)]
+              (1.0, 60.0, 0.05, rt, False, z, None, False, n),
+              (1.0, 60.0, 0.05, rt, False, z, sim, False, n),
+              (1.0, 60.0, 0.05, rt, False, z, None, True, n),
+              (1.0, 60.0, 0.05, rt, True, z, None, False, n)]
     )  # fmt: skip
     work = Path(args.work)
     work.mkdir(parents=True, exist_ok=True)

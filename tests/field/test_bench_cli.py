@@ -80,6 +80,8 @@ def test_the_field_benchmark_keys_and_names_the_zenoh_threads_priorities(
     assert bench._row_key(node) == (1.0, 60.0, 0.05, 10, False, 11, None, False, 9)
     assert bench._sched(old) == "SCHED_FIFO 10"
     assert bench._sched(new) == "SCHED_FIFO 10, Zenoh threads SCHED_FIFO 11"
-    assert bench._sched(sim) == "SCHED_FIFO 10, Zenoh threads SCHED_FIFO 11, sim_hw's too (11)"
-    assert bench._sched(dp).endswith("sim_hw's too (11), device process")
+    assert bench._sched(sim) == (
+        "SCHED_FIFO 10, Zenoh threads SCHED_FIFO 11, sim_hw's Zenoh threads SCHED_FIFO 11"
+    )
+    assert bench._sched(dp).endswith("11, device process, sim_hw's Zenoh threads SCHED_FIFO 11")
     assert bench._sched(node).endswith("11, the node's other threads SCHED_FIFO 9")
