@@ -211,7 +211,7 @@ def markdown(report: dict[str, Any]) -> str:
             )
     lines += [
         "",
-        "total = a detection queued for the estimator (at its Zenoh callback since "
+        "total = a detection queued for the estimator (by its receiving thread since "
         "detections have no reader thread, field/inputs.py; at its reader's put before) "
         "to its fast estimate published; wait = for "
         "SLAM's horizon; process = the releasing event's work; releasing event wall / CPU "
@@ -220,7 +220,7 @@ def markdown(report: dict[str, Any]) -> str:
         "waiting for a CPU, the GIL, a lock or I/O; field/latency.py); run queue = the "
         "part of it the thread was runnable, waiting for a CPU (the kernel's run delay: "
         "other processes and threads), blocked = the rest (the GIL, a lock, I/O: this "
-        "process's own threads); handoff = the detection's Zenoh callback to its reader "
+        "process's own threads); handoff = the detection's arrival to its reader "
         "thread's put (before total starts; 0 since there is no reader thread).",
         "",
     ]
