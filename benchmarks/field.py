@@ -67,6 +67,9 @@ NODE_REALTIME = 9
 OBSERVER_REALTIME = 12
 #: sim_hw's Zenoh threads in the row that favours them: as high as the observer's
 SIM_HW_REALTIME = 12
+#: the latency goal's row, which ``--repeats`` runs again: the robot configs' runtime
+#: (launch_configs/husky*.yaml) with a camera's 50 ms detector latency, at 1x
+GOAL_ROW = (1.0, 60.0, 0.05, REALTIME, False, ZENOH_REALTIME, None, False, NODE_REALTIME)
 EPS = 1e-9
 
 
@@ -513,6 +516,53 @@ def _pair(stats: dict[str, float] | None) -> str:
     return f"{stats['p50']:.1f} / {stats['p99']:.1f}"
 
 
+def _num(x: float) -> str:
+    return "-" if x != x else f"{x:.1f}"
+
+
+def _here_p99(latency: dict[str, Any]) -> float:
+    """The detector's put → this benchmark, p99 (ms; NaN in runs before it was kept)."""
+    return float(latency.get("zenoh_here_ms", {}).get("p99", math.nan))
+
+
+def _repeats_table(report: dict[str, Any]) -> list[str]:
+    """The goal row and its ``--repeats`` runs, one line each, then the medians."""
+    runs = [r for r in report["runs"] if _row_key(r) == GOAL_ROW] + report.get("repeats", [])
+    if len(runs) < 2:
+        return []
+    lines = [
+        "",
+        f"The latency goal's row again ({_sched(runs[0])}, a camera's 50 ms, 1x; "
+        f"`--repeats`: {len(runs) - 1} more runs after the table's, one after the "
+        "other), p99 in ms, lidar / wheel-GPS robot:",
+        "",
+        "| run | RTF | det→fused (goal column) | in-node total | e2e | to here "
+        "| load 1 min after |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    cols: dict[str, list[list[float]]] = {k: [] for k in ("goal", "node", "e2e", "here")}
+    for i, r in enumerate(runs, 1):
+        row = {
+            "goal": [r["robots"][b]["latency"]["fast_zenoh_wall_ms"]["p99"] for b in ROBOTS],
+            "node": [r["robots"][b]["node_latency"]["total"]["p99_ms"] for b in ROBOTS],
+            "e2e": [r["robots"][b]["latency"]["zenoh_e2e_ms"]["p99"] for b in ROBOTS],
+            "here": [_here_p99(r["robots"][b]["latency"]) for b in ROBOTS],
+        }
+        for k, v in row.items():
+            cols[k].append(v)
+        cells = " | ".join(" / ".join(_num(x) for x in row[k]) for k in cols)
+        lines.append(f"| {i} | {r['real_time_factor']:.3f} | {cells} "
+                     f"| {r['load_avg_1m_after']:.2f} |")  # fmt: skip
+    medians = " | ".join(
+        " / ".join(_num(float(np.median([v[j] for v in cols[k]]))) for j in range(len(ROBOTS)))
+        for k in cols
+    )
+    worst = max(x for v in cols["goal"] for x in v)
+    lines += [f"| median | | {medians} | |", "",
+              f"Worst goal-column p99 over these {len(runs)} runs: {worst:.1f} ms."]  # fmt: skip
+    return lines
+
+
 def markdown(report: dict[str, Any]) -> str:
     m = report["machine"]
     lines = [
@@ -636,6 +686,7 @@ def markdown(report: dict[str, Any]) -> str:
                 f"| {state.get('rule', '?')} | {why} "
                 f"| {r['cpu_core_share']['sim_hw']:.2f} | {r['load_avg_1m_after']:.2f} |"
             )
+    lines += _repeats_table(report)
     lines += ["", report["definitions"], ""]
     return "\n".join(lines)
 
@@ -728,6 +779,10 @@ def main() -> int:
         "--resume", action="store_true",
         help="keep the runs of an interrupted benchmark (<work>/field.json) and do the rest",
     )  # fmt: skip
+    parser.add_argument(
+        "--repeats", type=int, default=0, metavar="N",
+        help="run the latency goal's row (the robot configs' runtime) N more times",
+    )  # fmt: skip
     args = parser.parse_args()
     if args.markdown_only:
         saved = json.loads((RESULTS / "field.json").read_text())
@@ -757,10 +812,12 @@ def main() -> int:
     work.mkdir(parents=True, exist_ok=True)
     report: dict[str, Any] = {"machine": machine(), "definitions": DEFINITIONS, "runs": []}
     done: dict[tuple[Any, ...], dict[str, Any]] = {}
+    repeats: list[dict[str, Any]] = []
     if args.resume and (work / "field.json").exists():
         saved = json.loads((work / "field.json").read_text())
         report["machine"] = saved["machine"]  # the machine as the first run found it
         done = {_row_key(r): r for r in saved["runs"]}
+        repeats = saved.get("repeats", [])[: args.repeats]
     if any(row[3] or row[5] or row[6] or row[8] for row in plan) and not realtime_permitted():
         plan = [row for row in plan if not (row[3] or row[5] or row[6] or row[8])]
     if any(row[4] for row in plan):
@@ -779,6 +836,12 @@ def main() -> int:
                        devices, node_rt)  # fmt: skip
         report["runs"].append(run)
         (work / "field.json").write_text(json.dumps(report, indent=2))  # kept if a later run fails
+    if args.repeats and any(row == GOAL_ROW for row in plan):
+        report["repeats"] = repeats
+        while len(repeats) < args.repeats:
+            print(f"the goal's row again ({len(repeats) + 1} of {args.repeats}) ...", flush=True)
+            repeats.append(run_once(*GOAL_ROW[:2], work, *GOAL_ROW[2:]))
+            (work / "field.json").write_text(json.dumps(report, indent=2))
     publish("field", report, markdown(report))
     return 0
 

@@ -85,3 +85,37 @@ def test_the_field_benchmark_keys_and_names_the_zenoh_threads_priorities(
     )
     assert bench._sched(dp).endswith("11, device process, sim_hw's Zenoh threads SCHED_FIFO 11")
     assert bench._sched(node).endswith("11, the node's other threads SCHED_FIFO 9")
+
+
+def test_the_goal_rows_repeats_are_tabled_with_their_medians_and_the_worst(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """``--repeats``: the goal row (the robot configs' runtime) and its repeats, one line
+    each, the medians and the worst goal-column p99; other rows are not counted."""
+    bench = _field_benchmark(monkeypatch)
+    speed, duration, latency, rt, own, zrt, sim, dp, nrt = bench.GOAL_ROW
+
+    def run(goal: tuple[float, float], here: float | None = 1.0) -> dict[str, Any]:
+        lat = {"fast_zenoh_wall_ms": {}, "zenoh_e2e_ms": {"p99": 3.0}}
+        if here is not None:
+            lat["zenoh_here_ms"] = {"p99": here}
+        return {
+            "speed": speed, "duration": duration, "sim_s": duration,
+            "detector_latency_s": latency, "estimator_realtime": rt, "own_core": own,
+            "zenoh_realtime": zrt, "sim_hw_zenoh_realtime": sim, "device_process": dp,
+            "node_realtime": nrt, "real_time_factor": 1.0, "load_avg_1m_after": 1.5,
+            "robots": {
+                robot: {"latency": {**lat, "fast_zenoh_wall_ms": {"p99": g}},
+                        "node_latency": {"total": {"p99_ms": 2.0}}}
+                for robot, g in zip(bench.ROBOTS, goal, strict=True)
+            },
+        }  # fmt: skip
+
+    other = {**run((99.0, 99.0)), "node_realtime": None}
+    report = {"runs": [other, run((10.0, 12.0))], "repeats": [run((14.0, 8.0), None)]}
+    lines = bench._repeats_table(report)
+    assert "| 1 | 1.000 | 10.0 / 12.0 | 2.0 / 2.0 | 3.0 / 3.0 | 1.0 / 1.0 | 1.50 |" in lines
+    assert "| 2 | 1.000 | 14.0 / 8.0 | 2.0 / 2.0 | 3.0 / 3.0 | - / - | 1.50 |" in lines
+    assert "| median | | 12.0 / 10.0 | 2.0 / 2.0 | 3.0 / 3.0 | - / - | |" in lines
+    assert lines[-1] == "Worst goal-column p99 over these 2 runs: 14.0 ms."
+    assert bench._repeats_table({"runs": [run((10.0, 12.0))]}) == []  # no repeats: no table
