@@ -6,9 +6,9 @@ thread: an unnamed thread at normal scheduling. A robot node that runs its estim
 at ``SCHED_FIFO`` (field/priority.py) could not tell that thread from its others, so
 it ran below the estimator: a detection waited there, for a CPU and the GIL, until the
 estimator was done with what it was doing. In ad hoc runs of benchmarks/field.py's
-1x row with the robot configs' runtime, that wait was most of the "transit in" (put →
-the node's callback, p99 about 20 ms on a quiet host, 37 on a busy one); with the
-callbacks on threads the node favours, it fell to about 6 ms.
+1x row with the robot configs' runtime on a quiet host, the "transit in" (put → the
+node's callback) was p99 19-22 ms in three runs; with the samples taken here, on
+threads the node favours, 5-9 ms in two.
 
 ``SubscriberThread`` declares the subscriber with a channel handler instead: Zenoh's
 receive thread only pushes the sample into the channel (no Python, no GIL), and a

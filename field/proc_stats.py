@@ -71,11 +71,6 @@ def name_process(name: str) -> None:
     Path("/proc/self/comm").write_text(name)
 
 
-def name_thread(name: str) -> None:
-    """Name the calling thread ``name`` (``/proc/thread-self/comm``; at most 15 bytes)."""
-    Path("/proc/thread-self/comm").write_text(name)
-
-
 def child_role(pid: int) -> str | None:
     """A robot node's child process: its ``CHILD_NAMES`` role (field/device_host.py,
     field/slam_worker.py, field/reference_feed.py name their processes so),
