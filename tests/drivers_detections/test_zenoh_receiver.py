@@ -3,38 +3,14 @@ Zenoh session pair on loopback."""
 
 from __future__ import annotations
 
-import socket
 import threading
 import time
-from collections.abc import Iterator
 from typing import Any
 
-import pytest
-import zenoh
-
-from drivers.zenoh_config import zenoh_config
 from drivers.zenoh_receiver import SubscriberThread
 from field.priority import zenoh_threads
 
 KEY = "test/receiver"
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-@pytest.fixture
-def sessions() -> Iterator[tuple[Any, Any]]:
-    port = _free_port()
-    pub = zenoh.open(zenoh_config(listen=[f"tcp/127.0.0.1:{port}"]))
-    sub = zenoh.open(zenoh_config(connect=[f"tcp/127.0.0.1:{port}"]))
-    try:
-        yield pub, sub
-    finally:
-        sub.close()
-        pub.close()
 
 
 def _wait(condition: Any, timeout: float = 5.0) -> bool:
@@ -53,8 +29,8 @@ def _connected(publisher: Any, receiver: SubscriberThread, got: list[bytes]) -> 
     got.clear()
 
 
-def test_samples_arrive_in_order_on_the_named_thread_that_priority_favours(sessions) -> None:
-    pub_session, sub_session = sessions
+def test_samples_arrive_in_order_on_the_named_thread_that_priority_favours(zenoh_pair) -> None:
+    pub_session, sub_session = zenoh_pair
     got: list[bytes] = []
     threads: set[int] = set()
 
@@ -80,9 +56,9 @@ def test_samples_arrive_in_order_on_the_named_thread_that_priority_favours(sessi
 
 
 def test_an_exception_in_on_sample_is_counted_and_the_next_sample_still_arrives(
-    sessions,
+    zenoh_pair,
 ) -> None:
-    pub_session, sub_session = sessions
+    pub_session, sub_session = zenoh_pair
     got: list[bytes] = []
 
     def on_sample(sample: Any) -> None:
@@ -109,8 +85,8 @@ def test_an_exception_in_on_sample_is_counted_and_the_next_sample_still_arrives(
         receiver.close()
 
 
-def test_a_ring_keeps_only_the_newest_samples_while_on_sample_is_busy(sessions) -> None:
-    pub_session, sub_session = sessions
+def test_a_ring_keeps_only_the_newest_samples_while_on_sample_is_busy(zenoh_pair) -> None:
+    pub_session, sub_session = zenoh_pair
     got: list[bytes] = []
     holding, release = threading.Event(), threading.Event()
 

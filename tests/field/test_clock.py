@@ -3,22 +3,13 @@
 from __future__ import annotations
 
 import multiprocessing
-import socket
 import threading
 
 import pytest
-import zenoh
 
-from drivers.zenoh_config import zenoh_config
 from field.clock import SimClockFollower, SystemClock
 from field.priority import zenoh_threads
 from sim_hw.clock import CLOCK_KEY, encode_clock
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def test_system_clock_sleep_until_and_stop() -> None:
@@ -31,20 +22,8 @@ def test_system_clock_sleep_until_and_stop() -> None:
     assert not clock.sleep_until(clock.monotonic() + 10.0, stop)
 
 
-@pytest.fixture
-def sessions():
-    port = _free_port()
-    pub = zenoh.open(zenoh_config(listen=[f"tcp/127.0.0.1:{port}"]))
-    sub = zenoh.open(zenoh_config(connect=[f"tcp/127.0.0.1:{port}"]))
-    try:
-        yield pub, sub
-    finally:
-        sub.close()
-        pub.close()
-
-
-def test_sim_clock_follows_published_time_and_rejects_bad_messages(sessions) -> None:
-    pub_session, sub_session = sessions
+def test_sim_clock_follows_published_time_and_rejects_bad_messages(zenoh_pair) -> None:
+    pub_session, sub_session = zenoh_pair
     follower = SimClockFollower(sub_session)
     publisher = pub_session.declare_publisher(CLOCK_KEY)
     try:
@@ -77,8 +56,8 @@ def test_sim_clock_follows_published_time_and_rejects_bad_messages(sessions) -> 
     assert not follower._receiver.alive  # close ends it
 
 
-def test_sim_clock_mirrors_its_time_into_a_shared_double(sessions) -> None:
-    pub_session, sub_session = sessions
+def test_sim_clock_mirrors_its_time_into_a_shared_double(zenoh_pair) -> None:
+    pub_session, sub_session = zenoh_pair
     follower = SimClockFollower(sub_session)
     publisher = pub_session.declare_publisher(CLOCK_KEY)
     cell = multiprocessing.get_context("spawn").RawValue("d", -1.0)
