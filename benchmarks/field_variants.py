@@ -25,7 +25,10 @@ with those 50 ms detectors, normal scheduling, no pinning; ``realtime, camera`` 
 with every estimator thread at ``SCHED_FIFO`` 10 (as the robot configs run it); ``realtime,
 zenoh realtime, camera`` — that with each robot's Zenoh threads at ``SCHED_FIFO`` 11
 (``runtime.zenoh_realtime``); ``…, device process, camera`` — that with the drivers in
-each robot's device process (``runtime.device_process``, field/device_host.py). Each
+each robot's device process (``runtime.device_process``, field/device_host.py);
+``robot configs, camera`` — the runtime section of launch_configs/husky1.yaml (the
+estimator, Zenoh's threads and the node's other threads at ``SCHED_FIFO``), and
+``robot configs, device process, camera`` that with the device process. Each
 run's output
 is in ``<run dir>/field-sim.out``.
 
@@ -53,7 +56,7 @@ from _fleet import fleet_copy
 from _procs import Pinner, two_cpus
 from _results import publish
 
-from field.config import RuntimeConfig
+from field.config import RuntimeConfig, load_robot_config
 from field.latency import read_latency
 from field.machine import machine
 from field.priority import PriorityError, check_priority
@@ -75,8 +78,16 @@ VARIANTS: dict[str, list[str]] = {
     "realtime, camera": [],
     "realtime, zenoh realtime, camera": [],
     "realtime, zenoh realtime, device process, camera": [],
+    "robot configs, camera": [],
+    "robot configs, device process, camera": [],
 }
 #: variant -> config sections every robot of the default fleet gets
+#: the runtime section of the robot configs (launch_configs/husky1.yaml), as they set it
+ROBOT_CONFIGS: dict[str, dict[str, Any]] = {
+    "runtime": load_robot_config(ROOT / "launch_configs" / "husky1.yaml").runtime.model_dump(
+        exclude_defaults=True
+    )
+}
 SECTIONS: dict[str, dict[str, dict[str, Any]]] = {
     "switch 20 ms": {"runtime": {"gil_switch_interval_s": 0.02}},
     "no raw recording": {"logging": {"record_raw": False}},
@@ -91,6 +102,10 @@ SECTIONS: dict[str, dict[str, dict[str, Any]]] = {
     "realtime, zenoh realtime, device process, camera": {
         "runtime": {"estimator_realtime": 10, "zenoh_realtime": 11, "device_process": True}
     },
+    "robot configs, camera": ROBOT_CONFIGS,
+    "robot configs, device process, camera": {
+        "runtime": {**ROBOT_CONFIGS["runtime"], "device_process": True}
+    },
 }
 #: variant -> the emulated detectors' latency (s; sim_hw/detector.py ``latency_s``)
 DETECTOR_LATENCY = {
@@ -99,6 +114,8 @@ DETECTOR_LATENCY = {
     "realtime, camera": 0.05,
     "realtime, zenoh realtime, camera": 0.05,
     "realtime, zenoh realtime, device process, camera": 0.05,
+    "robot configs, camera": 0.05,
+    "robot configs, device process, camera": 0.05,
 }
 #: variant -> the robot given CPU 1 to itself (with its child processes)
 OWN_CORE = {
