@@ -9,11 +9,15 @@ after-detection estimates seen on Zenoh by this process; raw-tap arrival stamps,
 ``/<robot>/targets_fast`` records and the journal's round closes in the run log).
 ``DEFINITIONS`` below says exactly what each number is; it is printed with the table.
 Rows: speeds 1-3x; at 1x also a 50 ms detector latency (a camera detector's), the
-estimator threads at SCHED_FIFO (``runtime.estimator_realtime``; skipped when this
-process may not give it), that with the robots' Zenoh threads at SCHED_FIFO above them
-(``runtime.zenoh_realtime``), and with husky1 on a CPU of its own (CPU affinity).
+estimator threads at SCHED_FIFO (``runtime.estimator_realtime``; the SCHED_FIFO rows are
+skipped when this process may not give it), that with the robots' Zenoh threads at
+SCHED_FIFO above them (``runtime.zenoh_realtime``), that with the node's other threads
+at SCHED_FIFO below them (``runtime.node_realtime``: the robot configs' runtime, the
+latency goal's row, ``GOAL_ROW``), and that with sim_hw's Zenoh threads favoured, with
+the device process, and with husky1 on a CPU of its own (CPU affinity).
 
-``.venv/bin/python benchmarks/field.py [--quick]`` writes benchmarks/results/field.{json,md}.
+``.venv/bin/python benchmarks/field.py [--quick] [--resume] [--repeats N]`` writes
+benchmarks/results/field.{json,md}; ``--repeats N`` runs the goal's row N more times.
 """
 
 from __future__ import annotations
@@ -509,15 +513,13 @@ def _ms(node_latency: dict[str, Any], series: str, stat: str = "p99_ms") -> str:
     return "-" if value is None else f"{value:.1f}"
 
 
-def _pair(stats: dict[str, float] | None) -> str:
-    """'p50 / p99' of a benchmark-side series in ms, '-' when absent or empty."""
-    if not stats or stats["p50"] != stats["p50"]:
-        return "-"
-    return f"{stats['p50']:.1f} / {stats['p99']:.1f}"
-
-
 def _num(x: float) -> str:
     return "-" if x != x else f"{x:.1f}"
+
+
+def _pair(stats: dict[str, float] | None) -> str:
+    """'p50 / p99' of a benchmark-side series in ms, '-' when absent or empty."""
+    return "-" if not stats else f"{_num(stats['p50'])} / {_num(stats['p99'])}"
 
 
 def _here_p99(latency: dict[str, Any]) -> float:
